@@ -21,7 +21,7 @@ from toecan.calibration import (
     sensor_frame,
     theorem1_z_axis,
 )
-from toecan.geometry import angle_between_deg, euler_to_matrix, matrix_to_euler, rotation_about
+from toecan.geometry import angle_between_deg, euler_to_matrix, matrix_to_euler, rotation_about, wrap_deg
 
 E_X, E_Y, E_Z = np.eye(3)
 
@@ -122,7 +122,9 @@ def test_estimate_noiseless_nonzero_reference_mixed_turns() -> None:
     est = estimate_z_axis(p)
     np.testing.assert_allclose(est.k, K_TRUE, atol=1e-9)
     np.testing.assert_allclose(est.k_eig, K_TRUE, atol=1e-9)
-    np.testing.assert_allclose(est.turn_angles_deg, [0.0, 90.0, -95.0, 180.0, -15.0], atol=1e-9)
+    # Compared on the circle: a turn of 180° may come out as −180° (+ rounding), the same angle.
+    np.testing.assert_allclose(wrap_deg(est.turn_angles_deg - np.array([0.0, 90.0, -95.0, 180.0, -15.0])), 0.0, atol=1e-9)
+    assert np.all((est.turn_angles_deg > -180.0) & (est.turn_angles_deg <= 180.0))
     assert est.n_poses == 5 and est.dof == 6
     assert est.residual_deg < 1e-9
     assert np.all(est.pose_residuals_deg < 1e-9)
