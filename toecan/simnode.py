@@ -500,7 +500,9 @@ class SimulatedSensors:
                     given["interface"] = self._spec.interface
                 if self._spec.channel is not None:
                     given["channel"] = self._spec.channel
-                bus = can.Bus(**given)
+                from toecan.canbus import open_bus
+
+                bus = open_bus(**given)  # udp_multicast: only this channel's group (toecan.canbus)
                 self._own_bus = True
                 config = can.util.load_config(config=given)
                 self.bus_label = f"{config.get('interface')}:{config.get('channel')}"

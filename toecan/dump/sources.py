@@ -197,6 +197,8 @@ class BusSource(MessageSource):
         if self._bus is None:
             import can
 
+            from toecan.canbus import open_bus
+
             kwargs: dict[str, Any] = {}
             if self.bitrate is not None:
                 kwargs["bitrate"] = self.bitrate
@@ -213,7 +215,7 @@ class BusSource(MessageSource):
                                       "CAN_INTERFACE) names no interface; give a file, - for stdin, or "
                                       "--interface/--channel")
             try:
-                self._bus = can.Bus(interface=self.interface, channel=self.channel, **kwargs)
+                self._bus = open_bus(interface=self.interface, channel=self.channel, **kwargs)
             except Exception as exc:  # CanInterfaceNotImplementedError, CanInitializationError, ValueError, OSError
                 raise SourceError(f"cannot open bus {self.name}: {exc}") from None
         return self._bus

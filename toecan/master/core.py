@@ -163,7 +163,9 @@ class AlignmentMaster:
             kwargs["channel"] = channel
         if interface == "virtual":
             kwargs.setdefault("receive_own_messages", True)
-        bus = can.Bus(**kwargs)
+        from toecan.canbus import open_bus
+
+        bus = open_bus(**kwargs)  # udp_multicast: only this channel's group (toecan.canbus)
         try:
             return cls(bus, config=config, operator=operator, own_bus=True)
         except Exception:

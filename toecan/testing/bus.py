@@ -38,9 +38,9 @@ class BusConfig:
 
     def open(self, **kwargs: Any) -> can.BusABC:
         """A new python-can bus on this interface and channel (close it, or use ``with``)."""
-        import can
+        from toecan.canbus import open_bus
 
-        return can.Bus(interface=self.interface, channel=self.channel, **kwargs)
+        return open_bus(interface=self.interface, channel=self.channel, **kwargs)
 
 
 class FrameWatcher:

@@ -1,0 +1,161 @@
+"""Across processes without vcan: python-can's udp_multicast, isolated per group, from the plain install.
+
+Each test takes its own multicast group and port (python-can's configuration
+``CAN_CONFIG='{"port": …}'`` for the child processes), so parallel test runs on
+the shared machine never hear each other.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import sys
+import threading
+from pathlib import Path
+
+import can
+import pytest
+
+from toecan.alignment import WHEELS, truth_result
+from toecan.canbus import open_bus
+from toecan.sim import Vehicle
+from toecan.testing.processes import CanProcess
+from toecan.testing.waiting import wait_until
+
+REPO = Path(__file__).resolve().parents[1]
+CAR = REPO / "examples" / "car.json"
+
+
+def _group_and_port() -> tuple[str, str, int]:
+    r = random.Random(os.getpid() ^ int.from_bytes(os.urandom(4), "little"))
+    a, b = r.randrange(1, 255), r.randrange(1, 255)
+    return f"239.74.{a}.{b}", f"239.74.{a}.{b % 254 + 1}", r.randrange(40000, 49000)
+
+
+class _Collector:
+    """Every frame a bus receives, in a thread."""
+
+    def __init__(self, bus: can.BusABC) -> None:
+        self.bus = bus
+        self.frames: list[can.Message] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            m = self.bus.recv(timeout=0.05)
+            if m is not None:
+                self.frames.append(m)
+
+    def ids(self) -> list[int]:
+        return [m.arbitration_id for m in list(self.frames)]
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2)
+        self.bus.shutdown()
+
+
+def test_msgpack_is_a_dependency_of_the_plain_install() -> None:
+    """udp_multicast needs msgpack: the demo install (pip install -e .) must bring it, not only the test extra."""
+    from importlib.metadata import requires
+
+    unconditional = [r for r in requires("toecan") or [] if "extra ==" not in r]
+    assert any(r.startswith("msgpack") for r in unconditional), unconditional
+
+
+@pytest.mark.parametrize("family", ["ipv4", "ipv6"])
+def test_two_groups_on_one_port_do_not_hear_each_other(family: str) -> None:
+    g1, g2, port = _group_and_port()
+    if family == "ipv6":
+        g1, g2 = "ff15::" + g1.split(".", 2)[2].replace(".", ":"), "ff15::" + g2.split(".", 2)[2].replace(".", ":")
+    a = _Collector(open_bus(interface="udp_multicast", channel=g1, port=port))
+    b = _Collector(open_bus(interface="udp_multicast", channel=g2, port=port))
+    plain = _Collector(can.Bus(interface="udp_multicast", channel=g1, port=port))  # python-can alone, same channel
+    try:
+        with open_bus(interface="udp_multicast", channel=g1, port=port) as tx1, \
+                open_bus(interface="udp_multicast", channel=g2, port=port) as tx2:
+            tx1.send(can.Message(arbitration_id=0x181, data=b"\x01", is_extended_id=False))
+            wait_until(lambda: 0x181 in a.ids() and 0x181 in plain.ids(), timeout_s=10,
+                       what="the frame on group 1 at group 1's receivers")
+            # Once group 1's receivers have it, group 2's socket had it queued too if it were delivered there.
+            tx2.send(can.Message(arbitration_id=0x702, data=b"\x05", is_extended_id=False))
+            wait_until(lambda: 0x702 in b.ids(), timeout_s=10, what="the frame on group 2 at group 2's receiver")
+        assert 0x181 not in b.ids(), "group 2 received group 1's frame (python-can binds ('', port))"
+        assert 0x702 not in a.ids(), "group 1 received group 2's frame"
+    finally:
+        for c in (a, b, plain):
+            c.close()
+
+
+def test_a_bus_that_is_not_udp_multicast_is_left_alone() -> None:
+    from toecan.canbus import isolate_multicast_group
+
+    with can.Bus(interface="virtual", channel="test-canbus-virtual") as bus:
+        assert isolate_multicast_group(bus) is False
+
+
+def _child_env(port: int) -> dict[str, str]:
+    return {"CAN_CONFIG": json.dumps({"port": port})}
+
+
+@pytest.mark.slow
+def test_sim_and_master_as_two_processes_over_udp_multicast_with_the_example_car(tmp_path: Path) -> None:
+    """The README's cross-process path: toecan sim and toecan master --operator sim --quick, the example car."""
+    group, _, port = _group_and_port()
+    vehicle = Vehicle.from_json(CAR)
+    truth = truth_result(vehicle.toe_deg, vehicle.camber_deg)
+    # a python-can client that is not toecan, given the same channel and port, hears the same bus
+    listener = _Collector(can.Bus(interface="udp_multicast", channel=group, port=port))
+    sim = CanProcess(
+        [sys.executable, "-m", "toecan", "sim", "-i", "udp_multicast", "-c", group, "--vehicle", str(CAR),
+         "--seed", "7", "--state-dir", str(tmp_path / "state")],
+        name="toecan sim", env=_child_env(port), ready=r"toecan sim: 4 sensors up", ready_timeout_s=60.0,
+    )
+    try:
+        with sim:
+            master = CanProcess(
+                [sys.executable, "-m", "toecan", "master", "-i", "udp_multicast", "-c", group, "--operator", "sim",
+                 "--quick", "--json", "--spec", "demo"],
+                name="toecan master", env=_child_env(port),
+            )
+            with master:
+                rc = master.wait(timeout_s=300.0)
+                output = master.output
+    finally:
+        listener.close()
+    assert rc == 0, output + "\n" + sim.describe()
+    d = json.loads(next(line for line in output.splitlines() if line.startswith("{")))
+    for w in WHEELS:  # the sensors were given the example car's truth (navigation grade from the file)
+        assert d["truth"]["toe_deg"][w] == pytest.approx(vehicle.toe_deg[w], abs=1e-5)
+        assert d["measured"]["toe_deg"][w] == pytest.approx(vehicle.toe_deg[w], abs=0.02)
+        assert d["measured"]["camber_deg"][w] == pytest.approx(vehicle.camber_deg[w], abs=0.02)
+    for a in ("front", "rear"):
+        assert d["measured"]["total_toe_deg"][a] == pytest.approx(truth.total_toe_deg[a], abs=0.02)
+    ids = set(listener.ids())
+    assert {0x80, 0x181, 0x184, 0x390, 0x710} <= ids, sorted(hex(i) for i in ids)  # SYNC, sensor and master PDOs
+
+
+@pytest.mark.slow
+def test_a_master_on_another_group_does_not_find_sensors_on_the_same_port(tmp_path: Path) -> None:
+    """The issue's case: a master on .124 configured sensors on .123. Now it finds none and says so."""
+    group, other, port = _group_and_port()
+    sim = CanProcess(
+        [sys.executable, "-m", "toecan", "sim", "-i", "udp_multicast", "-c", group, "--seed", "1"],
+        name="toecan sim", env=_child_env(port), ready=r"toecan sim: 4 sensors up", ready_timeout_s=60.0,
+    )
+    with sim:
+        master = CanProcess(
+            [sys.executable, "-m", "toecan", "master", "-i", "udp_multicast", "-c", other, "--operator", "sim",
+             "--quick", "--boot-timeout", "3"],
+            name="toecan master", env=_child_env(port),
+        )
+        with master:
+            rc = master.wait(timeout_s=120.0)
+            output = master.output
+        # and the sensors on their own group were never configured by it: still no master on their group
+        assert sim.running, sim.describe()
+    assert rc == 1, output
+    assert "no answer from FL (node 1)" in output, output

@@ -1,0 +1,80 @@
+"""Opening a python-can bus for toecan: python-can's own bus, with udp_multicast channels isolated per group.
+
+python-can's ``udp_multicast`` interface binds its socket to ``("", port)``
+(any address, default port 43113) and joins the channel's multicast group.
+Linux (``IP_MULTICAST_ALL``, on by default) then delivers to that socket the
+datagrams of *every* group some socket on the host joined on that port, so a
+master on 239.0.0.2 would hear, and configure, sensors on 239.0.0.1. BSD
+stacks (macOS) deliver a group's datagrams only to sockets that joined it.
+
+:func:`open_bus` opens ``can.Bus(**kwargs)`` unchanged (same channel, same
+port, same wire format: any python-can client given the same channel, and
+the same port where one is given, sees the same traffic) and on Linux turns
+``IP_MULTICAST_ALL`` (``IPV6_MULTICAST_ALL``) off on the bus's socket, so the
+bus receives only its own group. Every other interface is returned as opened.
+A python-can client that is not toecan still hears every group on its port
+(python-can's behaviour); give distinct ports (``port`` in python-can's
+configuration) where such clients share a host.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import socket
+import sys
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    import can
+
+__all__ = ["open_bus", "isolate_multicast_group", "IP_MULTICAST_ALL", "IPV6_MULTICAST_ALL"]
+
+log = logging.getLogger(__name__)
+
+#: Linux socket options (linux/in.h, linux/in6.h); Python's socket module does not name them.
+IP_MULTICAST_ALL = 49
+IPV6_MULTICAST_ALL = 29
+
+
+def open_bus(**kwargs: Any) -> can.BusABC:
+    """``can.Bus(**kwargs)`` (python-can's configuration fills what is not given), group-isolated on udp_multicast."""
+    import can
+
+    bus = can.Bus(**kwargs)
+    try:
+        isolate_multicast_group(bus)
+    except BaseException:
+        bus.shutdown()
+        raise
+    return bus
+
+
+def isolate_multicast_group(bus: Any) -> bool:
+    """Make a python-can ``UdpMulticastBus`` receive only its own group; False for any other bus.
+
+    Uses only the bus's public ``fileno()``. On Linux a kernel without the
+    option (IPv4 before 2.6.31, IPv6 before 4.20) leaves the bus as python-can
+    made it, with a warning; elsewhere (macOS, BSD) the stack already isolates.
+    """
+    try:
+        from can.interfaces.udp_multicast import UdpMulticastBus
+    except ImportError:  # pragma: no cover - python-can always ships it
+        return False
+    if not isinstance(bus, UdpMulticastBus):
+        return False
+    if not sys.platform.startswith("linux"):
+        return True
+    sock = socket.socket(fileno=os.dup(bus.fileno()))  # the same socket: options set here apply to the bus's
+    try:
+        if sock.family == socket.AF_INET6:
+            sock.setsockopt(socket.IPPROTO_IPV6, IPV6_MULTICAST_ALL, 0)
+        else:
+            sock.setsockopt(socket.IPPROTO_IP, IP_MULTICAST_ALL, 0)
+    except OSError as exc:
+        log.warning("udp_multicast %s: cannot restrict the socket to its own group (%s); it also receives the other "
+                    "groups joined on this host on the same port: give each bus its own port", bus.channel_info, exc)
+        return False
+    finally:
+        sock.close()
+    return True
