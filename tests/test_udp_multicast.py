@@ -25,6 +25,10 @@ from toecan.testing.waiting import wait_until
 
 REPO = Path(__file__).resolve().parents[1]
 CAR = REPO / "examples" / "car.json"
+# Every process on udp_multicast receives every frame, its own included, in Python: on the shared 2-core
+# machine a 100 Hz bus with 100 ms heartbeats starves the sensors' process (SDO answers after > 1 s,
+# heartbeats late). The slower bus the README gives for loaded machines keeps the test about the path.
+LOAD_TOLERANT = ("--sync-hz", "25", "--heartbeat-ms", "500")
 
 
 def _group_and_port() -> tuple[str, str, int]:
@@ -90,11 +94,27 @@ def test_two_groups_on_one_port_do_not_hear_each_other(family: str) -> None:
             c.close()
 
 
+def test_the_receive_buffer_holds_seconds_of_traffic_not_a_fifth_of_one() -> None:
+    """A Python receiver on a loaded machine falls behind; with the default 208 KiB the kernel dropped frames."""
+    import socket
+
+    from toecan.canbus import RECEIVE_BUFFER_BYTES
+
+    g, _, port = _group_and_port()
+    with open_bus(interface="udp_multicast", channel=g, port=port) as bus, \
+            socket.socket(fileno=os.dup(bus.fileno())) as sock:
+        size = sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
+    rmem_max = int(Path("/proc/sys/net/core/rmem_max").read_text()) if Path("/proc/sys/net/core/rmem_max").exists() else 0
+    # root may force the size; anyone else gets at most net.core.rmem_max (the kernel doubles what it grants)
+    wanted = RECEIVE_BUFFER_BYTES if os.geteuid() == 0 else min(RECEIVE_BUFFER_BYTES, 2 * rmem_max)
+    assert size >= wanted, (size, wanted)
+
+
 def test_a_bus_that_is_not_udp_multicast_is_left_alone() -> None:
-    from toecan.canbus import isolate_multicast_group
+    from toecan.canbus import prepare_udp_multicast
 
     with can.Bus(interface="virtual", channel="test-canbus-virtual") as bus:
-        assert isolate_multicast_group(bus) is False
+        assert prepare_udp_multicast(bus) is False
 
 
 def _child_env(port: int) -> dict[str, str]:
@@ -118,7 +138,7 @@ def test_sim_and_master_as_two_processes_over_udp_multicast_with_the_example_car
         with sim:
             master = CanProcess(
                 [sys.executable, "-m", "toecan", "master", "-i", "udp_multicast", "-c", group, "--operator", "sim",
-                 "--quick", "--json", "--spec", "demo"],
+                 "--quick", "--json", "--spec", "demo", *LOAD_TOLERANT],
                 name="toecan master", env=_child_env(port),
             )
             with master:
@@ -149,7 +169,7 @@ def test_a_master_on_another_group_does_not_find_sensors_on_the_same_port(tmp_pa
     with sim:
         master = CanProcess(
             [sys.executable, "-m", "toecan", "master", "-i", "udp_multicast", "-c", other, "--operator", "sim",
-             "--quick", "--boot-timeout", "3"],
+             "--quick", "--boot-timeout", "3", *LOAD_TOLERANT],
             name="toecan master", env=_child_env(port),
         )
         with master:

@@ -11,7 +11,13 @@ stacks (macOS) deliver a group's datagrams only to sockets that joined it.
 port, same wire format: any python-can client given the same channel, and
 the same port where one is given, sees the same traffic) and on Linux turns
 ``IP_MULTICAST_ALL`` (``IPV6_MULTICAST_ALL``) off on the bus's socket, so the
-bus receives only its own group. Every other interface is returned as opened.
+bus receives only its own group, and asks for a larger receive buffer
+(:data:`RECEIVE_BUFFER_BYTES`; the kernel caps it at ``net.core.rmem_max``
+unless the process is root): a Python receiver on a loaded machine falls
+behind for a few hundred milliseconds at a time, and the default 208 KiB
+holds only about a fifth of a second of a four-sensor bus, after which the
+kernel drops datagrams (the frames are lost: udp_multicast is lossy). Every
+other interface is returned as opened.
 A python-can client that is not toecan still hears every group on its port
 (python-can's behaviour); give distinct ports (``port`` in python-can's
 configuration) where such clients share a host.
@@ -28,13 +34,17 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:
     import can
 
-__all__ = ["open_bus", "isolate_multicast_group", "IP_MULTICAST_ALL", "IPV6_MULTICAST_ALL"]
+__all__ = ["open_bus", "prepare_udp_multicast", "RECEIVE_BUFFER_BYTES", "IP_MULTICAST_ALL", "IPV6_MULTICAST_ALL"]
 
 log = logging.getLogger(__name__)
 
 #: Linux socket options (linux/in.h, linux/in6.h); Python's socket module does not name them.
 IP_MULTICAST_ALL = 49
 IPV6_MULTICAST_ALL = 29
+SO_RCVBUFFORCE = 33
+
+#: Receive buffer asked for on a udp_multicast socket: several seconds of a four-sensor bus at 100 Hz.
+RECEIVE_BUFFER_BYTES = 8 * 1024 * 1024
 
 
 def open_bus(**kwargs: Any) -> can.BusABC:
@@ -43,15 +53,17 @@ def open_bus(**kwargs: Any) -> can.BusABC:
 
     bus = can.Bus(**kwargs)
     try:
-        isolate_multicast_group(bus)
+        prepare_udp_multicast(bus)
     except BaseException:
         bus.shutdown()
         raise
     return bus
 
 
-def isolate_multicast_group(bus: Any) -> bool:
-    """Make a python-can ``UdpMulticastBus`` receive only its own group; False for any other bus.
+def prepare_udp_multicast(bus: Any) -> bool:
+    """Make a python-can ``UdpMulticastBus`` receive only its own group, with a larger receive buffer.
+
+    True when the bus now hears only its group; False for any other bus.
 
     Uses only the bus's public ``fileno()``. On Linux a kernel without the
     option (IPv4 before 2.6.31, IPv6 before 4.20) leaves the bus as python-can
@@ -63,10 +75,11 @@ def isolate_multicast_group(bus: Any) -> bool:
         return False
     if not isinstance(bus, UdpMulticastBus):
         return False
-    if not sys.platform.startswith("linux"):
-        return True
     sock = socket.socket(fileno=os.dup(bus.fileno()))  # the same socket: options set here apply to the bus's
     try:
+        _enlarge_receive_buffer(sock)
+        if not sys.platform.startswith("linux"):
+            return True
         if sock.family == socket.AF_INET6:
             sock.setsockopt(socket.IPPROTO_IPV6, IPV6_MULTICAST_ALL, 0)
         else:
@@ -78,3 +91,20 @@ def isolate_multicast_group(bus: Any) -> bool:
     finally:
         sock.close()
     return True
+
+
+def _enlarge_receive_buffer(sock: socket.socket) -> None:
+    """Ask for RECEIVE_BUFFER_BYTES (forced past rmem_max where the process may); keep what the kernel gives."""
+    if sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF) >= RECEIVE_BUFFER_BYTES:
+        return
+    if sys.platform.startswith("linux"):
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, SO_RCVBUFFORCE, RECEIVE_BUFFER_BYTES)  # needs CAP_NET_ADMIN
+            return
+        except OSError:
+            pass
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECEIVE_BUFFER_BYTES)
+    except OSError as exc:  # macOS refuses sizes above kern.ipc.maxsockbuf: keep the default
+        log.debug("udp_multicast: receive buffer left at %d bytes (%s)",
+                  sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF), exc)
