@@ -54,7 +54,11 @@ def test_json_carries_the_contract_and_round_trips() -> None:
                  meta={"seed": 7, "imu_grade": "mpu6000", "calibration": {"FL": {"sigma_deg": 0.004}}})
     data = json.loads(rep.to_json())
     assert {"measured", "truth", "before", "spec", "checks", "meta"} <= set(data)
-    assert data["measured"] == result(GOOD).to_dict()
+    exact = result(GOOD).to_dict()
+    assert data["measured"].keys() == exact.keys()
+    for w in WHEELS:  # rounded to what the measurement carries (1e-5°; 1σ to two significant digits)
+        assert data["measured"]["toe_deg"][w] == pytest.approx(exact["toe_deg"][w], abs=5e-6)
+        assert data["measured"]["sigma"]["toe_deg"][w] == pytest.approx(exact["sigma"]["toe_deg"][w], rel=0.05)
     assert data["truth"].keys() == data["measured"].keys()
     assert data["truth"]["toe_deg"] == GOOD
     assert data["meta"]["seed"] == 7 and data["meta"]["calibration"]["FL"]["sigma_deg"] == 0.004
@@ -120,8 +124,8 @@ def test_standalone_svg_parses_with_its_namespace() -> None:
 def test_invalid_wheel_is_shown_as_invalid_not_as_a_number() -> None:
     rep = report(after=result(GOOD, missing=("RR",)))
     text = rep.to_text(colour=False)
-    line = row(text, "Toe (centreline) RR")
-    assert "invalid" in line and not re.search(r"\d", line.replace("RR", ""))
+    line = row(text, "Toe (centreline) RR")  # the rear toe row the spec judges: spec, then the value
+    assert "invalid" in line and not re.search(r"\d", line.rsplit(")", 1)[1])
     assert "invalid" in row(text, "Thrust angle") and "INCOMPLETE" in text
     data = json.loads(rep.to_json())
     assert data["measured"]["toe_deg"]["RR"] is None and data["measured"]["valid"]["toe_deg"]["RR"] is False

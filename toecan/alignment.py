@@ -521,3 +521,20 @@ def reference_diameter_mm(toe_length_mm: float, toe_deg: float) -> float:
     if d <= 0:
         raise ValueError(f"length {toe_length_mm} mm and angle {toe_deg}° have opposite signs")
     return d
+
+
+def significant_decimals(x: float, digits: int = 2, minimum: int = 0, maximum: int = 8) -> int:
+    """Decimals that show ``|x|`` with ``digits`` significant digits, within [minimum, maximum].
+
+    For uncertainties: a navigation-grade 1σ of 0.00047° needs 5 decimals
+    (``0.00047``), where a fixed 3 would print ``0.000`` and say nothing.
+    """
+    x = abs(float(x))
+    if not math.isfinite(x) or x == 0.0:
+        return minimum
+    return max(minimum, min(maximum, digits - 1 - math.floor(math.log10(x))))
+
+
+def format_sigma(sigma_deg: float, digits: int = 2, minimum: int = 3) -> str:
+    """A 1σ in degrees with ``digits`` significant digits and at least ``minimum`` decimals: ``0.00047``."""
+    return f"{sigma_deg:.{significant_decimals(sigma_deg, digits, minimum)}f}"

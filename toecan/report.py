@@ -6,6 +6,14 @@ JSON contract), optionally the result before adjustment, the vehicle truth
 (:meth:`toecan.spec.VehicleSpec.check`). Without a specification every value
 is "not specified". Nothing here computes alignment: it only formats results.
 
+The report leads with the verdict (in / out of tolerance / incomplete, before
+and after), the vehicle and the job (:class:`Job`: make, model, VIN or
+plate, technician, shop, date), then the values per angle. Uncertainties are
+written with two significant digits and the values with the decimals their
+1σ supports, so a navigation-grade 1σ reads ``±0.00047°``, not ``±0.000°``;
+JSON floats are rounded the same way (values to 1e-5°, 1σ to two significant
+digits). Free metadata (``meta``) is shown as tables, never as raw JSON.
+
 Display units: decimal degrees (``deg``), degrees-minutes-seconds (``dm``), or
 millimetres of toe at a stated reference diameter D (``mm``: ``D·tan τ``
 applied to individual and total toe; the other angles stay in degrees).
@@ -21,6 +29,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import html
+from dataclasses import dataclass
 import json
 import math
 import re
@@ -35,11 +44,13 @@ from toecan.alignment import (
     format_dm,
     heading_from_toe,
     is_left,
+    significant_decimals,
     toe_mm,
 )
 from toecan.spec import SpecCheck, VehicleSpec
 
-__all__ = ["REPORT_FORMAT", "UNITS", "DRAW_FACTOR", "DRAW_CLAMP_DEG", "STATUS_COLOURS", "AlignmentReport"]
+__all__ = ["REPORT_FORMAT", "UNITS", "DRAW_FACTOR", "DRAW_CLAMP_DEG", "STATUS_COLOURS", "VALUE_DECIMALS_JSON",
+           "Job", "AlignmentReport"]
 
 REPORT_FORMAT = "toecan-report/1"
 UNITS = ("deg", "dm", "mm")
@@ -58,6 +69,141 @@ _TOE_LIKE = ("toe_deg", "toe_thrust_deg", "total_toe_deg")
 _ANSI = {"in": "\x1b[32m", "out": "\x1b[1;31m", "grey": "\x1b[90m", "reset": "\x1b[0m"}
 _STATUS_TEXT = {"in": "in", "out": "OUT", "invalid": "invalid", "not specified": "—", "no tolerance": "no tol."}
 _NO_SPEC = VehicleSpec("no specification", "none", {}, origin="<none>")
+VALUE_DECIMALS_JSON = 5
+"""Angles in the JSON are rounded to 1e-5° (a tenth of the best grade's 1σ); 1σ to two significant digits."""
+_VERDICT_COLOURS = {"in": "#2e9d48", "out": "#d62728", "incomplete": "#b26a00", "not judged": "#666666"}
+
+
+@dataclass(frozen=True)
+class Job:
+    """The vehicle and the job a report is about, as a garage writes them on the sheet.
+
+    Every field is optional free text (one line, at most 100 characters);
+    ``vin`` is checked as an ISO 3779 VIN (17 characters, digits and capital
+    letters without I, O, Q) because a mistyped VIN files the report under
+    another car; ``date`` is an ISO date (``YYYY-MM-DD``), by default the
+    report's date. ``technician`` is the person who did the job (the
+    ``--operator`` option of ``toecan master`` names who carries out the
+    actions: the terminal or the simulation).
+    """
+
+    make: str | None = None
+    model: str | None = None
+    vin: str | None = None
+    plate: str | None = None
+    technician: str | None = None
+    shop: str | None = None
+    date: str | None = None
+
+    FIELDS = ("make", "model", "vin", "plate", "technician", "shop", "date")
+    LABELS = {"make": "Make", "model": "Model", "vin": "VIN", "plate": "Plate", "technician": "Technician",
+              "shop": "Shop", "date": "Date"}
+
+    def __post_init__(self) -> None:
+        for name in self.FIELDS:
+            value = getattr(self, name)
+            if value is None:
+                continue
+            if not isinstance(value, str):
+                raise ValueError(f"job {name} must be text, got {type(value).__name__}")
+            text = " ".join(value.split())
+            if not text:
+                text = None
+            elif len(text) > 100 or _XML_BAD.search(text) or any(ord(ch) < 32 or ord(ch) == 127 for ch in text):
+                raise ValueError(f"job {name} must be one line of at most 100 printable characters, got {value!r}")
+            elif name == "vin":
+                text = text.upper().replace(" ", "")
+                if not re.fullmatch(r"[A-HJ-NPR-Z0-9]{17}", text):
+                    raise ValueError(f"VIN must be 17 characters, digits and capital letters except I, O and Q "
+                                     f"(ISO 3779), got {value!r}; use the plate for a vehicle without one")
+            elif name == "date":
+                try:
+                    text = _dt.date.fromisoformat(text).isoformat()
+                except ValueError:
+                    raise ValueError(f"job date must be an ISO date YYYY-MM-DD, got {value!r}") from None
+            object.__setattr__(self, name, text)
+
+    def to_dict(self) -> dict[str, str]:
+        """The fields that are set."""
+        return {k: getattr(self, k) for k in self.FIELDS if getattr(self, k) is not None}
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any] | None) -> Job:
+        if data is None:
+            return cls()
+        if not isinstance(data, Mapping):
+            raise ValueError(f"job must be an object, got {type(data).__name__}")
+        unknown = sorted(set(data) - set(cls.FIELDS))
+        if unknown:
+            raise ValueError(f"job: unknown key(s) {', '.join(unknown)}; known: {', '.join(cls.FIELDS)}")
+        return cls(**{k: data.get(k) for k in cls.FIELDS})
+
+    @property
+    def vehicle(self) -> str | None:
+        """``make model`` as one name, or None."""
+        name = " ".join(x for x in (self.make, self.model) if x)
+        return name or None
+
+
+def _round_sigma(x: float) -> float:
+    return round(x, significant_decimals(x, 2, 0, 12))
+
+
+def _rounded(data: Any, sigma: bool = False) -> Any:
+    """A result's JSON with angles to VALUE_DECIMALS_JSON decimals and 1σ to two significant digits."""
+    if isinstance(data, Mapping):
+        return {k: _rounded(v, sigma or k in ("sigma", "sigma_deg")) for k, v in data.items()}
+    if isinstance(data, float):
+        return _round_sigma(data) if sigma else round(data, VALUE_DECIMALS_JSON)
+    return data
+
+
+def _value_decimals(sigma_deg: float) -> int:
+    """Decimals of a value in degrees: 3, or more where its 1σ is finer (one digit of the σ's first two)."""
+    return significant_decimals(sigma_deg, 1, 3, 5)
+
+
+def _scalar_text(v: Any) -> str:
+    if v is None:
+        return "—"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, float):
+        return f"{v:.6g}"
+    return str(v)
+
+
+def _is_scalar(v: Any) -> bool:
+    return v is None or isinstance(v, (str, int, float, bool))
+
+
+def _grid(v: Any) -> list[str] | None:
+    """The column names when ``v`` is a mapping of mappings of scalars (a table), else None."""
+    if not isinstance(v, Mapping) or not v or not all(isinstance(r, Mapping) and r for r in v.values()):
+        return None
+    cols: list[str] = []
+    for r in v.values():
+        for k, x in r.items():
+            if not _is_scalar(x) and not (isinstance(x, (list, tuple)) and all(_is_scalar(y) for y in x)):
+                return None
+            if k not in cols:
+                cols.append(str(k))
+    return cols
+
+
+def _cell_text(v: Any) -> str:
+    if isinstance(v, (list, tuple)):
+        return ", ".join(_scalar_text(x) for x in v) if v else "—"
+    return _scalar_text(v)
+
+
+def _flat_text(v: Any) -> str:
+    """A mapping of scalars or a list on one line: ``calibrate 12.3, zero 5.1``."""
+    if isinstance(v, Mapping):
+        return ", ".join(f"{k} {_flat_text(x)}" for k, x in v.items()) if v else "—"
+    if isinstance(v, (list, tuple)):
+        return ", ".join(_flat_text(x) for x in v) if v else "—"
+    return _scalar_text(v)
 
 
 def _worst(statuses: Sequence[str]) -> str:
@@ -83,8 +229,10 @@ def _esc(text: Any) -> str:
 class AlignmentReport:
     """An alignment report: before/after results against a specification.
 
-    ``meta`` is free JSON-serialisable data shown in every form (seed, IMU
-    grade, calibration summaries…); ``time`` (UTC, ISO 8601) is added unless given.
+    ``meta`` is free JSON-serialisable data shown in every form, as tables
+    (seed, IMU grade, calibration summaries, bus counters…); ``time`` (UTC,
+    ISO 8601) is added unless given. ``job``: the vehicle and the job
+    (:class:`Job` or its dict); its date defaults to ``meta["time"]``'s.
     """
 
     def __init__(
@@ -94,6 +242,7 @@ class AlignmentReport:
         before: AlignmentResult | None = None,
         truth: AlignmentResult | None = None,
         meta: Mapping[str, Any] | None = None,
+        job: Job | Mapping[str, Any] | None = None,
     ) -> None:
         for name, value, required in (("after", after, True), ("before", before, False), ("truth", truth, False)):
             if (value is not None or required) and not isinstance(value, AlignmentResult):
@@ -106,6 +255,13 @@ class AlignmentReport:
         except (TypeError, ValueError) as exc:
             raise ValueError(f"AlignmentReport meta must be JSON-serialisable (no NaN): {exc}") from None
         meta.setdefault("time", _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"))
+        job = job if isinstance(job, Job) else Job.from_dict(job)
+        if job.date is None and isinstance(meta["time"], str):
+            try:
+                job = Job(**{**job.to_dict(), "date": _dt.datetime.fromisoformat(meta["time"]).date().isoformat()})
+            except ValueError:
+                pass
+        self.job = job
         self.after = after
         self.spec = spec
         self.before = before
@@ -130,17 +286,42 @@ class AlignmentReport:
 
         return {
             "format": REPORT_FORMAT,
+            "verdict": {"after": self.verdict("after"),
+                        "before": self.verdict("before") if self.checks_before is not None else None},
+            "job": self.job.to_dict(),
             "meta": self.meta,
             "spec": self.spec.to_dict() if self.spec is not None else None,
-            "measured": self.after.to_dict(),
-            "truth": self.truth.to_dict() if self.truth is not None else None,
-            "before": self.before.to_dict() if self.before is not None else None,
+            "measured": _rounded(self.after.to_dict()),
+            "truth": _rounded(self.truth.to_dict()) if self.truth is not None else None,
+            "before": _rounded(self.before.to_dict()) if self.before is not None else None,
             "checks": {
-                "after": [c.to_dict() for c in self.checks_after],
-                "before": None if self.checks_before is None else [c.to_dict() for c in self.checks_before],
+                "after": [_rounded(c.to_dict()) for c in self.checks_after],
+                "before": None if self.checks_before is None else [_rounded(c.to_dict()) for c in self.checks_before],
             },
             "summary": {"after": summary(self.checks_after), "before": summary(self.checks_before)},
         }
+
+    def verdict(self, which: str = "after") -> dict[str, Any]:
+        """The overall verdict of one result: ``status`` (in, out, incomplete, not judged), ``text``, counts.
+
+        Out when any value is out; incomplete when none is out but a specified
+        value is invalid; in when at least one value is in; not judged otherwise.
+        """
+        checks = self.checks_after if which == "after" else self.checks_before
+        if checks is None:
+            raise ValueError("this report has no 'before' result")
+        n_out = sum(c.status == "out" for c in checks)
+        n_in = sum(c.status == "in" for c in checks)
+        n_bad = sum(c.status == "invalid" for c in checks)
+        if n_out:
+            status, text = "out", "OUT OF TOLERANCE"
+        elif any(c.status == "invalid" and _specified(c) for c in checks):
+            status, text = "incomplete", "INCOMPLETE (specified values invalid)"
+        elif n_in:
+            status, text = "in", "within tolerance"
+        else:
+            status, text = "not judged", "nothing judged (no tolerance given)"
+        return {"status": status, "text": text, "in": n_in, "out": n_out, "invalid": n_bad}
 
     def to_json(self, indent: int | None = 2) -> str:
         """Strict JSON (invalid values are null, never NaN)."""
@@ -173,6 +354,7 @@ class AlignmentReport:
             before=result("before"),
             truth=result("truth"),
             meta=data.get("meta") or {},
+            job=data.get("job"),
         )
 
     @classmethod
@@ -192,18 +374,29 @@ class AlignmentReport:
         return units, None
 
     @staticmethod
-    def _fmt(name: str, value: float | None, units: str, d_mm: float | None, sigma: bool = False) -> str:
-        """A value (or a 1σ when ``sigma``) in the display units; invalid values read 'invalid'."""
+    def _fmt(name: str, value: float | None, units: str, d_mm: float | None, sigma: bool = False,
+             sigma_deg: float | None = None) -> str:
+        """A value (or a 1σ when ``sigma``) in the display units; invalid values read 'invalid'.
+
+        A 1σ gets two significant digits; a value the decimals its ``sigma_deg`` supports (at least 3).
+        """
         if value is None:
             return ""
         if math.isnan(value):
             return "?" if sigma else "invalid"
         if units == "mm" and name in _TOE_LIKE:
             assert d_mm is not None
-            return f"{toe_mm(value, d_mm):.2f} mm" if sigma else f"{toe_mm(value, d_mm):+.2f} mm"
+            mm = toe_mm(value, d_mm)
+            if sigma:
+                return f"{abs(mm):.{significant_decimals(mm, 2, 2, 6)}f} mm"
+            s_mm = toe_mm(sigma_deg, d_mm) if sigma_deg is not None and math.isfinite(sigma_deg) else 0.0
+            return f"{mm:+.{significant_decimals(s_mm, 1, 2, 5)}f} mm"
         if units == "dm":
             return format_dm(value) if sigma else format_dm(value, plus=True)
-        return f"{value:.3f}°" if sigma else f"{value:+.3f}°"
+        if sigma:
+            return f"{value:.{significant_decimals(value, 2, 3, 7)}f}°"
+        dec = _value_decimals(sigma_deg) if sigma_deg is not None and math.isfinite(sigma_deg) else 3
+        return f"{value:+.{dec}f}°"
 
     def _spec_text(self, c: SpecCheck, units: str, d_mm: float | None) -> str:
         f = lambda v: self._fmt(c.name, v, units, d_mm)
@@ -234,32 +427,78 @@ class AlignmentReport:
             cols.append("truth")
         return cols
 
+    def _shown(self) -> list[int]:
+        """Indices of the checks the tables show: a rear wheel's toe appears once.
+
+        ``toe_deg.RL`` and ``toe_thrust_deg.RL`` are the same centreline value;
+        the row kept is the one the specification judges (the thrust-line
+        group's unless only the centreline one is specified).
+        """
+        paths = {c.path: i for i, c in enumerate(self.checks_after)}
+        both = [self.checks_after] + ([self.checks_before] if self.checks_before is not None else [])
+        skip = set()
+        for w in AXLES["rear"]:
+            i, j = paths.get(f"toe_deg.{w}"), paths.get(f"toe_thrust_deg.{w}")
+            if i is None or j is None:
+                continue
+            centre_specified = any(_specified(cs[i]) for cs in both)
+            thrust_specified = any(_specified(cs[j]) for cs in both)
+            skip.add(j if centre_specified and not thrust_specified else i)
+        return [i for i in range(len(self.checks_after)) if i not in skip]
+
     def _rows(self, units: str, d_mm: float | None) -> list[dict[str, tuple[str, str | None]]]:
-        """Table cells (text, status for colouring) per quantity."""
+        """Table cells (text, status for colouring) per quantity shown."""
         rows = []
-        for i, c in enumerate(self.checks_after):
+        for i in self._shown():
+            c = self.checks_after[i]
             row: dict[str, tuple[str, str | None]] = {
                 "quantity": (c.label, None),
                 "spec": (self._spec_text(c, units, d_mm), None),
-                "after": (self._fmt(c.name, c.value_deg, units, d_mm), c.status),
+                "after": (self._fmt(c.name, c.value_deg, units, d_mm, sigma_deg=c.sigma_deg), c.status),
                 "sigma": ("" if c.status == "invalid" else "±" + self._fmt(c.name, c.sigma_deg, units, d_mm, True),
                           None),
                 "after_status": (_STATUS_TEXT[c.status], c.status),
             }
             if self.checks_before is not None:
                 b = self.checks_before[i]
-                row["before"] = (self._fmt(b.name, b.value_deg, units, d_mm), b.status)
+                row["before"] = (self._fmt(b.name, b.value_deg, units, d_mm, sigma_deg=b.sigma_deg), b.status)
                 row["before_status"] = (_STATUS_TEXT[b.status], b.status)
             if self.truth is not None:
-                row["truth"] = (self._fmt(c.name, self.truth.quantity(c.name, c.key).value_deg, units, d_mm), None)
+                row["truth"] = (self._fmt(c.name, self.truth.quantity(c.name, c.key).value_deg, units, d_mm,
+                                          sigma_deg=c.sigma_deg), None)
             rows.append(row)
         return rows
 
-    def _meta_lines(self) -> list[tuple[str, str]]:
-        out = []
+    def _job_rows(self) -> list[tuple[str, str]]:
+        """(label, text) of the vehicle and the job, the specification included."""
+        j = self.job
+        rows = []
+        if j.vehicle:
+            rows.append(("Vehicle", j.vehicle))
+        rows.append(("Specification", self.spec.name if self.spec is not None else "none"))
+        for name in ("vin", "plate", "technician", "shop", "date"):
+            value = getattr(j, name)
+            if value is not None:
+                rows.append((Job.LABELS[name], value))
+        return rows
+
+    def _meta_text_lines(self) -> list[str]:
+        """``meta`` as aligned text: scalars and flat mappings on one line, tables of mappings as grids."""
+        out: list[str] = []
         for k, v in self.meta.items():
-            text = v if isinstance(v, str) else json.dumps(v, ensure_ascii=False, separators=(", ", ": "))
-            out.append((str(k), text))
+            cols = _grid(v)
+            if cols is not None:
+                out.append(f"{k}:")
+                cells = [[""] + cols] + [[str(rk)] + [_cell_text(r.get(c)) for c in cols] for rk, r in v.items()]
+                widths = [max(len(row[i]) for row in cells) for i in range(len(cells[0]))]
+                for row in cells:
+                    out.append("  " + "  ".join(x.ljust(widths[i]) if i == 0 else x.rjust(widths[i])
+                                               for i, x in enumerate(row)).rstrip())
+            elif isinstance(v, Mapping) and any(isinstance(x, Mapping) for x in v.values()):
+                out.append(f"{k}:")
+                out += [f"  {rk}: {_flat_text(x)}" for rk, x in v.items()]
+            else:
+                out.append(f"{k}: {_flat_text(v)}")
         return out
 
     # --- text ------------------------------------------------------------------------------------
@@ -289,39 +528,43 @@ class AlignmentReport:
                 parts.append(paint(pad, status))
             return "  ".join(parts).rstrip()
 
-        spec_name = self.spec.name if self.spec is not None else "none (every value 'not specified')"
-        out = ["toecan alignment report", f"Specification: {spec_name}"]
+        def verdict_lines() -> list[str]:
+            lines = []
+            for label, which in (("Before", "before"), ("After", "after")):
+                if which == "before" and self.checks_before is None:
+                    continue
+                v = self.verdict(which)
+                st = {"out": "out", "in": "in"}.get(v["status"], "invalid" if v["status"] == "incomplete" else None)
+                lines.append(f"{label}: {paint(v['text'], st)} ({v['in']} in, {v['out']} out, "
+                             f"{v['invalid']} invalid)")
+            return lines
+
+        out = ["toecan alignment report"]
+        out += verdict_lines()
+        label_w = max(len(k) for k, _ in self._job_rows())
+        out += [f"{k + ':':<{label_w + 1}} {v}" for k, v in self._job_rows()]
         if self.spec is not None:
             out.append(f"  source: {self.spec.source}")
-        out += [f"{k}: {v}" for k, v in self._meta_lines()]
+        else:
+            out.append("  (no specification: every value 'not specified')")
         out.append(f"Units: {self._units_note(units, d_mm)}; toe-in +, camber top-out +, "
-                   "thrust angle + = thrust line to the right")
+                   "thrust angle + = thrust line to the right; front toe against the thrust line, "
+                   "rear toe against the geometric centreline")
         out.append("")
         out.append(line({c: (headers[c], None) for c in cols}))
         out.append("  ".join("-" * width[c] for c in cols))
         previous = None
-        for c, r in zip(self.checks_after, rows):
-            if previous is not None and c.name != previous:
+        for i, r in zip(self._shown(), rows):
+            name = self.checks_after[i].name
+            if previous is not None and name != previous:
                 out.append("")
-            previous = c.name
+            previous = name
             out.append(line(r))
         out.append("")
-        for label, checks in (("Before", self.checks_before), ("After", self.checks_after)):
-            if checks is None:
-                continue
-            n_out = sum(c.status == "out" for c in checks)
-            n_in = sum(c.status == "in" for c in checks)
-            n_bad = sum(c.status == "invalid" for c in checks)
-            specified_bad = sum(c.status == "invalid" and _specified(c) for c in checks)
-            if n_out:
-                verdict = paint("OUT OF TOLERANCE", "out")
-            elif specified_bad:
-                verdict = paint("INCOMPLETE (specified values invalid)", "invalid")
-            elif n_in:
-                verdict = paint("within tolerance", "in")
-            else:
-                verdict = "nothing judged (no tolerance given)"
-            out.append(f"{label}: {verdict} ({n_in} in, {n_out} out, {n_bad} invalid)")
+        out += verdict_lines()
+        meta = self._meta_text_lines()
+        if meta:
+            out += ["", "Details:"] + ["  " + m for m in meta]
         return "\n".join(out) + "\n"
 
     # --- SVG and HTML ----------------------------------------------------------------------------
@@ -341,16 +584,32 @@ class AlignmentReport:
         return _top_view(self._check_map(which), which, units, d_mm, self._fmt, standalone)
 
     def to_html(self, units: str = "deg", rim_diameter_mm: float | None = None) -> str:
-        """A self-contained page: top views (before and after side by side), the table, meta."""
+        """A self-contained page: the verdict, the vehicle and job, the values per angle, the top views, details.
+
+        It fits a phone (390 px) as well as a desktop: the drawings scale
+        down, and below 720 px every table row becomes a stacked card.
+        """
         units, d_mm = self._units(units, rim_diameter_mm)
         spec_name = self.spec.name if self.spec is not None else "no specification"
+        title = self.job.vehicle or spec_name
+        # The verdict first: after (and before) in words and counts.
+        verdicts = []
+        for which in (("before", "after") if self.checks_before is not None else ("after",)):
+            v = self.verdict(which)
+            cls = v["status"].replace(" ", "-")
+            verdicts.append(
+                f'<div class="verdict v-{cls}" id="verdict-{which}" data-status="{_esc(v["status"])}">'
+                f'<span class="which">{which.capitalize()}</span> <strong>{_esc(v["text"])}</strong> '
+                f'<span class="counts">{v["in"]} in, {v["out"]} out, {v["invalid"]} invalid</span></div>')
+        job = "".join(f'<tr><th scope="row">{_esc(k)}</th><td>{_esc(v)}</td></tr>' for k, v in self._job_rows())
         views = []
         for which in (("before", "after") if self.before is not None else ("after",)):
             svg = _top_view(self._check_map(which), which, units, d_mm, self._fmt, standalone=False)
             views.append(f'<figure class="view"><figcaption>{which.capitalize()}</figcaption>{svg}</figure>')
-        cols = self._columns()
+        # One cell per value with its status word beside it ("+0.300° OUT"), so a stacked phone card reads too.
+        cols = [c for c in self._columns() if not c.endswith("_status")]
         headers = {"quantity": "Quantity", "spec": "Specification (nominal, range)", "before": "Before",
-                   "before_status": "", "after": "After", "sigma": "1σ", "after_status": "", "truth": "Truth"}
+                   "after": "After", "sigma": "1σ", "truth": "Truth"}
         head = "".join(f"<th>{_esc(headers[c])}</th>" for c in cols)
         body = []
         for r in self._rows(units, d_mm):
@@ -358,40 +617,96 @@ class AlignmentReport:
             for c in cols:
                 text, status = r[c]
                 cls = f' class="st-{status.replace(" ", "-")}"' if status else ""
-                cells.append(f"<td{cls}>{_esc(text)}</td>")
+                tag = "th" if c == "quantity" else "td"
+                scope = ' scope="row"' if c == "quantity" else ""
+                inner = _esc(text)
+                word = r.get(f"{c}_status", ("", None))[0]
+                if word and word != _STATUS_TEXT["not specified"]:
+                    inner = f'<span>{inner} <span class="tag">{_esc(word)}</span></span>'
+                label = "Specification" if c == "spec" else headers[c]
+                cells.append(f'<{tag}{cls}{scope} data-label="{_esc(label)}">{inner}</{tag}>')
             body.append("<tr>" + "".join(cells) + "</tr>")
-        meta = "".join(f"<dt>{_esc(k)}</dt><dd>{_esc(v)}</dd>" for k, v in self._meta_lines())
-        source = f"<p>Source: {_esc(self.spec.source)}</p>" if self.spec is not None else ""
+        source = f'<p class="source">Source: {_esc(self.spec.source)}</p>' if self.spec is not None else ""
         notes = f"<p>{_esc(self.spec.notes)}</p>" if self.spec is not None and self.spec.notes else ""
         colours = "".join(
             f".st-{s.replace(' ', '-')}{{color:{c};font-weight:{'bold' if s == 'out' else 'normal'}}}"
             for s, c in STATUS_COLOURS.items()
         )
+        verdict_css = "".join(f".v-{s.replace(' ', '-')}{{border-color:{c};background:{c}14}}"
+                              f".v-{s.replace(' ', '-')} strong{{color:{c}}}" for s, c in _VERDICT_COLOURS.items())
         return (
             "<!DOCTYPE html>\n"
             '<html lang="en"><head><meta charset="utf-8"/>'
-            f"<title>Alignment report: {_esc(spec_name)}</title>"
+            '<meta name="viewport" content="width=device-width, initial-scale=1"/>'
+            f"<title>Alignment report: {_esc(title)}</title>"
             "<style>"
-            "body{font-family:system-ui,sans-serif;margin:1.5em;color:#222}"
-            ".views{display:flex;flex-wrap:wrap;gap:2em}.view{margin:0}"
+            "*{box-sizing:border-box}"
+            "body{font-family:system-ui,sans-serif;margin:1.5em;color:#222;overflow-wrap:anywhere}"
+            "h1{font-size:1.6em;margin:0 0 .4em}h2{font-size:1.2em;margin:1.4em 0 .4em}"
+            ".verdict{border:3px solid;border-radius:8px;padding:.5em .8em;margin:.4em 0;font-size:1.3em}"
+            ".verdict .which{font-size:.8em;color:#444}.verdict .counts{font-size:.75em;color:#444}"
+            f"{verdict_css}"
+            ".views{display:flex;flex-wrap:wrap;gap:2em}.view{margin:0;max-width:100%}"
+            ".view svg{max-width:100%;height:auto;display:block}"
             "figcaption{font-weight:bold;font-size:1.2em;text-align:center}"
-            "table{border-collapse:collapse;margin-top:1em}td,th{padding:2px 10px;text-align:right}"
+            "table{border-collapse:collapse;margin-top:.6em}td,th{padding:2px 10px;text-align:right}"
+            "thead th{border-bottom:1px solid #999}"
             "td:first-child,th:first-child,td:nth-child(2){text-align:left}"
-            "tr:nth-child(even){background:#f4f4f4}dt{font-weight:bold;float:left;clear:left;width:10em}"
-            f"dd{{margin-left:11em}}{colours}"
+            "tbody tr:nth-child(even){background:#f4f4f4}.tag{display:inline-block;min-width:2.6em;text-align:left}"
+            "table.kv th{text-align:left;padding-right:1.5em}table.kv td{text-align:left}"
+            "table.kv table{margin:0}"
+            f"{colours}"
+            "@media (max-width:720px){body{margin:.8em}"
+            "table.values,table.values tbody,table.values tr,table.grid,table.grid tbody,table.grid tr{display:block}"
+            "table.values thead,table.grid thead{display:none}"
+            "table.values tr,table.grid tr{border:1px solid #ccc;border-radius:6px;margin:.4em 0;padding:.2em .4em}"
+            "table.values td,table.values th,table.grid td,table.grid th{display:flex;justify-content:space-between;"
+            "gap:1em;text-align:right;padding:1px 2px}"
+            "table.values td::before,table.grid td::before{content:attr(data-label);color:#555;text-align:left;"
+            "white-space:nowrap;flex-shrink:0}"
+            "table.values td:empty,table.grid td:empty{display:none}"
+            "table.kv,table.kv tbody,table.kv tr{display:block}table.kv th{display:block;padding:.3em 0 0}"
+            "table.kv td{display:block;padding:0 0 0 .8em}}"
             "</style></head><body>"
-            f"<h1>Alignment report: {_esc(spec_name)}</h1>{source}{notes}"
-            f'<div class="views">{"".join(views)}</div>'
+            f"<h1>Alignment report: {_esc(title)}</h1>"
+            f'<section id="verdict">{"".join(verdicts)}</section>'
+            f'<table class="kv" id="job"><tbody>{job}</tbody></table>{source}{notes}'
+            "<h2>Values per angle</h2>"
+            f'<table class="values" id="values"><thead><tr>{head}</tr></thead><tbody>{"".join(body)}</tbody></table>'
             f"<p>Units: {_esc(self._units_note(units, d_mm))}. Toe-in positive, camber positive when the wheel "
             "top leans outward, thrust angle positive when the thrust line points right (Ford sign). "
-            f"Front toe is drawn and written against the thrust line, rear toe against the geometric centreline "
-            f"(the runway). Toe, camber and thrust angle are drawn ×{DRAW_FACTOR:g} (clamped at "
+            "Front toe is drawn and written against the thrust line, rear toe against the geometric centreline "
+            "(the runway). 1σ: one standard deviation.</p>"
+            '<h2>Top view</h2>'
+            f'<div class="views">{"".join(views)}</div>'
+            f"<p>Toe, camber and thrust angle are drawn ×{DRAW_FACTOR:g} (clamped at "
             f"±{DRAW_CLAMP_DEG:g}°); the small wheels show camber seen from behind the vehicle. "
             "Green: in tolerance, red: out, grey: invalid or not specified.</p>"
-            f"<table><thead><tr>{head}</tr></thead><tbody>{''.join(body)}</tbody></table>"
-            f"<dl>{meta}</dl>"
-            "</body></html>\n"
+            + (f'<h2>Details</h2><div id="meta">{_meta_html(self.meta)}</div>' if self.meta else "")
+            + "</body></html>\n"
         )
+
+
+def _meta_html(value: Any) -> str:
+    """``meta`` as HTML tables: a mapping of mappings as a grid, other mappings as key/value rows."""
+    cols = _grid(value)
+    if cols is not None:
+        head = "<th></th>" + "".join(f"<th>{_esc(c)}</th>" for c in cols)
+        rows = "".join(
+            f'<tr><th scope="row">{_esc(rk)}</th>'
+            + "".join(f'<td data-label="{_esc(c)}">{_esc(_cell_text(r.get(c)))}</td>' for c in cols) + "</tr>"
+            for rk, r in value.items())
+        return f'<table class="grid"><thead><tr>{head}</tr></thead><tbody>{rows}</tbody></table>'
+    if isinstance(value, Mapping):
+        if not value:
+            return "—"
+        rows = "".join(f'<tr><th scope="row">{_esc(k)}</th><td>{_meta_html(v)}</td></tr>' for k, v in value.items())
+        return f'<table class="kv"><tbody>{rows}</tbody></table>'
+    if isinstance(value, (list, tuple)):
+        if all(_is_scalar(x) for x in value):
+            return _esc(_cell_text(value))
+        return "".join(f"<div>{_meta_html(x)}</div>" for x in value)
+    return _esc(_scalar_text(value))
 
 
 def _clamp(angle_deg: float) -> float:

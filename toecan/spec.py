@@ -69,7 +69,14 @@ class SpecError(ValueError):
 
 
 def check_label(name: str, key: str | None) -> str:
-    """Human label of a quantity, e.g. ``Total toe front``, ``Camber FL``."""
+    """Human label of a quantity, e.g. ``Total toe front``, ``Camber FL``.
+
+    Rear toe is judged against the geometric centreline: ``toe_thrust_deg.RL``
+    holds the centreline value (the thrust line is made by the rear wheels),
+    so it is labelled ``Toe (centreline) RL``, never "thrust line".
+    """
+    if name == "toe_thrust_deg" and key in AXLES["rear"]:
+        return f"{QUANTITY_LABELS['toe_deg']} {key}"
     base = QUANTITY_LABELS[name]
     return base if key is None else f"{base} {key}"
 

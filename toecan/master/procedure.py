@@ -415,6 +415,8 @@ class Procedure:
                         )
             self._progress(f"pose {i} captured ({', '.join(wheels)})")
         results = {w: self._evaluate(w, poses[w]) for w in wheels}
+        from toecan.alignment import format_sigma  # the σ with the digits its grade needs (0.000012°)
+
         for w in wheels:
             check()
             self._store(w, results[w])
@@ -426,8 +428,9 @@ class Procedure:
             self.mounted.discard(w)
             self.runout_done.discard(w)
             self._event(EventKind.CALIBRATION_STORED,
-                        f"z-axis stored: σ {results[w].sigma_deg:.4f}°, residual {results[w].residual_deg:.4f}°"
-                        + (f", Theorem 1 differs by {results[w].theorem1_vs_estimate_deg:.4f}°"
+                        f"z-axis stored: σ {format_sigma(results[w].sigma_deg, minimum=4)}°, "
+                        f"residual {format_sigma(results[w].residual_deg, minimum=4)}°"
+                        + (f", Theorem 1 differs by {format_sigma(results[w].theorem1_vs_estimate_deg, minimum=4)}°"
                            if results[w].theorem1_vs_estimate_deg is not None else ""),
                         wheel=w, result=results[w].to_dict())
         self._done("calibrate", t0)

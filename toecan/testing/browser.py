@@ -1,0 +1,146 @@
+"""A real headless Chromium for tests that look at toecan's HTML pages (screenshot, laid-out DOM).
+
+Like the vcan harness with User-Mode Linux: when no Chromium is on PATH and
+the tests run as root on Debian/Ubuntu, :func:`chromium` installs the Debian
+package ``chromium`` with apt-get (logged; ``TOECAN_NO_INSTALL=1`` forbids it,
+``TOECAN_CHROMIUM=/path`` names a browser). When that is impossible it raises
+:class:`BrowserUnavailable` with what was tried: the test fails, never skips.
+
+Only Chromium's own command line is used (``--headless --screenshot``,
+``--dump-dom``), no driver: a page script can leave its measurements in the
+DOM, and ``--dump-dom`` returns the DOM after the page's scripts ran.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import threading
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+__all__ = ["BrowserUnavailable", "Chromium", "chromium", "CHROMIUM_NAMES", "CHROMIUM_PACKAGE"]
+
+CHROMIUM_NAMES = ("chromium", "chromium-browser", "google-chrome", "google-chrome-stable")
+CHROMIUM_PACKAGE = "chromium"  # Debian's package
+ENV_CHROMIUM = "TOECAN_CHROMIUM"
+ENV_NO_INSTALL = "TOECAN_NO_INSTALL"
+
+_lock = threading.Lock()
+_found: Chromium | None = None
+
+
+class BrowserUnavailable(RuntimeError):
+    """No headless Chromium could be found or installed; the message lists what was tried."""
+
+
+def _stderr_log(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
+
+
+def _find() -> str | None:
+    given = os.environ.get(ENV_CHROMIUM)
+    if given:
+        return given if os.access(given, os.X_OK) else None
+    for name in CHROMIUM_NAMES:
+        path = shutil.which(name)
+        if path:
+            return path
+    return None
+
+
+def _run(argv: Sequence[str], timeout_s: float) -> tuple[int, str]:
+    try:
+        proc = subprocess.run(list(argv), stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                              text=True, timeout=timeout_s,
+                              env={**os.environ, "DEBIAN_FRONTEND": "noninteractive", "LC_ALL": "C"})
+    except FileNotFoundError as exc:
+        return 127, str(exc)
+    except subprocess.TimeoutExpired:
+        return 124, f"timed out after {timeout_s:.0f} s"
+    return proc.returncode, proc.stdout
+
+
+def _tail(text: str, n: int = 15) -> str:
+    return "\n".join(text.rstrip().splitlines()[-n:])
+
+
+def chromium(log: Callable[[str], None] = _stderr_log, allow_install: bool = True) -> Chromium:
+    """The headless Chromium to use, installed with apt-get first if missing and allowed (once per process)."""
+    global _found
+    with _lock:
+        if _found is not None:
+            return _found
+        tried: list[str] = []
+        path = _find()
+        if path is None:
+            if os.environ.get(ENV_CHROMIUM):
+                tried.append(f"{ENV_CHROMIUM}={os.environ[ENV_CHROMIUM]}: not an executable file")
+            else:
+                tried.append(f"none of {', '.join(CHROMIUM_NAMES)} on PATH")
+            if not allow_install or os.environ.get(ENV_NO_INSTALL) == "1":
+                tried.append(f"installing: disabled ({ENV_NO_INSTALL}=1)")
+            elif hasattr(os, "geteuid") and os.geteuid() != 0:
+                tried.append(f"installing {CHROMIUM_PACKAGE} with apt-get: needs root, and this is not root")
+            elif not shutil.which("apt-get"):
+                tried.append("installing: apt-get not found (not a Debian/Ubuntu system)")
+            else:
+                log(f"toecan: no Chromium on PATH; installing the Debian package {CHROMIUM_PACKAGE} with apt-get "
+                    "for the HTML report's browser test")
+                lock = ["-o", "DPkg::Lock::Timeout=300"]
+                rc, out = _run(["apt-get", *lock, "update"], 600)
+                tried.append(f"apt-get update: exit {rc}" + (f"\n{_tail(out)}" if rc else ""))
+                if rc == 0:
+                    rc, out = _run(["apt-get", *lock, "install", "-y", "--no-install-recommends", CHROMIUM_PACKAGE],
+                                   1200)
+                    tried.append(f"apt-get install -y {CHROMIUM_PACKAGE}: exit {rc}" + (f"\n{_tail(out)}" if rc else ""))
+                    if rc == 0:
+                        log(f"toecan: installed {CHROMIUM_PACKAGE}")
+                path = _find()
+        if path is None:
+            raise BrowserUnavailable("no headless Chromium for the HTML report test:\n  " + "\n  ".join(tried)
+                                     + f"\nfix: as root, apt-get install -y {CHROMIUM_PACKAGE} "
+                                       f"(or set {ENV_CHROMIUM}=/path/to/chromium)")
+        _found = Chromium(path)
+        return _found
+
+
+@dataclass(frozen=True)
+class Chromium:
+    """One Chromium binary, run headless once per call with a fresh profile."""
+
+    path: str
+
+    def _argv(self, profile: str, width: int, height: int) -> list[str]:
+        return [self.path, "--headless", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
+                "--hide-scrollbars", "--no-first-run", "--no-default-browser-check", "--disable-extensions",
+                "--disable-background-networking", "--mute-audio", f"--user-data-dir={profile}",
+                f"--window-size={width},{height}", "--force-device-scale-factor=1"]
+
+    def _call(self, extra: list[str], page: Path, width: int, height: int, timeout_s: float) -> str:
+        with tempfile.TemporaryDirectory(prefix="toecan-chromium-") as profile:
+            argv = self._argv(profile, width, height) + extra + [Path(page).resolve().as_uri()]
+            try:
+                proc = subprocess.run(argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                      text=True, timeout=timeout_s)
+            except subprocess.TimeoutExpired:
+                raise BrowserUnavailable(f"{self.path} did not finish within {timeout_s:g} s: {' '.join(argv)}") from None
+            if proc.returncode != 0:
+                raise BrowserUnavailable(f"{' '.join(argv)}: exit {proc.returncode}\n{_tail(proc.stderr)}")
+            return proc.stdout
+
+    def screenshot(self, page: Path, png: Path, width: int, height: int, timeout_s: float = 120.0) -> Path:
+        """A PNG of the page in a ``width`` × ``height`` window."""
+        png = Path(png).resolve()
+        self._call([f"--screenshot={png}"], page, width, height, timeout_s)
+        if not png.is_file() or png.stat().st_size == 0:
+            raise BrowserUnavailable(f"{self.path} wrote no screenshot to {png}")
+        return png
+
+    def dump_dom(self, page: Path, width: int, height: int, timeout_s: float = 120.0) -> str:
+        """The serialised DOM after the page loaded and its scripts ran, laid out at ``width`` × ``height``."""
+        return self._call(["--dump-dom", "--virtual-time-budget=5000"], page, width, height, timeout_s)
