@@ -203,3 +203,129 @@ def test_spec_text_is_escaped() -> None:
     page = AlignmentReport(result(GOOD), spec).to_html()
     root = ET.fromstring(page)
     assert root.find("body/h1").text == "Alignment report: A <b>&</b> car"
+
+
+# --- issue 12: verdict, job, metadata tables, labels, digits, rounding ----------------------------------------
+
+JOB = {"make": "Volkswagen", "model": "Golf VII 1.4 TSI", "vin": "wvwzzzauzfw123456", "plate": "B-TC 1234",
+       "technician": "A. Mechanic", "shop": "Example Garage", "date": "2026-12-16"}
+NODES_META = {"nodes": {"FL": {"node_id": 1, "lost_frames": 0, "nmt_state": "OPERATIONAL"},
+                        "FR": {"node_id": 2, "lost_frames": 3, "nmt_state": "OPERATIONAL"}},
+              "timings_s": {"calibrate": 12.31, "zero": 5.2}, "calibrated": ["FL", "FR"], "seed": 7}
+
+
+def navigation_result(toe: dict[str, float]) -> object:
+    """A result with a navigation-grade 1σ (0.0004° per wheel), where ±0.000° would say nothing."""
+    readings = {w: WheelReading(-toe[w] if w in ("FL", "RL") else toe[w], CAMBER[w], 0.0004, 0.0006) for w in WHEELS}
+    return compute_alignment(readings)
+
+
+def test_the_verdict_leads_the_html_and_the_text_and_is_in_the_json() -> None:
+    rep = report(after=result(GOOD), before=result(BAD_FL))
+    page = rep.to_html()
+    root = ET.fromstring(page)
+    body = list(root.find("body"))
+    assert body[0].tag == "h1" and body[1].get("id") == "verdict"  # right under the title
+    after = root.find(".//*[@id='verdict-after']")
+    before = root.find(".//*[@id='verdict-before']")
+    assert after.get("data-status") == "in" and after.find("strong").text == "within tolerance"
+    assert before.get("data-status") == "out" and before.find("strong").text == "OUT OF TOLERANCE"
+    assert page.index('id="verdict"') < page.index('id="values"') < page.index("<svg")
+    text = rep.to_text(colour=False).splitlines()
+    assert text[1].startswith("Before: OUT OF TOLERANCE") and text[2].startswith("After: within tolerance")
+    v = json.loads(rep.to_json())["verdict"]
+    assert v["after"] == {"status": "in", "text": "within tolerance", "in": 14, "out": 0, "invalid": 0}
+    assert v["before"]["status"] == "out" and v["before"]["out"] == 2
+    assert json.loads(report(after=result(GOOD, missing=("RR",))).to_json())["verdict"]["after"]["status"] == \
+        "incomplete"
+    assert json.loads(AlignmentReport(result(GOOD)).to_json())["verdict"]["after"]["status"] == "not judged"
+
+
+def test_the_vehicle_and_job_are_in_the_html_text_and_json() -> None:
+    rep = report(job=JOB)
+    data = json.loads(rep.to_json())
+    assert data["job"] == {**JOB, "vin": "WVWZZZAUZFW123456"}  # a VIN is written in capitals
+    root = ET.fromstring(rep.to_html())
+    cells = {tr.find("th").text: tr.find("td").text for tr in root.find(".//*[@id='job']").iter("tr")}
+    assert cells == {"Vehicle": "Volkswagen Golf VII 1.4 TSI", "Specification": "toecan demo vehicle",
+                     "VIN": "WVWZZZAUZFW123456", "Plate": "B-TC 1234", "Technician": "A. Mechanic",
+                     "Shop": "Example Garage", "Date": "2026-12-16"}
+    assert root.find("body/h1").text == "Alignment report: Volkswagen Golf VII 1.4 TSI"
+    text = rep.to_text(colour=False)
+    assert re.search(r"^VIN: +WVWZZZAUZFW123456$", text, re.M) and re.search(r"^Technician: +A\. Mechanic$", text, re.M)
+    back = AlignmentReport.from_json(rep.to_json())
+    assert back.job == rep.job and back.to_dict() == rep.to_dict()
+    # the date defaults to the report's
+    assert json.loads(report(meta={"time": "2025-03-04T10:00:00+00:00"}).to_json())["job"] == {"date": "2025-03-04"}
+
+
+@pytest.mark.parametrize(("field", "value", "message"), [
+    ("vin", "WVWZZZAUZFW12345", "VIN must be 17 characters"),
+    ("vin", "WVWZZZAUZFW12345O", "VIN must be 17 characters"),  # O is not used in VINs
+    ("date", "2026-13-01", "ISO date"),
+    ("shop", "line\nbreak\x07", "printable"),
+    ("make", "x" * 101, "at most 100"),
+    ("technician", 5, "must be text"),
+])
+def test_bad_job_fields_are_refused_with_the_field_named(field: str, value: object, message: str) -> None:
+    with pytest.raises(ValueError, match=message):
+        report(job={field: value})
+    with pytest.raises(ValueError, match="unknown key"):
+        report(job={"colour": "red"})
+
+
+def test_metadata_is_a_table_never_raw_json() -> None:
+    rep = report(meta=NODES_META)
+    text = rep.to_text(colour=False)
+    assert "{" not in text and '"' not in text
+    lines = text.splitlines()
+    header = next(i for i, ln in enumerate(lines) if ln.strip().startswith("node_id"))
+    assert lines[header].split() == ["node_id", "lost_frames", "nmt_state"]
+    assert lines[header + 2].split() == ["FR", "2", "3", "OPERATIONAL"]
+    assert any(ln.strip() == "timings_s: calibrate 12.31, zero 5.2" for ln in lines)
+    assert any(ln.strip() == "calibrated: FL, FR" for ln in lines)
+    root = ET.fromstring(rep.to_html())
+    meta = root.find(".//*[@id='meta']")
+    assert "{" not in "".join(meta.itertext())
+    grid = meta.find(".//table[@class='grid']")
+    assert [th.text for th in grid.find("thead").iter("th")] == [None, "node_id", "lost_frames", "nmt_state"]
+    fr = list(grid.find("tbody"))[1]
+    assert fr.find("th").text == "FR" and [td.text for td in fr.iter("td")] == ["2", "3", "OPERATIONAL"]
+
+
+def test_rear_toe_rows_say_centreline_and_appear_once() -> None:
+    rep = report()
+    text = rep.to_text(colour=False)
+    assert "Toe (thrust line) RL" not in text and "Toe (thrust line) RR" not in text
+    assert "Toe (thrust line) FL" in text
+    row(text, "Toe (centreline) RL")  # exactly one row (the one the spec judges)
+    assert "+0.100° (+0.000° … +0.200°)" in row(text, "Toe (centreline) RL")
+    labels = {c["quantity"]: c["label"] for c in json.loads(rep.to_json())["checks"]["after"]}
+    assert labels["toe_thrust_deg.RL"] == "Toe (centreline) RL" and labels["toe_thrust_deg.FL"] == \
+        "Toe (thrust line) FL"
+    root = ET.fromstring(rep.to_html())
+    heads = [th.text for th in root.find(".//*[@id='values']/tbody").iter("th")]
+    assert heads.count("Toe (centreline) RL") == 1 and "Toe (thrust line) RL" not in heads
+
+
+def test_sigma_has_the_digits_the_grade_needs() -> None:
+    rep = report(after=navigation_result(GOOD))
+    text = rep.to_text(colour=False)
+    assert "±0.000°" not in text
+    line = row(text, "Camber FL")
+    assert "±0.00060°" in line and "-0.5000°" in line  # the value gets the decimal its 1σ supports
+    assert "±0.00057°" in row(text, "Total toe front")
+    # a consumer-grade 1σ keeps three decimals
+    assert "±0.020°" in row(report().to_text(colour=False), "Camber FL")
+    assert "+0.050°" in row(report().to_text(colour=False), "Toe (thrust line) FL")
+
+
+def test_json_floats_are_rounded_to_what_the_measurement_carries() -> None:
+    truth = truth_result({"FL": 0.05, "FR": 0.07, "RL": 0.12, "RR": 0.08}, CAMBER)  # 0.12 - 0.08 ... = 0.0199999…
+    rep = report(after=navigation_result(GOOD), truth=truth)
+    text = rep.to_json()
+    assert not re.search(r"\d\.\d{8,}", text), re.findall(r"-?\d+\.\d{8,}", text)[:5]
+    data = json.loads(text)
+    assert data["truth"]["thrust_angle_deg"] == 0.02 and data["truth"]["total_toe_deg"]["front"] == 0.12
+    assert data["measured"]["sigma"]["camber_deg"]["FL"] == 0.0006
+    assert data["measured"]["sigma"]["total_toe_deg"]["front"] == 0.00057

@@ -110,6 +110,36 @@ def test_the_receive_buffer_holds_seconds_of_traffic_not_a_fifth_of_one() -> Non
     assert size >= wanted, (size, wanted)
 
 
+def test_a_machine_without_a_network_gets_the_route_to_add(tmp_path: Path) -> None:
+    """No default route: python-can says only "could not create or configure socket"; toecan says what to do.
+
+    Runs in a network namespace of its own with only the loopback (``unshare -n``, root), then adds the route.
+    """
+    import shutil
+    import subprocess
+
+    assert os.geteuid() == 0 and shutil.which("unshare") and shutil.which("ip"), \
+        "this test needs root, unshare (util-linux) and ip (iproute2) for a network namespace without a network"
+    probe = tmp_path / "probe.py"
+    probe.write_text(
+        "import can\n"
+        "from toecan.canbus import open_bus\n"
+        "try:\n"
+        "    with open_bus(interface='udp_multicast', channel='239.74.9.9') as a, \\\n"
+        "            open_bus(interface='udp_multicast', channel='239.74.9.9') as b:\n"
+        "        a.send(can.Message(arbitration_id=0x123, data=b'\\x01', is_extended_id=False))\n"
+        "        print('received', b.recv(5.0) is not None)\n"
+        "except can.CanInitializationError as exc:\n"
+        "    print('error', exc)\n", encoding="utf-8")
+    script = (f"ip link set lo up && {sys.executable} {probe} && ip route add 224.0.0.0/4 dev lo && "
+              f"{sys.executable} {probe}")
+    proc = subprocess.run(["unshare", "-n", "sh", "-c", script], capture_output=True, text=True, timeout=120)
+    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith(("error", "received"))]
+    assert len(lines) == 2, proc.stdout + proc.stderr
+    assert lines[0].startswith("error") and "ip route add 224.0.0.0/4 dev lo" in lines[0], lines[0]
+    assert lines[1] == "received True", proc.stdout + proc.stderr  # and the route it names is enough
+
+
 def test_a_bus_that_is_not_udp_multicast_is_left_alone() -> None:
     from toecan.canbus import prepare_udp_multicast
 

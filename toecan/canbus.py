@@ -49,9 +49,23 @@ RECEIVE_BUFFER_BYTES = 8 * 1024 * 1024
 
 def open_bus(**kwargs: Any) -> can.BusABC:
     """``can.Bus(**kwargs)`` (python-can's configuration fills what is not given), group-isolated on udp_multicast."""
+    import errno
+
     import can
 
-    bus = can.Bus(**kwargs)
+    try:
+        bus = can.Bus(**kwargs)
+    except can.CanInitializationError as exc:
+        cause = exc.__cause__
+        if isinstance(cause, OSError) and cause.errno in (errno.ENODEV, errno.ENETUNREACH, errno.EADDRNOTAVAIL):
+            # udp_multicast joins its group on the interface of the route to it: a machine without a
+            # network (no default route) has none
+            raise can.CanInitializationError(
+                f"{exc}: {cause.strerror} — no network interface carries multicast here; on a machine without "
+                "a network add a route over the loopback (IPv4 groups): Linux 'ip route add 224.0.0.0/4 dev lo', "
+                "macOS 'route add -net 224.0.0.0/4 -interface lo0'"
+            ) from exc
+        raise
     try:
         prepare_udp_multicast(bus)
     except BaseException:

@@ -44,6 +44,18 @@ DEMO_GRADE = "navigation"
 _channels = itertools.count(1)
 
 
+#: The master's bus counters a report carries under ``meta.bus`` (``toecan demo`` and ``toecan master`` alike).
+BUS_COUNTERS = ("frames", "sample_sets", "lost_frames", "malformed_frames", "unknown_frames", "unknown_ids",
+                "malformed_ids", "foreign_syncs")
+
+
+def _sig2(x: float) -> float:
+    """Two significant digits (a 1σ or a small difference carries no more)."""
+    from toecan.alignment import significant_decimals
+
+    return round(x, significant_decimals(x, 2, 0, 12))
+
+
 def errors_deg(measured: AlignmentResult, truth: AlignmentResult) -> dict[str, Any]:
     """measured − truth (degrees) for toe, camber (per wheel), total toe (per axle), thrust angle; None if invalid."""
 
@@ -97,19 +109,32 @@ class DemoResult:
     def to_dict(self) -> dict[str, Any]:
         """The report's JSON object (``measured``, ``truth``, …) plus ``errors`` and ``demo``."""
         d = self.report.to_dict()
-        d["errors"] = dict(self.errors)
+        d["errors"] = _rounded_errors(self.errors)
         d["demo"] = {
             "grade": self.grade,
             "seed": self.seed,
             "elapsed_s": round(self.elapsed_s, 2),
             "timings_s": {k: round(v, 2) for k, v in self.timings_s.items()},
-            "max_toe_error_deg": self.max_toe_error_deg,
-            "max_camber_error_deg": self.max_camber_error_deg,
+            "max_toe_error_deg": _json_error(self.max_toe_error_deg),
+            "max_camber_error_deg": _json_error(self.max_camber_error_deg),
             "within_0_02_deg": self.within(0.02),
             "bus": dict(self.stats),
             "calibrations": dict(self.calibrations),
         }
         return d
+
+
+def _json_error(x: float) -> float | None:
+    """An error in degrees for the JSON: 1e-5° like the report's angles; None for inf (an invalid value)."""
+    from toecan.report import VALUE_DECIMALS_JSON
+
+    return None if not math.isfinite(x) else round(x, VALUE_DECIMALS_JSON)
+
+
+def _rounded_errors(errors: Any) -> Any:
+    if isinstance(errors, Mapping):
+        return {k: _rounded_errors(v) for k, v in errors.items()}
+    return errors if errors is None else _json_error(float(errors))
 
 
 LIVE_HEADER = ("  t[s]  " + "  ".join(f"toe {w:2s}" for w in WHEELS) + "  tot F   tot R   thrust  "
@@ -155,6 +180,7 @@ def run_demo(
     channel: str | None = None,
     state_dir: str | os.PathLike[str] | None = None,
     motion_s: Mapping[str, float] | None = None,
+    job: Any = None,
 ) -> DemoResult:
     """Run the whole demo and return its result (see the module docstring).
 
@@ -166,7 +192,8 @@ def run_demo(
     ``progress(line)`` receives progress lines; ``live(t_s, reading)`` every
     live reading during the ``live_s`` seconds of live display after the
     measurement. ``motion_s``: durations of the simulated technician's
-    motions (keys turn, transfer, mount, roll).
+    motions (keys turn, transfer, mount, roll). ``job``: the report's vehicle
+    and job (``toecan.report.Job`` or its dict).
     """
     import can
 
@@ -257,12 +284,15 @@ def run_demo(
         "imu_grade": chosen,
         "seed": seed,
         "runout_compensated": bool(proc.runout),
-        "z_axis_sigma_deg": {w: round(c.sigma_deg, 6) for w, c in proc.calibrations.items()},
+        "z_axis_sigma_deg": {w: _sig2(c.sigma_deg) for w, c in proc.calibrations.items()},
         "theorem1_vs_estimate_deg": {w: (None if c.theorem1_vs_estimate_deg is None
-                                         else round(c.theorem1_vs_estimate_deg, 6))
+                                         else _sig2(c.theorem1_vs_estimate_deg))
                                      for w, c in proc.calibrations.items()},
+        # the bus counters where toecan master puts them (meta.bus, meta.sync_mode)
+        "sync_mode": stats["sync_mode"],
+        "bus": {k: stats[k] for k in BUS_COUNTERS},
     }
-    report = AlignmentReport(after=proc.result, spec=vspec, truth=truth, meta=meta)
+    report = AlignmentReport(after=proc.result, spec=vspec, truth=truth, meta=meta, job=job)
     errs = errors_deg(proc.result, truth)
     keep = {k: stats[k] for k in ("frames", "sample_sets", "lost_frames", "malformed_frames", "unknown_frames",
                                   "sync_mode")}

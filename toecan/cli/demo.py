@@ -40,6 +40,9 @@ def register(subparsers: Any) -> None:
     p.add_argument("--html", type=Path, help="also write the report as an HTML page to this file")
     p.add_argument("--live", type=float, default=3.0, help="seconds of live readings to show (default 3)")
     p.add_argument("--units", choices=("deg", "dm", "mm"), default="deg", help="units of the text report")
+    from toecan.cli.jobargs import add_job_arguments
+
+    add_job_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -60,6 +63,12 @@ def run(args: argparse.Namespace) -> int:
         return _fail(f"unknown IMU grade {args.grade!r}; known grades: {', '.join(sorted(GRADES))}")
     if args.live < 0:
         return _fail(f"--live must be >= 0 seconds, got {args.live}")
+    from toecan.cli.jobargs import job_from_args
+
+    try:
+        job = job_from_args(args)
+    except ValueError as exc:
+        return _fail(str(exc))
     try:
         spec = VehicleSpec.load(args.spec)
     except (SpecError, OSError) as exc:
@@ -79,7 +88,7 @@ def run(args: argparse.Namespace) -> int:
     quiet = args.json
     try:
         result = run_demo(seed=args.seed, grade=args.grade, vehicle=vehicle, spec=spec,
-                          progress=None if quiet else say, live_s=0.0 if quiet else args.live)
+                          progress=None if quiet else say, live_s=0.0 if quiet else args.live, job=job)
     except MasterError as exc:
         return _fail(f"the procedure failed: {exc}", 1)
     if args.html is not None:

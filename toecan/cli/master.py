@@ -74,6 +74,10 @@ def register(subparsers: Any) -> None:
     p.add_argument("--boot-timeout", type=float, default=10.0, help="seconds to wait for the four sensors (default 10)")
     p.add_argument("--spec", help="specification name or file for the report")
     p.add_argument("--html", type=Path, help="also write the report as an HTML page")
+    from toecan.cli.jobargs import add_before_argument, add_job_arguments
+
+    add_before_argument(p)
+    add_job_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -146,6 +150,12 @@ def run(args: argparse.Namespace) -> int:
         node_ids = dict(zip(WHEELS, ids))
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         return _fail(f"--duration must be a positive number of seconds, got {args.duration}")
+    from toecan.cli.jobargs import before_from_args, job_from_args
+
+    try:
+        job, before = job_from_args(args), before_from_args(args)
+    except ValueError as exc:
+        return _fail(str(exc))
     spec = None
     if args.spec:
         try:
@@ -259,7 +269,7 @@ def run(args: argparse.Namespace) -> int:
             }
             if truth is not None:
                 meta["truth_source"] = "simulated sensors' 0x5F01 (toe, camber)"
-            report = AlignmentReport(after=result, spec=spec, truth=truth, meta=meta)
+            report = AlignmentReport(after=result, spec=spec, before=before, truth=truth, meta=meta, job=job)
             if args.html is not None:
                 args.html.write_text(report.to_html(), encoding="utf-8")
             if jsonl:
