@@ -1,4 +1,4 @@
-"""Alignment conventions (design.md section 3), one convention per test, with hand-computed values."""
+"""Alignment conventions (README "Conventions"), one convention per test, with hand-computed values."""
 
 from __future__ import annotations
 
@@ -239,7 +239,7 @@ def test_truth_result_has_the_measured_structure() -> None:
 
 
 def test_degrees_minutes_infiniti_example() -> None:
-    # research.md: Infiniti total toe 2.4 mm = 0°10′12″ = 0.17°.
+    # Infiniti's published total toe: 2.4 mm = 0°10′12″ = 0.17°.
     assert deg_to_dms(0.17) == (1, 0, 10, 12)  # 0.17·60 = 10.2′, 0.2′·60 = 12″
     assert format_dm(0.17) == "0°10′12″"
     assert parse_dm("0°10′12″") == pytest.approx(0.17, abs=1e-12)

@@ -1,4 +1,4 @@
-"""The EDS files against the v1 contract (design.md section 4), and toecan.protocol against the files."""
+"""The EDS files against the v1 contract (README "Protocol (v1)"), and toecan.protocol against the files."""
 
 from __future__ import annotations
 
@@ -29,7 +29,7 @@ from toecan import protocol as p
 SENSOR_IDS = (1, 2, 3, 4)
 EDS_FILES = (p.SENSOR_EDS, p.SENSOR_SIM_EDS, p.MASTER_EDS)
 
-# ------------------------------------------------------------------ the contract, from design.md
+# ------------------------------------------------------------------ the contract, as README "Protocol (v1)" states it
 # (index, sub, data type, access, PDO-mappable, default, factor, unit); default/factor/unit None = not checked.
 E = 180 / 32768
 A = 16 / 32768

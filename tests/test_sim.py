@@ -468,7 +468,7 @@ def test_grades_are_documented_and_ordered() -> None:
     c, i, n = GRADES["consumer"], GRADES["industrial"], GRADES["navigation"]
     assert c.arw_deg_per_rt_h > i.arw_deg_per_rt_h > n.arw_deg_per_rt_h
     assert c.bias_instability_deg_per_h > i.bias_instability_deg_per_h > n.bias_instability_deg_per_h
-    assert c.arw_deg_per_rt_h == 0.30 and c.bias_instability_deg_per_h == 4.6  # research.md, MPU-6000
+    assert c.arw_deg_per_rt_h == 0.30 and c.bias_instability_deg_per_h == 4.6  # MPU-6000 (AirSim's IMU parameters)
     assert GRADES["paper"].euler_noise_deg == 0.01 and GRADES["paper"].arw_deg_per_rt_h == 0.0
     with pytest.raises(ValueError, match="arw_deg_per_rt_h"):
         ImuGrade("bad", 0, -1, 0, 0, 0, 0, 0, 0, 0)

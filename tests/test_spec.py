@@ -35,15 +35,15 @@ def test_bundled_specs_load_and_round_trip() -> None:
         assert VehicleSpec.from_dict(json.loads(json.dumps(spec.to_dict()))) == spec
 
 
-def test_dodge_caravan_figures_from_research_md() -> None:
+def test_dodge_caravan_figures_from_the_oem_specification() -> None:
     spec = VehicleSpec.load("dodge-caravan")
-    assert "research.md" in spec.source
+    assert "OEM" in spec.source
     checks = by_path(spec.check(vehicle(front_total=0.10, thrust=0.0)))
     tt = checks["total_toe_deg.front"]
     assert (tt.nominal_deg, tt.min_deg, tt.max_deg, tt.status) == (0.10, -0.10, 0.30, "in")
     th = checks["thrust_angle_deg"]
     assert (th.nominal_deg, th.min_deg, th.max_deg) == (0.0, -0.30, 0.30)
-    # Figures research.md does not give stay unspecified.
+    # Figures the source does not give stay unspecified.
     assert checks["total_toe_deg.rear"].status == "not specified"
     assert checks["camber_deg.FL"].status == "not specified"
     assert checks["camber_deg.FL"].nominal_deg is None
@@ -65,7 +65,7 @@ def test_infiniti_in_degrees_without_tolerance() -> None:
     c = by_path(spec.check(vehicle(front_total=0.5)))["total_toe_deg.front"]
     assert c.nominal_deg == pytest.approx(parse_dm("0°10′12″"))
     assert c.min_deg is None and c.max_deg is None
-    assert c.status == "no tolerance"  # research.md gives no tolerance, toecan invents none
+    assert c.status == "no tolerance"  # the published figure has no tolerance, toecan invents none
     assert "809" in spec.notes  # the diameter the 2.4 mm implies is stated
 
 

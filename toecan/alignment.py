@@ -1,4 +1,4 @@
-"""Wheel readings → toe, total toe, thrust angle, camber (design.md section 3).
+"""Wheel readings → toe, total toe, thrust angle, camber (the conventions of README "Conventions").
 
 Conventions (README "Conventions", binding):
 
@@ -24,7 +24,7 @@ Conventions (README "Conventions", binding):
 - Total toe per axle ``toe_left + toe_right`` (independent of the reference).
 - Camber is taken from the reading (positive when the wheel top leans
   outward); cross camber per axle ``left − right``.
-- Steering-wheel angle ``(toe_FL_thrust − toe_FR_thrust)/2`` (research.md
+- Steering-wheel angle ``(toe_FL_thrust − toe_FR_thrust)/2`` (aligners print it as
   "(L−R)/2", taken against the thrust line). Worked out it equals
   ``mean rear heading − mean front heading``: the angle by which the front
   wheels on average point to the right of the thrust line, positive when
@@ -365,7 +365,7 @@ def quantity_names() -> tuple[str, ...]:
 
 
 def compute_alignment(readings: Mapping[str, WheelReading]) -> AlignmentResult:
-    """The alignment of a vehicle from its four wheel readings (design.md section 3).
+    """The alignment of a vehicle from its four wheel readings (README "Conventions").
 
     ``readings`` must hold exactly FL, FR, RL, RR (use
     :meth:`WheelReading.missing` for a wheel without a reading). See the module
@@ -443,7 +443,7 @@ def truth_result(toe_deg: Mapping[str, float], camber_deg: Mapping[str, float]) 
 def deg_to_dms(angle_deg: float) -> tuple[int, int, int, int]:
     """(sign ±1, degrees, minutes, seconds) of an angle, rounded to the nearest second.
 
-    0.17° → (1, 0, 10, 12), i.e. 0°10′12″ (the Infiniti figure in research.md).
+    0.17° → (1, 0, 10, 12), i.e. 0°10′12″ (Infiniti's published total toe, ``toecan/specs/infiniti.json``).
     """
     if not _finite(angle_deg):
         raise ValueError(f"cannot convert {angle_deg!r} to degrees-minutes-seconds")

@@ -9,7 +9,7 @@ the same body-fixed axis ``k``, so it fits that axis to the whole relative
 rotations of all poses, with an honest uncertainty and residuals that name a
 pose that was not flat.
 
-From ``k`` the rest follows (design.md section 2): ``sensor_frame`` completes
+From ``k`` the rest follows (the frames of the paper, README "Conventions"): ``sensor_frame`` completes
 the housing frame S in G, ``heading_deg`` and ``camber_deg`` turn gyro
 orientations and the vertical into the README's heading and camber.
 
@@ -475,7 +475,7 @@ class SensorFrame:
 
 
 def sensor_frame(k: ArrayLike) -> SensorFrame:
-    """Complete S from its z-axis k in G (design.md section 2).
+    """Complete S from its z-axis k in G (the housing frame of README "Conventions").
 
     ``i_S ∝ i_G − (i_G·k)k`` (the gyro x-axis projected on the platform plane),
     ``j_S = k × i_S``. k is normalised; it must not lie along the gyro x-axis.

@@ -119,7 +119,7 @@ class DemoResult:
             "max_camber_error_deg": _json_error(self.max_camber_error_deg),
             "within_0_02_deg": self.within(0.02),
             "bus": dict(self.stats),
-            "calibrations": dict(self.calibrations),
+            "calibrations": {w: _rounded_calibration(c) for w, c in self.calibrations.items()},
         }
         return d
 
@@ -129,6 +129,25 @@ def _json_error(x: float) -> float | None:
     from toecan.report import VALUE_DECIMALS_JSON
 
     return None if not math.isfinite(x) else round(x, VALUE_DECIMALS_JSON)
+
+
+def _rounded_calibration(cal: Any) -> Any:
+    """A calibration's JSON as the sensor keeps it: axes as REAL32 carries them (7 decimals of a unit
+    vector), 1σ-like angles (σ, residuals, Theorem 1 difference, tilt) to two significant digits, turns to 1e-5°."""
+    if not isinstance(cal, Mapping):
+        return cal
+    out: dict[str, Any] = {}
+    for k, v in cal.items():
+        if k in ("k", "x_axis", "theorem1_k") and isinstance(v, (list, tuple)):
+            out[k] = [round(float(x), 7) for x in v]
+        elif k in ("sigma_deg", "residual_deg", "theorem1_vs_estimate_deg", "platform_tilt_deg") and \
+                isinstance(v, float):
+            out[k] = _sig2(v)
+        elif k in ("turn_angles_deg", "pose_residuals_deg") and isinstance(v, (list, tuple)):
+            out[k] = [_json_error(float(x)) for x in v]
+        else:
+            out[k] = v
+    return out
 
 
 def _rounded_errors(errors: Any) -> Any:

@@ -9,7 +9,8 @@ the accuracy benchmark uses):
 - ``AveragingWindow``: the last N samples → mean orientation
   (``geometry.mean_rotation``), mean acceleration, spread, standard error.
 - ``StationarityDetector``: "settled" when the spread stays under a limit with
-  no trend over a time window (0.03° over 1.5 s, research.md).
+  no trend over a time window (0.03° over 1.5 s, the rule an open-source phone-based
+  aligner uses for a "settled" reading).
 - ``DriftEstimator``: the slope (°/s) of an angle while the sensor is still,
   with its uncertainty, combined over several still periods.
 - ``RunoutCompensator``: two readings 180° of wheel rotation apart; mean =

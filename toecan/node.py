@@ -2,7 +2,8 @@
 
 The object dictionary is ``eds/toe_sensor.eds`` (or the simulated sensor's
 superset); ``WheelSensorNode`` serves it by SDO and adds what canopen's
-``LocalNode`` leaves to the application (research.md):
+``LocalNode`` leaves to the application (canopen 2.4.1 serves SDO and sends heartbeat,
+but never sends a TPDO by itself, on SYNC or by timer):
 
 - NMT: boot-up message, PRE-OPERATIONAL / OPERATIONAL / STOPPED, reset node
   (application and communication objects back to their power-on values from

@@ -64,7 +64,7 @@ GRADE = "navigation"
 # IMU samples per second of the simulated sensors (the grade's is 100): inside UML four sensors at 100 Hz take
 # ~80% of its one CPU and starve the master; at 25 Hz ~30% (measured with /proc/<pid>/stat)
 SIM_ARGS = ("--rate-hz", "25")
-ACCURACY_DEG = 0.02  # the commercial aligners' figure (research.md)
+ACCURACY_DEG = 0.02  # commercial camera aligners: "typically around 0.02°"
 RESULT_LSB_DEG = 0.001  # master result PDOs: INTEGER16 in 0.001°
 VEHICLE = {
     "name": "system-test",

@@ -10,7 +10,7 @@ download, a write refused with abort 0x08000022, a segmented upload of the
 device name) and an EMCY with its reset. A few PDOs are dropped on purpose
 (``drop_every``), so counter gaps are known.
 
-The generator encodes by the v1 contract (design.md §4) with ``struct``, not
+The generator encodes by the v1 contract (README "Protocol (v1)") with ``struct``, not
 with toecan's decoders, so tests that decode the log check those decoders.
 """
 

@@ -21,7 +21,8 @@ How the figures enter the model (``toecan.sim.imu``):
 - ``accel_noise_g`` / ``accel_bias_g``: accelerometer white noise per sample
   and turn-on bias per axis (redrawn at power-on).
 - ``misalignment_deg``: 1σ per axis of the small rotation between housing
-  and gyro axes (R_SG), "typically up to a few degrees" (design.md §2).
+  and gyro axes (R_SG), which the paper's calibration exists to remove: typically up to a
+  few degrees for a sensor in its housing.
 - ``rate_hz``: output data rate.
 """
 
@@ -109,7 +110,7 @@ GRADES: dict[str, ImuGrade] = {
         accel_bias_g=0.0,
         misalignment_deg=1.5,
         source=(
-            "The Theorem 1 case of design.md §2: 0.01° white noise per Euler sample and nothing else. "
+            "The case Theorem 1 of Young & Hsu (2019) is stated for: 0.01° white noise per Euler sample and nothing else. "
             "Misalignment 1.5° per axis: 'typically up to a few degrees' read as ~2σ."
         ),
     ),

@@ -1,6 +1,6 @@
 """What an IMU sample looks like: one ``Sample``, a ``SampleBlock`` of arrays, and the bus quantisation.
 
-The quantisation is the v1 contract's INTEGER16 scaling (design.md §4):
+The quantisation is the v1 contract's INTEGER16 scaling (sensor TPDO1/TPDO2, README "Protocol (v1)"):
 Euler angles 180/32768 ° per LSB, accelerations 16/32768 g per LSB.
 """
 

@@ -10,7 +10,7 @@ A vehicle file is JSON::
      "name": "...", "description": "..."}      optional
 
 Angles in degrees, README conventions (toe-in positive, camber positive =
-top outward). Plausibility limits follow what aligners reject (research.md):
+top outward). Plausibility limits follow what an open-source aligner rejects as implausible:
 |toe| ≤ 10°, |camber| ≤ 15°; runout 0…5°, vehicle yaw ±45°.
 """
 

@@ -1,6 +1,8 @@
 """Where the vcan tests can run: an existing interface, a native one we create, or User-Mode Linux.
 
-The order is the one ``docs/vcan.md`` recommends: an existing vcan interface;
+The order goes from cheapest to heaviest (on kernels without CAN only User-Mode
+Linux, a Linux kernel run as an ordinary process with its CAN modules, gives
+real SocketCAN vcan): an existing vcan interface;
 creating one natively (``modprobe vcan``, ``ip link add``, as root); UML
 (installed from Debian's packages when missing, as root); and only then a
 :class:`VcanUnavailable` whose message lists every attempt and what is missing.
