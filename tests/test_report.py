@@ -329,3 +329,12 @@ def test_json_floats_are_rounded_to_what_the_measurement_carries() -> None:
     assert data["truth"]["thrust_angle_deg"] == 0.02 and data["truth"]["total_toe_deg"]["front"] == 0.12
     assert data["measured"]["sigma"]["camber_deg"]["FL"] == 0.0006
     assert data["measured"]["sigma"]["total_toe_deg"]["front"] == 0.00057
+
+
+def test_result_json_rounds_like_the_report() -> None:
+    from toecan.report import result_json
+
+    r = navigation_result(GOOD)
+    assert result_json(r) == json.loads(report(after=r).to_json())["measured"]
+    assert not re.search(r"\d\.\d{8,}", json.dumps(result_json(truth_result({"FL": 0.05, "FR": 0.07, "RL": 0.12,
+                                                                               "RR": 0.08}, CAMBER))))

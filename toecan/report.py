@@ -50,7 +50,7 @@ from toecan.alignment import (
 from toecan.spec import SpecCheck, VehicleSpec
 
 __all__ = ["REPORT_FORMAT", "UNITS", "DRAW_FACTOR", "DRAW_CLAMP_DEG", "STATUS_COLOURS", "VALUE_DECIMALS_JSON",
-           "Job", "AlignmentReport"]
+           "Job", "AlignmentReport", "result_json"]
 
 REPORT_FORMAT = "toecan-report/1"
 UNITS = ("deg", "dm", "mm")
@@ -156,6 +156,11 @@ def _rounded(data: Any, sigma: bool = False) -> Any:
     if isinstance(data, float):
         return _round_sigma(data) if sigma else round(data, VALUE_DECIMALS_JSON)
     return data
+
+
+def result_json(result: AlignmentResult) -> dict[str, Any]:
+    """``result.to_dict()`` rounded as the report's JSON rounds it (for live JSON lines beside the report)."""
+    return _rounded(result.to_dict())
 
 
 def _value_decimals(sigma_deg: float) -> int:
