@@ -7,7 +7,9 @@ Public API (imported lazily, so loading the pytest plugin stays cheap):
 - :func:`detect`, :class:`VcanEnvironment`, :class:`VcanUnavailable` — where vcan tests can run;
 - :func:`run_in_uml`, :class:`UmlKernel`, :class:`UmlResult` — one command inside User-Mode Linux;
 - :class:`CanUtils` — paths of candump/cansend (the ``can_utils`` fixture);
-- :func:`wait_until` — poll a condition with a timeout that names what was awaited.
+- :func:`wait_until` — poll a condition with a timeout that names what was awaited;
+- :func:`chromium`, :class:`Chromium`, :class:`BrowserUnavailable` — a headless Chromium for HTML pages
+  (installed from Debian's packages when missing, as root).
 
 The fixtures ``vcan_channel``, ``can_bus_config``, ``can_processes`` and ``can_utils``
 come from the plugin :mod:`toecan.testing.plugin`, loaded by pytest automatically.
@@ -32,6 +34,9 @@ _EXPORTS = {
     "UmlResult": "uml",
     "CanUtils": "plugin",
     "wait_until": "waiting",
+    "chromium": "browser",
+    "Chromium": "browser",
+    "BrowserUnavailable": "browser",
 }
 
 __all__ = sorted(_EXPORTS)
