@@ -117,3 +117,20 @@ def test_the_report_renders_in_chromium_with_the_verdict_first_and_nothing_overf
     assert vt < layout["valuesBox"][1] < st, "the verdict leads, then the values, then the drawing"
     assert vt < 400, "the verdict is on the first screen"
     assert 0 < sw <= width and sh > 0.5 * sw, layout  # the SVG is drawn, scaled to the window
+
+
+def test_without_a_browser_and_without_installing_the_test_fails_saying_what_was_tried(
+        monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    from toecan.testing import browser
+
+    monkeypatch.setattr(browser, "_found", None)
+    monkeypatch.setenv("PATH", str(tmp_path))  # no chromium here
+    monkeypatch.delenv("TOECAN_CHROMIUM", raising=False)
+    monkeypatch.setenv("TOECAN_NO_INSTALL", "1")
+    with pytest.raises(browser.BrowserUnavailable) as info:
+        browser.chromium(log=lambda line: None)
+    text = str(info.value)
+    assert "none of chromium" in text and "TOECAN_NO_INSTALL=1" in text and "apt-get install -y chromium" in text
+    monkeypatch.setenv("TOECAN_CHROMIUM", str(tmp_path / "no-such-browser"))
+    with pytest.raises(browser.BrowserUnavailable, match="not an executable file"):
+        browser.chromium(log=lambda line: None)
