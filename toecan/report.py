@@ -790,23 +790,24 @@ def _top_view(checks: Mapping[str, SpecCheck], which: str, units: str, d_mm: flo
             parts.append(text(tx, y - 6, "no reading", "invalid", anchor, size=11))
         else:
             if math.isnan(toe_c.value_deg):  # front toe with the rear invalid: only the centreline is known
-                toe_txt = f"toe {fmt('toe_deg', toe_value, units, d_mm)}"
+                centre = checks[f"toe_deg.{w}"]
+                toe_txt = f"toe {fmt('toe_deg', toe_value, units, d_mm, sigma_deg=centre.sigma_deg)}"
                 parts.append(text(tx, y + 10, "vs centreline", "invalid", anchor, size=11))
             else:
-                toe_txt = f"toe {fmt('toe_thrust_deg', toe_c.value_deg, units, d_mm)}"
+                toe_txt = f"toe {fmt('toe_thrust_deg', toe_c.value_deg, units, d_mm, sigma_deg=toe_c.sigma_deg)}"
             parts.append(text(tx, y - 22, toe_txt, toe_status, anchor, ident=f"toe-{w}"))
-            parts.append(text(tx, y - 6, f"camber {fmt('camber_deg', cam.value_deg, units, d_mm)}",
-                              cam.status, anchor, size=12, ident=f"camber-text-{w}"))
+            cam_txt = fmt('camber_deg', cam.value_deg, units, d_mm, sigma_deg=cam.sigma_deg)
+            parts.append(text(tx, y - 6, f"camber {cam_txt}", cam.status, anchor, size=12, ident=f"camber-text-{w}"))
 
     # Per axle: total toe and cross camber in the middle.
     for a, y in y_axle.items():
         tt = checks[f"total_toe_deg.{a}"]
         cc = checks[f"cross_camber_deg.{a}"]
         dy = 28 if a == "front" else -44
-        parts.append(text(cx, y + dy, f"total toe {fmt('total_toe_deg', tt.value_deg, units, d_mm)}",
-                          tt.status, ident=f"total-toe-{a}"))
-        parts.append(text(cx, y + dy + 16, f"cross camber {fmt('cross_camber_deg', cc.value_deg, units, d_mm)}",
-                          cc.status, size=11, ident=f"cross-camber-{a}"))
+        tt_txt = fmt("total_toe_deg", tt.value_deg, units, d_mm, sigma_deg=tt.sigma_deg)
+        cc_txt = fmt("cross_camber_deg", cc.value_deg, units, d_mm, sigma_deg=cc.sigma_deg)
+        parts.append(text(cx, y + dy, f"total toe {tt_txt}", tt.status, ident=f"total-toe-{a}"))
+        parts.append(text(cx, y + dy + 16, f"cross camber {cc_txt}", cc.status, size=11, ident=f"cross-camber-{a}"))
 
     # Thrust line: from the rear axle forward, turned clockwise (to the right) by the thrust angle.
     th = checks["thrust_angle_deg"]
@@ -826,9 +827,10 @@ def _top_view(checks: Mapping[str, SpecCheck], which: str, units: str, d_mm: flo
         parts.append(f'<polygon points="{tip[0]:.1f},{tip[1]:.1f} {base1[0]:.1f},{base1[1]:.1f} '
                      f'{base2[0]:.1f},{base2[1]:.1f}" fill="{c}"/>')
     swa = checks["steering_wheel_angle_deg"]
-    parts.append(text(cx, H - 40, f"thrust angle {fmt('thrust_angle_deg', th.value_deg, units, d_mm)}",
-                      th.status, ident="thrust-angle"))
-    parts.append(text(cx, H - 22, f"steering-wheel angle {fmt('steering_wheel_angle_deg', swa.value_deg, units, d_mm)}",
+    th_txt = fmt("thrust_angle_deg", th.value_deg, units, d_mm, sigma_deg=th.sigma_deg)
+    parts.append(text(cx, H - 40, f"thrust angle {th_txt}", th.status, ident="thrust-angle"))
+    swa_txt = fmt('steering_wheel_angle_deg', swa.value_deg, units, d_mm, sigma_deg=swa.sigma_deg)
+    parts.append(text(cx, H - 22, f"steering-wheel angle {swa_txt}",
                       swa.status, size=11, ident="steering-wheel-angle"))
     ns = ' xmlns="http://www.w3.org/2000/svg"' if standalone else ""
     return (f'<svg{ns} id="{pid}top-view" width="{W}" height="{H}" viewBox="0 0 {W} {H}" '
