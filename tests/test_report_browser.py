@@ -71,8 +71,8 @@ def _report() -> AlignmentReport:
         "timings_s": {"calibrate": 12.31, "zero": 5.2, "mount": 2.1, "runout": 4.4, "measure": 3.0},
         "bus": {"frames": 123456, "sample_sets": 30000, "lost_frames": 0, "malformed_frames": 0,
                 "unknown_frames": 0, "unknown_ids": {}, "malformed_ids": {}, "foreign_syncs": 0},
-        "nodes": {w: {"node_id": i + 1, "nmt_state": "OPERATIONAL", "lost_frames": 0, "malformed_frames": 0,
-                      "boot_ups": 1, "heartbeat_ms": 100, "last_heartbeat_s": 0.05}
+        "nodes": {w: {"node_id": i + 1, "alive": True, "configured": True, "nmt_state": "OPERATIONAL", "boots": 1,
+                      "bogus_boots": 0, "losses": 0, "calibrated": True}  # MasterStats.to_dict()["nodes"]
                   for i, w in enumerate(WHEELS)},
         "a_very_long_unbroken_value": "x" * 300,
     }
