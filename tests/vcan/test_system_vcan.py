@@ -323,7 +323,8 @@ def test_candump_log_decoded_by_cantools_carries_the_json_result(procedure_run: 
     assert final.totals["Measuring"] == 1
     assert all(final.totals[f"Valid{w}"] == 1 for w in WHEELS)
     measured = procedure_run.report["measured"]
-    half_lsb = RESULT_LSB_DEG / 2 + 1e-9  # the JSON carries the unrounded value
+    # the JSON rounds to 1e-5°, a grid the half-LSB bounds lie on: still within half an LSB of the bus value
+    half_lsb = RESULT_LSB_DEG / 2 + 1e-9
     for w in WHEELS:
         assert final.toe[w] == pytest.approx(measured["toe_deg"][w], abs=half_lsb), f"toe {w}"
         assert final.camber[w] == pytest.approx(measured["camber_deg"][w], abs=half_lsb), f"camber {w}"
