@@ -101,6 +101,7 @@ from canopen.sdo import SdoAbortedError
 from numpy.typing import NDArray
 
 from toecan.geometry import euler_to_matrix, matrix_to_euler, mean_euler, mean_rotation, wrap_deg
+from toecan.commparams import check_sync_cob_id, check_tpdo_cob_id
 from toecan.heartbeat import HeartbeatProducer
 from toecan.nvm import NodeNvm, NvmError, NvmLoad, NvmStatus
 from toecan.protocol import (
@@ -127,7 +128,7 @@ from toecan.protocol import (
     StdObject,
     sensor_od,
 )
-from toecan.sdoserver import decode_number, od_entry
+from toecan.sdoserver import SdoServer, decode_number, od_entry
 
 __all__ = [
     "Samples",
@@ -166,9 +167,6 @@ MAX_TICK_HZ = 100.0
 
 _EMCY = struct.Struct("<HB5s")
 _COB_INVALID = 0x80000000
-_COB_NO_RTR = 0x40000000
-_COB_EXTENDED = 0x20000000
-_SYNC_PRODUCER = 0x40000000
 
 
 @runtime_checkable
@@ -335,13 +333,14 @@ class WheelSensorNode(LocalNode):
         sample_thread: bool = True,
     ) -> None:
         super().__init__(node_id, od if od is not None else sensor_od(node_id, simulated=simulated))
+        self.name = name or f"node {node_id}"
+        self.sdo = SdoServer(0x600 + node_id, 0x580 + node_id, self, name=f"{self.name} SDO server")
         rate = getattr(source, "rate_hz", None)
         if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not math.isfinite(rate) or rate <= 0:
             raise ValueError(f"sample source must have a positive rate_hz, got {rate!r}")
         if not 0 <= int(serial_number) <= 0xFFFFFFFF:
             raise ValueError(f"serial number must fit UNSIGNED32, got {serial_number!r}")
         self.source = source
-        self.name = name or f"node {node_id}"
         self.serial_number = int(serial_number)
         self.nvm = NodeNvm(node_id, state_dir)
         self._clock = clock
@@ -610,23 +609,12 @@ class WheelSensorNode(LocalNode):
         try:
             if self._state not in (NmtState.PRE_OPERATIONAL, NmtState.OPERATIONAL) or not self._running:
                 return
-            if len(data) != 8:
-                self._sdo_abort_frame(data, SdoAbortCode.BAD_COMMAND)
-                return
-            if not self.sample_thread and _sdo_index(data) in _SAMPLED_OBJECTS:
+            if (not self.sample_thread and len(data) == 8 and not self.sdo.expects_block_segment
+                    and _sdo_index(data) in _SAMPLED_OBJECTS):
                 self._sample()  # live values, stationarity, capture state and ZERO as of now
-            self.sdo.on_request(can_id, data, timestamp)
+            self.sdo.on_request(can_id, data, timestamp)  # never raises: every failure is an abort
         except Exception:
             log.exception("%s: SDO request %s failed", self.name, bytes(data).hex())
-            self._sdo_abort_frame(data, SdoAbortCode.GENERAL)
-
-    def _sdo_abort_frame(self, request: bytes | bytearray, code: SdoAbortCode) -> None:
-        padded = bytes(request[:4]).ljust(4, b"\x00")
-        index, sub = int.from_bytes(padded[1:3], "little"), padded[3]
-        try:
-            self.network.send_message(self.sdo.tx_cobid, struct.pack("<BHBL", 0x80, index, sub, int(code)))
-        except Exception:
-            log.exception("%s: could not send an SDO abort", self.name)
 
     def _find_object(self, index: int, subindex: int) -> objectdictionary.ODVariable:
         return od_entry(self.object_dictionary, index, subindex)
@@ -722,8 +710,7 @@ class WheelSensorNode(LocalNode):
             return False
         if index == StdObject.COB_ID_SYNC:
             assert isinstance(value, int)
-            if value & (_SYNC_PRODUCER | _COB_EXTENDED) or value & 0x1FFFF800:
-                raise _abort(SdoAbortCode.VALUE_RANGE)  # no SYNC producer here; 11-bit identifiers only
+            check_sync_cob_id(value, self._cob_ids_in_use(exclude=index))  # no SYNC producer here
             return True
         if index == StdObject.STORE_PARAMETERS:
             if value != STORE_SIGNATURE:
@@ -743,11 +730,7 @@ class WheelSensorNode(LocalNode):
             return False
         if index in (StdObject.TPDO1_COMM, StdObject.TPDO2_COMM) and sub == 1:
             assert isinstance(value, int)
-            if value & _COB_EXTENDED or value & 0x1FFFF800 or (value & 0x7FF) == 0:
-                raise _abort(SdoAbortCode.VALUE_RANGE)  # 11-bit identifiers only
-            current = int(self._param(index, 1))
-            if not current & _COB_INVALID and not value & _COB_INVALID and (value & 0x7FF) != (current & 0x7FF):
-                raise _abort(SdoAbortCode.VALUE_RANGE)  # CiA 301: set bit 31 before changing the COB-ID
+            check_tpdo_cob_id(value, int(self._param(index, 1)), self._cob_ids_in_use(exclude=index))
             return True
         if index == SensorObject.CALIBRATION and sub == CalibrationSub.COMMAND:
             assert isinstance(value, int)
@@ -764,6 +747,18 @@ class WheelSensorNode(LocalNode):
                 self.data_store.setdefault(index, {})[CalResultSub.VALID] = self._find_object(index, CalResultSub.VALID).encode_raw(0)
             return True
         return True
+
+    def _cob_ids_in_use(self, exclude: int) -> dict[int, str]:
+        """The CAN-IDs this node's configurable objects use now, but ``exclude``'s (id → what)."""
+        used = {FunctionCode.EMCY + self.id: "EMCY COB-ID (0x1014)"}
+        if exclude != StdObject.COB_ID_SYNC:
+            used[int(self._param(StdObject.COB_ID_SYNC, 0)) & 0x7FF] = "SYNC COB-ID (0x1005)"
+        for comm in (StdObject.TPDO1_COMM, StdObject.TPDO2_COMM):
+            if comm != exclude and comm in self.object_dictionary:
+                cob = int(self._param(comm, 1))
+                if not cob & _COB_INVALID:
+                    used[cob & 0x7FF] = f"TPDO COB-ID (0x{comm:04X})"
+        return used
 
     def _after_write(self, index: int, sub: int) -> None:
         if index == StdObject.PRODUCER_HEARTBEAT:

@@ -304,6 +304,17 @@ class AlignmentMaster:
         """NMT reset node (or reset communication); the boot-up that follows re-configures the node."""
         self._nmt(NmtCommand.RESET_COMMUNICATION if communication_only else NmtCommand.RESET_NODE, wheels)
 
+    def produce_sync(self, on: bool) -> None:
+        """Pause (False) or resume (True) the SYNC producer; the master device calls it on its NMT state
+        (CiA 301: no SYNC in STOPPED). Without a producer (``sync_hz=0``) it does nothing."""
+        sync = self._sync
+        if sync is None or self._closed:
+            return
+        if on:
+            sync.start()
+        else:
+            sync.stop()
+
     def sdo_read(self, wheel: str, index: int, subindex: int, fmt: str) -> int | float:
         """One value by SDO (serialised with every other transfer to that node); ``fmt`` a struct code."""
         if fmt not in _STRUCT:

@@ -77,6 +77,7 @@ from canopen.objectdictionary import datatypes
 from canopen.sdo import SdoAbortedError
 
 from toecan.alignment import WHEELS, AlignmentResult
+from toecan.commparams import check_sync_cob_id, check_tpdo_cob_id
 from toecan.heartbeat import HeartbeatProducer
 from toecan.protocol import (
     COB_SYNC,
@@ -106,7 +107,7 @@ from toecan.protocol import (
     master_od,
     tpdo_mapping,
 )
-from toecan.sdoserver import decode_number, od_entry
+from toecan.sdoserver import SdoServer, decode_number, od_entry
 
 from .errors import ConfigError, MasterError, ProcedureAborted
 from .events import EventKind, MasterEvent
@@ -129,7 +130,6 @@ __all__ = [
 log = logging.getLogger("toecan.master.device")
 
 _COB_INVALID = 0x80000000
-_COB_EXTENDED = 0x20000000
 _SYNC_PRODUCER = 0x40000000
 _STRUCT_CODE = {
     datatypes.INTEGER8: "b", datatypes.UNSIGNED8: "B", datatypes.INTEGER16: "h", datatypes.UNSIGNED16: "H",
@@ -316,6 +316,7 @@ class _DeviceNode(canopen.LocalNode):
     def __init__(self, device: MasterDevice, node_id: int) -> None:
         super().__init__(node_id, master_od(node_id))
         self.device = device
+        self.sdo = SdoServer(0x600 + node_id, 0x580 + node_id, self, name=f"master device (node 0x{node_id:02X}) SDO server")
 
     def associate_network(self, network: canopen.Network) -> None:
         super().associate_network(network)
@@ -475,6 +476,8 @@ class MasterDevice:
             self._marked = None
         with self._lock:
             self._heartbeat.stop()
+            if self._nmt_state == NmtState.STOPPED:
+                self.master.produce_sync(True)  # the device leaves the bus: the master's SYNC is its own again
             self._nmt_state = NmtState.BOOT_UP
         self._jobs.put(None)
         if self._worker is not None and self._worker is not threading.current_thread():
@@ -601,16 +604,28 @@ class MasterDevice:
         with self._lock:
             self._heartbeat.stop()
             self._reset_communication_params()
-            if reset_application:
+            if reset_application:  # NMT reset node: the application's power-on state (CiA 301)
                 self._measuring = False
                 self._params.pop((MasterObject.PROMPT, PromptSub.TIMEOUT), None)
                 self._wheel_selector = 0
+                self._encoded = None  # results: not available until the next live reading
+                self._sets.clear()
+                self._set = ResultSet(0, MappingProxyType({**self._empty, (MasterObject.RESULT_COUNTER, 0): 0}),
+                                      None, time.time(), False)
+                self._last_sync_mono = None
+                self._history.clear()
+                self._lost.clear()
+                self._seen_alive.clear()
+                self._step = ProcedureStep.NONE if not self._running else self._step
                 if not self._running:
                     self._state = ProcedureState.IDLE
                     self._error = None
                     self._progress = 0
                     self._progress_text = "idle"
+            if self._nmt_state == NmtState.STOPPED:
+                self.master.produce_sync(True)
             self._nmt_state = NmtState.BOOT_UP
+            self.node.sdo.reset()
         self._send(frames)
         with self._lock:
             self._set_nmt(NmtState.PRE_OPERATIONAL)
@@ -621,8 +636,12 @@ class MasterDevice:
     def _set_nmt(self, state: NmtState) -> None:
         if state == NmtState.OPERATIONAL and self._nmt_state != NmtState.OPERATIONAL:
             self._sync_counts = [0, 0, 0]
+        was = self._nmt_state
         self._nmt_state = state
         self._heartbeat.update(int(state))
+        if (state == NmtState.STOPPED) != (was == NmtState.STOPPED):
+            # CiA 301: in STOPPED only NMT and heartbeat; the master's SYNC is this device's SYNC object
+            self.master.produce_sync(state != NmtState.STOPPED)
 
     def _start_heartbeat(self) -> None:
         period_ms = int(self._param(StdObject.PRODUCER_HEARTBEAT, 0)) if self._started else 0
@@ -662,18 +681,9 @@ class MasterDevice:
         try:
             if self._nmt_state not in (NmtState.PRE_OPERATIONAL, NmtState.OPERATIONAL) or not self._started:
                 return
-            if len(data) != 8:
-                self._sdo_abort_frame(data, SdoAbortCode.BAD_COMMAND)
-                return
-            self.node.sdo.on_request(can_id, data, timestamp)
+            self.node.sdo.on_request(can_id, data, timestamp)  # never raises: every failure is an abort
         except Exception:
             log.exception("master device: SDO request %s failed", bytes(data).hex())
-            self._sdo_abort_frame(data, SdoAbortCode.GENERAL)
-
-    def _sdo_abort_frame(self, request: bytes | bytearray, code: SdoAbortCode) -> None:
-        head = bytes(request[:4]).ljust(4, b"\x00")
-        index, sub = int.from_bytes(head[1:3], "little"), head[3]
-        self._send([(FunctionCode.SDO_TX + self.node_id, struct.pack("<BHBL", 0x80, index, sub, int(code)))])
 
     def _read(self, index: int, sub: int) -> int | float | str | None:
         """The application's value of an object (None: the stored parameter or EDS default)."""
@@ -739,6 +749,8 @@ class MasterDevice:
             with self._lock:
                 self._history.clear()
             return
+        if index == StdObject.COB_ID_SYNC:
+            check_sync_cob_id(int(value), self._cob_ids_in_use(exclude=index), producer=True)
         if index in (StdObject.COB_ID_SYNC, StdObject.COMM_CYCLE_PERIOD, StdObject.CONSUMER_HEARTBEAT):
             if value != self._read(index, sub):
                 raise CommandRefused(f"0x{index:04X} follows the master's configuration (MasterConfig)",
@@ -754,17 +766,24 @@ class MasterDevice:
             with self._lock:
                 if sub == 1:
                     value = int(value)
-                    if value & _COB_EXTENDED or value & 0x1FFFF800 or (value & 0x7FF) == 0:
-                        raise CommandRefused("11-bit COB-IDs only", SdoAbortCode.VALUE_RANGE)
-                    current = int(self._param(index, 1))
-                    if not current & _COB_INVALID and not value & _COB_INVALID and (value & 0x7FF) != (current & 0x7FF):
-                        raise CommandRefused("set bit 31 before changing a TPDO's COB-ID (CiA 301)",
-                                             SdoAbortCode.VALUE_RANGE)
+                    check_tpdo_cob_id(value, int(self._param(index, 1)), self._cob_ids_in_use(exclude=index))
                 if sub == 2:
                     self._sync_counts[n] = 0
                 self._params[(index, sub)] = value
             return
         raise CommandRefused(f"0x{index:04X} sub{sub} cannot be written", SdoAbortCode.READ_ONLY)
+
+    def _cob_ids_in_use(self, exclude: int) -> dict[int, str]:
+        """The CAN-IDs the device's configurable objects use now, but ``exclude``'s (id → what)."""
+        used = {FunctionCode.EMCY + self.node_id: "EMCY COB-ID (0x1014)"}
+        if exclude != StdObject.COB_ID_SYNC:
+            used[COB_SYNC] = "SYNC COB-ID (0x1005)"
+        for n in _TPDOS:
+            comm = StdObject.TPDO1_COMM + n
+            cob = int(self._param(comm, 1))
+            if comm != exclude and not cob & _COB_INVALID:
+                used[cob & 0x7FF] = f"TPDO COB-ID (0x{comm:04X})"
+        return used
 
     # ================================================================ procedure control
     def _read_procedure(self, sub: int) -> int | str | None:

@@ -12,6 +12,7 @@ each send, which marks the epoch ("marked" mode, see ``toecan.master.ingest``).
 from __future__ import annotations
 
 import logging
+import threading
 from collections.abc import Callable
 
 import can
@@ -50,6 +51,7 @@ class SyncProducer:
         self.rate_hz = float(rate_hz)
         self.on_sync = on_sync
         self._task: can.broadcastmanager.CyclicSendTaskABC | None = None
+        self._lock = threading.Lock()  # start/stop from the master and from its device's NMT handler
         self.sent = 0
 
     @property
@@ -69,6 +71,11 @@ class SyncProducer:
                 log.exception("SYNC epoch marker failed")
 
     def start(self) -> None:
+        """Start producing (again); nothing when running."""
+        with self._lock:
+            self._start()
+
+    def _start(self) -> None:
         if self._task is not None:
             return
         msg = can.Message(arbitration_id=COB_SYNC, data=b"", is_extended_id=False)
@@ -79,9 +86,12 @@ class SyncProducer:
         log.info("SYNC producer started at %.1f Hz (%s)", self.rate_hz, "marked" if self.on_sync else "observed")
 
     def stop(self) -> None:
-        task, self._task = self._task, None
+        """Stop producing (``start`` resumes); nothing when stopped."""
+        with self._lock:
+            task, self._task = self._task, None
         if task is not None:
             try:
                 task.stop()
             except Exception:  # the bus may already be shut down
                 log.debug("stopping the SYNC task failed", exc_info=True)
+            log.info("SYNC producer stopped")
