@@ -49,7 +49,7 @@ def test_heartbeat_bootup_and_guarding(interp: Interpreter) -> None:
     assert text(interp, 0x701, b"\x7f") == "heartbeat FL pre-operational"
     assert text(interp, 0x702, b"\x05") == "heartbeat FR operational"
     assert text(interp, 0x705, b"\x04") == "heartbeat node 5 stopped"
-    assert text(interp, 0x705, b"\x85") == "heartbeat node 5 operational (guarding toggle 1)"
+    assert text(interp, 0x705, b"\x85") == "heartbeat node 5 operational (reserved bit 7 set)"
     assert text(interp, 0x706, b"\x11") == "heartbeat node 6 state 0x11"
     assert text(interp, 0x701, b"", flags=REMOTE) == "node guarding request FL"
     assert text(interp, 0x701, b"\x05\x00") == "heartbeat FL malformed (2 bytes, expected 1)"
@@ -114,7 +114,7 @@ def test_other_ids(interp: Interpreter, dbc: DbcDecoder) -> None:
 
 def test_without_canopen_only_the_dbc_speaks(dbc: DbcDecoder) -> None:
     interp = Interpreter(dbc, Summary(), canopen=False)
-    assert text(interp, 0x701, b"\x05") == "FL_Heartbeat: State=operational Toggle=0"
+    assert text(interp, 0x701, b"\x05") == "FL_Heartbeat: State=operational Reserved=0"
     assert text(interp, 0x181, struct.pack("<hhhBB", 0, 0, 0, 0, 9)).startswith("FL_Euler: Yaw=0.0000 deg")
 
 
@@ -134,4 +134,4 @@ def test_describe_gives_fields_for_json(interp: Interpreter) -> None:
     assert fields["signals"]["Counter"] == 7
     assert fields["units"]["Yaw"] == "deg"
     _, hb = interp.meaning(0x701, 0).describe(b"\x05", "1.0")
-    assert hb == {"state": "operational", "state_code": 5, "toggle": 0}
+    assert hb == {"state": "operational", "state_code": 5, "reserved": 0}

@@ -183,7 +183,7 @@ LOG = """\
 (1700000000.011800) vcan0 583#800021030000020608
 """
 EXPECTED = {
-    "FL_Heartbeat": {"State": "boot-up", "Toggle": "0"},
+    "FL_Heartbeat": {"State": "boot-up", "Reserved": "0"},
     "NMT_Command": {"Command": "start", "NodeId": "all nodes"},
     "SYNC": {},
     # 0x4000 = 16384 -> 90, 0xC000 -> -90, 0x8001 = -32767 -> -179.9945068359375; status 0x03; counter 5

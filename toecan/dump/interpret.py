@@ -348,14 +348,14 @@ class Interpreter:
             if len(d) != 1:
                 return f"heartbeat {name} malformed ({len(d)} bytes, expected 1)", {"problem": "length"}
             state_code = d[0] & 0x7F
-            toggle = d[0] >> 7
+            reserved = d[0] >> 7  # CiA 301: reserved (0) in a heartbeat; only node guarding toggles it
             state = states.get(state_code, f"state 0x{state_code:02X}")
             bootup = state_code == 0
             summary.heartbeat(node, name, _t(ts), state, bootup)
             text = f"boot-up {name}" if bootup else f"heartbeat {name} {state}"
-            if toggle:
-                text += " (guarding toggle 1)"
-            return text, {"state": state, "state_code": state_code, "toggle": toggle}
+            if reserved:
+                text += " (reserved bit 7 set)"
+            return text, {"state": state, "state_code": state_code, "reserved": reserved}
         return describe
 
     def _sdo_for(self, node: int | None, request: bool) -> Describer:
