@@ -12,11 +12,42 @@ from __future__ import annotations
 import logging
 from typing import Any
 
+from toecan.buslog import BusFaults
 from toecan.protocol import FunctionCode
 
-__all__ = ["HeartbeatProducer"]
+__all__ = ["HeartbeatProducer", "guard_heartbeat_consumer", "CONSUMER_FAULTS"]
 
 log = logging.getLogger("toecan.heartbeat")
+
+#: Malformed heartbeats received (any node may send them): counted, logged rate-limited.
+CONSUMER_FAULTS = BusFaults(log, "heartbeat consumer")
+
+
+def guard_heartbeat_consumer(network: Any, node: Any) -> None:
+    """Put a length check in front of canopen's heartbeat consumer of ``node`` (a ``RemoteNode``).
+
+    canopen's ``NmtMaster.on_heartbeat`` unpacks one byte from any frame on
+    0x700 + id; a 0-byte frame raises, and canopen's listener logs that at
+    ERROR, once per frame: any bus participant could flood the log. A
+    heartbeat is exactly one byte (CiA 301); others are counted in
+    ``CONSUMER_FAULTS`` and logged rate-limited.
+    """
+    cob = FunctionCode.HEARTBEAT + node.id
+    consumer = node.nmt.on_heartbeat
+
+    def on_heartbeat(can_id: int, data: bytearray, timestamp: float) -> None:
+        if len(data) != 1:
+            CONSUMER_FAULTS.note(f"0x{can_id:03X} length", "0x%03X: heartbeat of %d bytes ignored (CiA 301: 1)",
+                                 can_id, len(data))
+            return
+        consumer(can_id, data, timestamp)
+
+    try:
+        network.unsubscribe(cob, consumer)
+    except (KeyError, ValueError):
+        pass
+    network.subscribe(cob, on_heartbeat)
+    node.nmt.on_heartbeat = on_heartbeat  # what RemoteNode.remove_network unsubscribes
 
 
 class HeartbeatProducer:

@@ -17,6 +17,7 @@ import can
 import canopen
 
 from toecan.alignment import WHEELS, AlignmentResult
+from toecan.heartbeat import guard_heartbeat_consumer
 from toecan.protocol import EMCY_CODE_TEXT, NmtCommand
 
 from .config import CalibrationPlan, MasterConfig
@@ -188,6 +189,7 @@ class AlignmentMaster:
         cfg = self.config
         for wheel in WHEELS:
             self._links[wheel] = NodeLink(wheel, cfg.node_id(wheel), self.network, cfg)
+            guard_heartbeat_consumer(self.network, self._links[wheel].node)  # a 0-byte "heartbeat" is no ERROR
         self._engine.start()
         if self.network.notifier is None:
             self.network.listeners.append(self._ingest)
