@@ -181,7 +181,9 @@ def nmt_reset_node_application(dut: Dut) -> None:
         wait_until(lambda: len(dut.rec.since(mark, cob3)) >= 3, "three result sets")
         assert dut.read(0x2004) >= 3
         mark = dut.reset_node()
-        first = dut.wait_frame(mark, cob3, "the first result TPDO3 after the reset")[2]
+        frames = dut.rec.since(mark)
+        boot = mark + next(k for k, (_, cob, d) in enumerate(frames) if cob == dut.hb_cob and d == b"\x00")
+        first = dut.wait_frame(boot, cob3, "the first result TPDO3 after the boot-up")[2]  # not one sent before it
         assert first[offset] <= 2, f"result counter {first[offset]} after reset node"  # 1 (2 if a reading latched)
 
 
