@@ -96,7 +96,7 @@ def _sync(dut: Dut) -> None:
 
 # ======================================================================= NMT
 @row("NMT-1", "NMT", "reset node: boot-up frame (0x700+id, 0x00), then heartbeats in PRE-OPERATIONAL; the master "
-     "device then enters OPERATIONAL by itself (it is the NMT master, 0x1F80 bit 0 semantics)")
+     "device then enters OPERATIONAL by itself (it is the NMT master)")
 def nmt_boot(dut: Dut) -> None:
     mark = dut.reset_node()
     states = _hb_states(dut, mark)
