@@ -36,7 +36,7 @@ def _flood(bus: can.BusABC, cob: int, watch: FrameWatcher, answer_cob: int) -> N
     for _ in range(N):
         for frame in HOSTILE:
             bus.send(can.Message(arbitration_id=cob, data=frame, is_extended_id=False))
-    testing.wait_until(lambda: len(watch.frames(answer_cob)) >= before + N * (len(HOSTILE) - 2),
+    testing.wait_until(lambda: len(watch.frames(answer_cob)) >= before + N * (len(HOSTILE) - 1),  # no answer to the abort
                        "the answers to every request", timeout_s=30.0)
 
 
@@ -61,7 +61,7 @@ def test_hostile_sdo_and_heartbeat_frames_to_the_master_device_are_counted_not_l
         _flood(raw, 0x610, watch, 0x590)
         testing.wait_until(lambda: CONSUMER_FAULTS.count("0x701 length") == before_hb + N, "the heartbeats counted")
         faults = device.node.sdo.faults.counts
-        assert faults["abort 0x05040001"] >= 4 * N, faults  # segments, ccs 7, the short request
+        assert faults["abort 0x05040001"] == 4 * N, faults  # the segments, ccs 7, the short request
         device.stop()
     finally:
         master.close()
@@ -82,8 +82,10 @@ def test_hostile_sdo_frames_to_a_sensor_are_counted_not_logged_as_errors(caplog:
     try:
         watch.wait_for(0x701)
         _flood(raw, 0x601, watch, 0x581)
-        faults = sims.nodes["FL"].sdo.faults.counts
-        assert faults["abort 0x05040001"] >= 4 * N, faults
+        server = sims.nodes["FL"].sdo
+        testing.wait_until(lambda: server.faults.count("client abort") == N, "the last client abort handled")
+        faults = server.faults.counts
+        assert faults["abort 0x05040001"] == 4 * N and faults["client abort"] == N, faults
     finally:
         sims.stop()
         raw.shutdown()

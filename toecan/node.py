@@ -103,6 +103,7 @@ from numpy.typing import NDArray
 from toecan.geometry import euler_to_matrix, matrix_to_euler, mean_euler, mean_rotation, wrap_deg
 from toecan.commparams import check_sync_cob_id, check_tpdo_cob_id
 from toecan.heartbeat import HeartbeatProducer
+from toecan.nmt import SDO_STATES, NmtSlave
 from toecan.nvm import NodeNvm, NvmError, NvmLoad, NvmStatus
 from toecan.protocol import (
     ACCEL_G_PER_LSB,
@@ -119,7 +120,6 @@ from toecan.protocol import (
     EmcyCode,
     ErrorRegister,
     FunctionCode,
-    NmtCommand,
     NmtState,
     PoseSub,
     SdoAbortCode,
@@ -350,7 +350,11 @@ class WheelSensorNode(LocalNode):
         self._lock = threading.RLock()
         self._read_lock = threading.Lock()  # one reader of the source at a time, blocks ingested in order
         self._source_failed = False
-        self._state = NmtState.BOOT_UP
+        self._nmt = NmtSlave(
+            self.name, node_id, self._lock, on_state_change=self._nmt_changed,
+            on_reset_node=self.reset_node, on_reset_communication=self.reset_communication,
+            active=lambda: self._running,
+        )
         self._running = False
         self._stop_event = threading.Event()
         self._thread: threading.Thread | None = None
@@ -373,14 +377,14 @@ class WheelSensorNode(LocalNode):
         # Replace canopen's NMT slave (it only sets a state number on reset) and guard the SDO server.
         network.unsubscribe(0, self.nmt.on_command)
         network.unsubscribe(self.sdo.rx_cobid, self.sdo.on_request)
-        network.subscribe(0, self._on_nmt)
+        network.subscribe(0, self._nmt.on_command)
         network.subscribe(self.sdo.rx_cobid, self._on_sdo_request)
 
     def remove_network(self) -> None:
         if not self.has_network():
             return
         network = self.network
-        for cob, cb in ((0, self._on_nmt), (self.sdo.rx_cobid, self._on_sdo_request)):
+        for cob, cb in ((0, self._nmt.on_command), (self.sdo.rx_cobid, self._on_sdo_request)):
             try:
                 network.unsubscribe(cob, cb)
             except (KeyError, ValueError):
@@ -438,7 +442,7 @@ class WheelSensorNode(LocalNode):
 
     @property
     def nmt_state(self) -> NmtState:
-        return self._state
+        return self._nmt.state
 
     def source_time_s(self) -> float:
         """The node's clock as the source sees it: seconds since ``start``."""
@@ -495,45 +499,22 @@ class WheelSensorNode(LocalNode):
         self._send(frames)
         log.info("%s: boot-up, PRE-OPERATIONAL", self.name)
 
-    def _on_nmt(self, can_id: int, data: bytearray, timestamp: float) -> None:
-        try:
-            if len(data) < 2 or not self._running:
-                return
-            command, target = data[0], data[1]
-            if target not in (0, self.id):
-                return
-            if command == NmtCommand.START:
-                with self._lock:
-                    if self._state != NmtState.OPERATIONAL:
-                        for pdo in self._tpdos:
-                            pdo.sync_count = 0
-                    self._set_state(NmtState.OPERATIONAL)
-            elif command == NmtCommand.STOP:
-                with self._lock:
-                    self._set_state(NmtState.STOPPED)
-            elif command == NmtCommand.ENTER_PRE_OPERATIONAL:
-                with self._lock:
-                    self._set_state(NmtState.PRE_OPERATIONAL)
-            elif command == NmtCommand.RESET_NODE:
-                self.reset_node()
-            elif command == NmtCommand.RESET_COMMUNICATION:
-                self.reset_communication()
-            else:
-                log.warning("%s: ignored unknown NMT command 0x%02X", self.name, command)
-        except Exception:
-            log.exception("%s: NMT command %s failed", self.name, bytes(data).hex())
-
     def _set_state(self, state: NmtState) -> None:
-        if state == self._state:
-            return
-        log.debug("%s: NMT %s -> %s", self.name, self._state.label, state.label)
-        self._state = state
-        self.nmt._state = int(state)  # keep canopen's view (node.nmt.state) in step
-        self._heartbeat.update(int(state))
+        self._nmt.set_state(state)
+
+    def _nmt_changed(self, old: NmtState, new: NmtState) -> None:
+        """The NMT state changed (under the lock): canopen's view, the heartbeat, the TPDO counters."""
+        self.nmt._state = int(new)  # keep canopen's view (node.nmt.state) in step
+        self._heartbeat.update(int(new))
+        if new == NmtState.OPERATIONAL:
+            for pdo in self._tpdos:
+                pdo.sync_count = 0  # every n-th SYNC counted from entering OPERATIONAL
+        if new not in SDO_STATES:
+            self.sdo.reset()  # a transfer open when the node stopped or reset is gone
 
     def _start_heartbeat(self) -> None:
         period_ms = int(self._param(StdObject.PRODUCER_HEARTBEAT, 0)) if self._running else 0
-        self._heartbeat.start(self.network, self.id, period_ms, int(self._state))
+        self._heartbeat.start(self.network, self.id, period_ms, int(self._nmt.state))
 
     # ================================================================= SYNC → TPDO
     def _refresh_comm(self) -> None:
@@ -580,11 +561,11 @@ class WheelSensorNode(LocalNode):
 
     def _on_sync(self, can_id: int, data: bytearray, timestamp: float) -> None:
         try:
-            if not self.sample_thread and self._running and self._state == NmtState.OPERATIONAL:
+            if not self.sample_thread and self._running and self._nmt.pdo_allowed:
                 self._sample()  # the TPDOs carry the latest sample
             frames: list[tuple[int, bytes]] = []
             with self._lock:
-                if self._state != NmtState.OPERATIONAL or not self._have_sample:
+                if not self._nmt.pdo_allowed or not self._have_sample:
                     return
                 due = []
                 for pdo in self._tpdos:
@@ -607,7 +588,7 @@ class WheelSensorNode(LocalNode):
     # =================================================================== SDO
     def _on_sdo_request(self, can_id: int, data: bytearray, timestamp: float) -> None:
         try:
-            if self._state not in (NmtState.PRE_OPERATIONAL, NmtState.OPERATIONAL) or not self._running:
+            if not self._nmt.sdo_allowed or not self._running:
                 return
             if (not self.sample_thread and len(data) == 8 and not self.sdo.expects_block_segment
                     and _sdo_index(data) in _SAMPLED_OBJECTS):
@@ -737,7 +718,7 @@ class WheelSensorNode(LocalNode):
             self._calibration_command(value)
             return True
         if index == SensorObject.CAL_RESULT:
-            if self._state != NmtState.PRE_OPERATIONAL:
+            if self._nmt.state != NmtState.PRE_OPERATIONAL:
                 raise _abort(SdoAbortCode.DEVICE_STATE)
             if sub == CalResultSub.VALID:
                 if value == 1:
@@ -970,14 +951,14 @@ class WheelSensorNode(LocalNode):
         self._history.insert(0, (int(code) & 0xFFFF) | ((info & 0xFF) << 16))
         del self._history[8:]
         log.warning("%s: error 0x%04X (%s, info %d)", self.name, code, EmcyCode(code).name if code in EmcyCode._value2member_map_ else "?", info)
-        if send and frames is not None and self._state in (NmtState.PRE_OPERATIONAL, NmtState.OPERATIONAL):
+        if send and frames is not None and self._nmt.emcy_allowed:
             frames.append(self._emcy_frame(code, info))
 
     def _clear_condition(self, name: str, frames: list[tuple[int, bytes]]) -> None:
         if self._conditions.pop(name, None) is None:
             return
         log.info("%s: error %s cleared", self.name, name)
-        if self._state in (NmtState.PRE_OPERATIONAL, NmtState.OPERATIONAL):
+        if self._nmt.emcy_allowed:
             frames.append(self._emcy_frame(EmcyCode.NO_ERROR, 0))
 
     def _status(self) -> int:

@@ -79,6 +79,7 @@ from canopen.sdo import SdoAbortedError
 from toecan.alignment import WHEELS, AlignmentResult
 from toecan.commparams import check_sync_cob_id, check_tpdo_cob_id
 from toecan.heartbeat import HeartbeatProducer
+from toecan.nmt import SDO_STATES, NmtSlave
 from toecan.protocol import (
     COB_SYNC,
     MASTER_NODE_ID,
@@ -92,7 +93,6 @@ from toecan.protocol import (
     MasterErrorCode,
     MasterObject,
     MasterTotalsSub,
-    NmtCommand,
     NmtState,
     ProcedureCommand,
     ProcedureState,
@@ -322,14 +322,14 @@ class _DeviceNode(canopen.LocalNode):
         super().associate_network(network)
         network.unsubscribe(0, self.nmt.on_command)
         network.unsubscribe(self.sdo.rx_cobid, self.sdo.on_request)
-        network.subscribe(0, self.device._on_nmt)
+        network.subscribe(0, self.device._nmt.on_command)
         network.subscribe(self.sdo.rx_cobid, self.device._on_sdo_request)
 
     def remove_network(self) -> None:
         if not self.has_network():
             return
         network = self.network
-        for cob, cb in ((0, self.device._on_nmt), (self.sdo.rx_cobid, self.device._on_sdo_request)):
+        for cob, cb in ((0, self.device._nmt.on_command), (self.sdo.rx_cobid, self.device._on_sdo_request)):
             try:
                 network.unsubscribe(cob, cb)
             except (KeyError, ValueError):
@@ -390,7 +390,11 @@ class MasterDevice:
         self.node = _DeviceNode(self, node_id)
         self.od = self.node.object_dictionary
         self._lock = threading.RLock()
-        self._nmt_state = NmtState.BOOT_UP
+        self._nmt = NmtSlave(
+            f"master device (node 0x{node_id:02X})", node_id, self._lock, on_state_change=self._nmt_changed,
+            on_reset_node=self._reset_node, on_reset_communication=self._reset_communication,
+            active=lambda: self._started,
+        )
         self._heartbeat = HeartbeatProducer(f"master device (node 0x{self.node_id:02X})")
         self._params: dict[tuple[int, int], int | float] = {}
         self._tpdo_structs = [self._tpdo_struct(n) for n in _TPDOS]
@@ -476,9 +480,7 @@ class MasterDevice:
             self._marked = None
         with self._lock:
             self._heartbeat.stop()
-            if self._nmt_state == NmtState.STOPPED:
-                self.master.produce_sync(True)  # the device leaves the bus: the master's SYNC is its own again
-            self._nmt_state = NmtState.BOOT_UP
+            self._nmt.set_state(NmtState.BOOT_UP)  # leaving STOPPED: the master's SYNC is its own again
         self._jobs.put(None)
         if self._worker is not None and self._worker is not threading.current_thread():
             self._worker.join(timeout=5)
@@ -495,7 +497,7 @@ class MasterDevice:
     # ================================================================ public state
     @property
     def nmt_state(self) -> NmtState:
-        return self._nmt_state
+        return self._nmt.state
 
     @property
     def state(self) -> ProcedureState:
@@ -622,10 +624,7 @@ class MasterDevice:
                     self._error = None
                     self._progress = 0
                     self._progress_text = "idle"
-            if self._nmt_state == NmtState.STOPPED:
-                self.master.produce_sync(True)
-            self._nmt_state = NmtState.BOOT_UP
-            self.node.sdo.reset()
+            self._nmt.set_state(NmtState.BOOT_UP)
         self._send(frames)
         with self._lock:
             self._set_nmt(NmtState.PRE_OPERATIONAL)
@@ -634,52 +633,39 @@ class MasterDevice:
                 self._set_nmt(NmtState.OPERATIONAL)
 
     def _set_nmt(self, state: NmtState) -> None:
-        if state == NmtState.OPERATIONAL and self._nmt_state != NmtState.OPERATIONAL:
-            self._sync_counts = [0, 0, 0]
-        was = self._nmt_state
-        self._nmt_state = state
-        self._heartbeat.update(int(state))
-        if (state == NmtState.STOPPED) != (was == NmtState.STOPPED):
+        self._nmt.set_state(state)
+
+    def _nmt_changed(self, old: NmtState, new: NmtState) -> None:
+        """The NMT state changed (under the lock): heartbeat, TPDO counters, SDO transfers, the master's SYNC."""
+        if new == NmtState.OPERATIONAL:
+            self._sync_counts = [0, 0, 0]  # every n-th SYNC counted from entering OPERATIONAL
+        self._heartbeat.update(int(new))
+        if new not in SDO_STATES:
+            self.node.sdo.reset()  # a transfer open when the device stopped or reset is gone
+        if (new == NmtState.STOPPED) != (old == NmtState.STOPPED):
             # CiA 301: in STOPPED only NMT and heartbeat; the master's SYNC is this device's SYNC object
-            self.master.produce_sync(state != NmtState.STOPPED)
+            self.master.produce_sync(new != NmtState.STOPPED)
 
     def _start_heartbeat(self) -> None:
         period_ms = int(self._param(StdObject.PRODUCER_HEARTBEAT, 0)) if self._started else 0
-        self._heartbeat.start(self.master.network, self.node_id, period_ms, int(self._nmt_state))
+        self._heartbeat.start(self.master.network, self.node_id, period_ms, int(self._nmt.state))
 
-    def _on_nmt(self, can_id: int, data: bytearray, timestamp: float) -> None:
-        try:
-            if len(data) < 2 or not self._started:
-                return
-            command, target = data[0], data[1]
-            if target not in (0, self.node_id):
-                return
-            if command == NmtCommand.START:
-                with self._lock:
-                    self._set_nmt(NmtState.OPERATIONAL)
-            elif command == NmtCommand.STOP:
-                with self._lock:
-                    self._set_nmt(NmtState.STOPPED)
-            elif command == NmtCommand.ENTER_PRE_OPERATIONAL:
-                with self._lock:
-                    self._set_nmt(NmtState.PRE_OPERATIONAL)
-            elif command == NmtCommand.RESET_NODE:
-                log.info("master device: NMT reset node")
-                if self._running:
-                    self._abort.set()
-                    self._wake_prompts()
-                    self.master.abort("aborted by an NMT reset of the master device")
-                self._boot(reset_application=True)
-            elif command == NmtCommand.RESET_COMMUNICATION:
-                log.info("master device: NMT reset communication")
-                self._boot(reset_application=False)
-        except Exception:
-            log.exception("master device: NMT command %s failed", bytes(data).hex())
+    def _reset_node(self) -> None:
+        log.info("master device: NMT reset node")
+        if self._running:
+            self._abort.set()
+            self._wake_prompts()
+            self.master.abort("aborted by an NMT reset of the master device")
+        self._boot(reset_application=True)
+
+    def _reset_communication(self) -> None:
+        log.info("master device: NMT reset communication")
+        self._boot(reset_application=False)
 
     # ================================================================ SDO
     def _on_sdo_request(self, can_id: int, data: bytearray, timestamp: float) -> None:
         try:
-            if self._nmt_state not in (NmtState.PRE_OPERATIONAL, NmtState.OPERATIONAL) or not self._started:
+            if not self._nmt.sdo_allowed or not self._started:
                 return
             self.node.sdo.on_request(can_id, data, timestamp)  # never raises: every failure is an abort
         except Exception:
@@ -960,7 +946,7 @@ class MasterDevice:
 
     # ================================================================ results
     def _transmitting(self) -> bool:
-        if self._nmt_state != NmtState.OPERATIONAL:
+        if not self._nmt.pdo_allowed:
             return False
         if all(int(self._param(StdObject.TPDO1_COMM + n, 1)) & _COB_INVALID for n in _TPDOS):
             return False
@@ -1014,7 +1000,7 @@ class MasterDevice:
             frames: list[tuple[int, bytes]] = []
             with self._lock:
                 self._last_sync_mono = time.monotonic()
-                if self._nmt_state != NmtState.OPERATIONAL or not self._started:
+                if not self._nmt.pdo_allowed or not self._started:
                     return
                 due = []
                 for n in _TPDOS:
@@ -1113,7 +1099,7 @@ class MasterDevice:
                     self._history.insert(0, EmcyCode.HEARTBEAT | nid << 16)
                     del self._history[8:]
                     frames.append(self._emcy(EmcyCode.HEARTBEAT, nid))
-            if self._nmt_state not in (NmtState.PRE_OPERATIONAL, NmtState.OPERATIONAL):
+            if not self._nmt.emcy_allowed:
                 frames = []
         self._send(frames)
 
