@@ -14,6 +14,7 @@ import pytest
 
 from toecan import testing
 from toecan.testing.bus import BusConfig, FrameWatcher
+from toecan import emcy
 from toecan.heartbeat import CONSUMER_FAULTS
 from toecan.master import AlignmentMaster, MasterConfig
 from toecan.master.device import MasterDevice
@@ -41,8 +42,8 @@ def _flood(bus: can.BusABC, cob: int, watch: FrameWatcher, answer_cob: int) -> N
 
 
 def _own_records(caplog: pytest.LogCaptureFixture) -> list[logging.LogRecord]:
-    return [r for r in caplog.records if r.name.startswith(("toecan.sdoserver", "toecan.heartbeat", "canopen.network",
-                                                             "canopen.sdo.server"))]
+    return [r for r in caplog.records if r.name.startswith(("toecan.sdoserver", "toecan.heartbeat", "toecan.emcy",
+                                                             "canopen.network", "canopen.sdo.server"))]
 
 
 def test_hostile_sdo_and_heartbeat_frames_to_the_master_device_are_counted_not_logged_as_errors(
@@ -56,10 +57,13 @@ def test_hostile_sdo_and_heartbeat_frames_to_the_master_device_are_counted_not_l
         master.start(wait=False)
         device = MasterDevice(master).start()
         before_hb = CONSUMER_FAULTS.count("0x701 length")
+        before_emcy = emcy.CONSUMER_FAULTS.count("0x081 length")
         for _ in range(N):
             raw.send(can.Message(arbitration_id=0x701, data=b"", is_extended_id=False))
+            raw.send(can.Message(arbitration_id=0x081, data=b"\x00\x50\x01", is_extended_id=False))  # 3-byte EMCY
         _flood(raw, 0x610, watch, 0x590)
         testing.wait_until(lambda: CONSUMER_FAULTS.count("0x701 length") == before_hb + N, "the heartbeats counted")
+        testing.wait_until(lambda: emcy.CONSUMER_FAULTS.count("0x081 length") == before_emcy + N, "the EMCYs counted")
         faults = device.node.sdo.faults.counts
         assert faults["abort 0x05040001"] == 4 * N, faults  # the segments, ccs 7, the short request
         device.stop()
@@ -68,7 +72,9 @@ def test_hostile_sdo_and_heartbeat_frames_to_the_master_device_are_counted_not_l
         raw.shutdown()
         watch.close()
     records = _own_records(caplog)
-    assert not [r for r in records if r.levelno >= logging.ERROR], [r.getMessage() for r in records][:5]
+    # no ERROR from any logger (the master's own SDO client gives up on the absent sensors: that one is fair)
+    errors = [r for r in caplog.records if r.levelno >= logging.ERROR and r.name != "canopen.sdo.client"]
+    assert not errors, [f"{r.name}: {r.getMessage()}" for r in errors][:5]
     assert len(records) <= 10, [r.getMessage() for r in records][:20]  # rate-limited: a line per kind, not per frame
 
 

@@ -102,6 +102,7 @@ from numpy.typing import NDArray
 
 from toecan.geometry import euler_to_matrix, matrix_to_euler, mean_euler, mean_rotation, wrap_deg
 from toecan.commparams import check_sync_cob_id, check_tpdo_cob_id
+from toecan.emcy import EmcyProducer
 from toecan.heartbeat import HeartbeatProducer
 from toecan.nmt import SDO_STATES, NmtSlave
 from toecan.nvm import NodeNvm, NvmError, NvmLoad, NvmStatus
@@ -165,7 +166,6 @@ STATIONARY_WINDOW_S = 0.5
 #: The sample thread wakes at most this often (Hz); a faster IMU is read in batches.
 MAX_TICK_HZ = 100.0
 
-_EMCY = struct.Struct("<HB5s")
 _COB_INVALID = 0x80000000
 
 
@@ -637,9 +637,7 @@ class WheelSensorNode(LocalNode):
         if index == StdObject.ERROR_REGISTER:
             return self._error_register()
         if index == StdObject.ERROR_FIELD:
-            if sub == 0:
-                return len(self._history)
-            return self._history[sub - 1] if sub <= len(self._history) else 0
+            return self._emcy.read_error_field(sub)
         if index == StdObject.IDENTITY and sub == 4:
             return self.serial_number
         if index in (StdObject.STORE_PARAMETERS, StdObject.RESTORE_DEFAULTS) and sub == 1:
@@ -685,9 +683,7 @@ class WheelSensorNode(LocalNode):
             self._write_hooks[index](sub, value)
             return True
         if index == StdObject.ERROR_FIELD:
-            if value != 0:
-                raise _abort(SdoAbortCode.VALUE_RANGE)
-            self._history.clear()
+            self._emcy.write_error_field(sub, value)
             return False
         if index == StdObject.COB_ID_SYNC:
             assert isinstance(value, int)
@@ -939,7 +935,7 @@ class WheelSensorNode(LocalNode):
         return int(reg | ErrorRegister.GENERIC) if self._conditions else 0
 
     def _emcy_frame(self, code: int, info: int) -> tuple[int, bytes]:
-        return (FunctionCode.EMCY + self.id, _EMCY.pack(code, self._error_register(), bytes([info & 0xFF, 0, 0, 0, 0])))
+        return self._emcy.frame(code, self._error_register(), info)
 
     def _raise_condition(
         self, name: str, code: int, register: int, info: int, frames: list[tuple[int, bytes]] | None = None, send: bool = True
@@ -948,8 +944,7 @@ class WheelSensorNode(LocalNode):
         if current is not None and current.code == code and current.info == info:
             return
         self._conditions[name] = _Condition(int(code), int(register), int(info))
-        self._history.insert(0, (int(code) & 0xFFFF) | ((info & 0xFF) << 16))
-        del self._history[8:]
+        self._emcy.record(code, info)
         log.warning("%s: error 0x%04X (%s, info %d)", self.name, code, EmcyCode(code).name if code in EmcyCode._value2member_map_ else "?", info)
         if send and frames is not None and self._nmt.emcy_allowed:
             frames.append(self._emcy_frame(code, info))
@@ -984,7 +979,7 @@ class WheelSensorNode(LocalNode):
     def error_history(self) -> list[int]:
         """0x1003 entries, newest first."""
         with self._lock:
-            return list(self._history)
+            return self._emcy.history
 
     # =========================================================== samples
     def _init_application_state(self) -> None:
@@ -1006,7 +1001,7 @@ class WheelSensorNode(LocalNode):
         self._poses: list[Pose] = []
         self._capture: _Capture | None = None
         self._conditions: dict[str, _Condition] = {}
-        self._history: list[int] = []
+        self._emcy = EmcyProducer(self.id)  # 0x1003 starts empty after a reset
 
     def _to_output(self, raw: Array) -> Array:
         """Euler sets relative to the current G0 (the IMU's own, or the one of the last ZERO)."""

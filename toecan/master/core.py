@@ -17,6 +17,7 @@ import can
 import canopen
 
 from toecan.alignment import WHEELS, AlignmentResult
+from toecan.emcy import guard_emcy_consumer
 from toecan.heartbeat import guard_heartbeat_consumer
 from toecan.protocol import EMCY_CODE_TEXT, NmtCommand
 
@@ -190,6 +191,7 @@ class AlignmentMaster:
         for wheel in WHEELS:
             self._links[wheel] = NodeLink(wheel, cfg.node_id(wheel), self.network, cfg)
             guard_heartbeat_consumer(self.network, self._links[wheel].node)  # a 0-byte "heartbeat" is no ERROR
+            guard_emcy_consumer(self.network, self._links[wheel].node)
         self._engine.start()
         if self.network.notifier is None:
             self.network.listeners.append(self._ingest)

@@ -78,6 +78,7 @@ from canopen.sdo import SdoAbortedError
 
 from toecan.alignment import WHEELS, AlignmentResult
 from toecan.commparams import check_sync_cob_id, check_tpdo_cob_id
+from toecan.emcy import EmcyProducer
 from toecan.heartbeat import HeartbeatProducer
 from toecan.nmt import SDO_STATES, NmtSlave
 from toecan.protocol import (
@@ -427,7 +428,7 @@ class MasterDevice:
         # errors and EMCY
         self._seen_alive: set[str] = set()
         self._lost: set[str] = set()
-        self._history: list[int] = []
+        self._emcy = EmcyProducer(node_id)
         # wiring
         self._removers: list[Callable[[], None]] = []
         self._marked: queue.SimpleQueue[Any] | None = None
@@ -615,7 +616,7 @@ class MasterDevice:
                 self._set = ResultSet(0, MappingProxyType({**self._empty, (MasterObject.RESULT_COUNTER, 0): 0}),
                                       None, time.time(), False)
                 self._last_sync_mono = None
-                self._history.clear()
+                self._emcy.clear()
                 self._lost.clear()
                 self._seen_alive.clear()
                 self._step = ProcedureStep.NONE if not self._running else self._step
@@ -698,7 +699,7 @@ class MasterDevice:
             return self._error_register()
         if index == StdObject.ERROR_FIELD:
             with self._lock:
-                return len(self._history) if sub == 0 else (self._history[sub - 1] if sub <= len(self._history) else 0)
+                return self._emcy.read_error_field(sub)
         cfg = self.master.config
         if index == StdObject.COB_ID_SYNC:
             return COB_SYNC | (_SYNC_PRODUCER if cfg.sync_hz else 0)
@@ -729,11 +730,8 @@ class MasterDevice:
                     self._params[(index, sub)] = int(value)
             return
         if index == StdObject.ERROR_FIELD:
-            if value != 0:
-                raise CommandRefused("only 0 may be written to 0x1003 sub0 (clears the history)",
-                                     SdoAbortCode.VALUE_RANGE)
             with self._lock:
-                self._history.clear()
+                self._emcy.write_error_field(sub, value)  # only 0 (clears the history), else 0x06090030
             return
         if index == StdObject.COB_ID_SYNC:
             check_sync_cob_id(int(value), self._cob_ids_in_use(exclude=index), producer=True)
@@ -1092,20 +1090,18 @@ class MasterDevice:
                     if wheel in self._lost:
                         self._lost.discard(wheel)
                         if not self._lost:
-                            frames.append(self._emcy(EmcyCode.NO_ERROR, 0))
+                            frames.append(self._emcy_frame(EmcyCode.NO_ERROR, 0))
                 elif wheel in self._seen_alive and wheel not in self._lost:
                     self._lost.add(wheel)
                     nid = self.master.config.node_ids[wheel]
-                    self._history.insert(0, EmcyCode.HEARTBEAT | nid << 16)
-                    del self._history[8:]
-                    frames.append(self._emcy(EmcyCode.HEARTBEAT, nid))
+                    self._emcy.record(EmcyCode.HEARTBEAT, nid)
+                    frames.append(self._emcy_frame(EmcyCode.HEARTBEAT, nid))
             if not self._nmt.emcy_allowed:
                 frames = []
         self._send(frames)
 
-    def _emcy(self, code: int, info: int) -> tuple[int, bytes]:
-        return (FunctionCode.EMCY + self.node_id,
-                struct.pack("<HB5s", int(code), self._error_register(), bytes([info & 0xFF]).ljust(5, b"\x00")))
+    def _emcy_frame(self, code: int, info: int) -> tuple[int, bytes]:
+        return self._emcy.frame(code, self._error_register(), info)
 
     def _send(self, frames: list[tuple[int, bytes]]) -> None:
         for cob, data in frames:
