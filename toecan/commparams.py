@@ -5,6 +5,9 @@ configurable COB-ID here: the TPDO communication parameters (0x1800+n sub1)
 and the SYNC COB-ID (0x1005). A refusal is ``SdoAbortedError`` 0x06090030
 (value range exceeded), the usual answer (anchors.md).
 
+And the transmission of a synchronous TPDO (``count_sync``): type n
+(1..240) sends on every n-th SYNC, counted from entering OPERATIONAL.
+
 Refused:
 
 - the restricted CAN-IDs of CiA 301 (Table 3): 0x000 (NMT), 0x001–0x07F,
@@ -40,6 +43,7 @@ __all__ = [
     "is_restricted",
     "check_tpdo_cob_id",
     "check_sync_cob_id",
+    "count_sync",
 ]
 
 #: CiA 301 Table 3: the 11-bit CAN-IDs no configurable COB-ID may use (inclusive ranges).
@@ -98,3 +102,12 @@ def check_sync_cob_id(value: int, in_use: Mapping[int, str], *, producer: bool =
     if value & SYNC_PRODUCER and not producer:
         raise _refuse("this device does not produce SYNC")
     _check_id(value & 0x7FF, in_use)
+
+
+def count_sync(count: int, transmission_type: int) -> tuple[int, bool]:
+    """One SYNC for a synchronous TPDO of type ``transmission_type`` (1..240) that has counted ``count`` since
+    its last transmission (0 on entering OPERATIONAL): the new count and whether the TPDO is due now."""
+    count += 1
+    if count >= transmission_type:
+        return 0, True
+    return count, False

@@ -2,7 +2,14 @@
 
 The object dictionary is ``eds/toe_sensor.eds`` (or the simulated sensor's
 superset); ``WheelSensorNode`` serves it by SDO and adds what canopen's
-``LocalNode`` leaves to the application (research.md):
+``LocalNode`` leaves to the application (research.md). The CiA 301 services
+it shares with the master device live once each in their own modules:
+``toecan.nmt`` (NMT slave), ``toecan.heartbeat`` (producer),
+``toecan.sdoserver`` (the SDO server, block transfer included),
+``toecan.emcy`` (EMCY and 0x1003), ``toecan.commparams`` (which COB-IDs may
+be configured, every n-th SYNC); this class keeps what is the sensor's own:
+sampling, the process image, capture and calibration, its objects and
+non-volatile memory (``toecan.nvm``).
 
 - NMT: boot-up message, PRE-OPERATIONAL / OPERATIONAL / STOPPED, reset node
   (application and communication objects back to their power-on values from
@@ -101,7 +108,7 @@ from canopen.sdo import SdoAbortedError
 from numpy.typing import NDArray
 
 from toecan.geometry import euler_to_matrix, matrix_to_euler, mean_euler, mean_rotation, wrap_deg
-from toecan.commparams import check_sync_cob_id, check_tpdo_cob_id
+from toecan.commparams import check_sync_cob_id, check_tpdo_cob_id, count_sync
 from toecan.emcy import EmcyProducer
 from toecan.heartbeat import HeartbeatProducer
 from toecan.nmt import SDO_STATES, NmtSlave
@@ -571,9 +578,8 @@ class WheelSensorNode(LocalNode):
                 for pdo in self._tpdos:
                     if not pdo.valid:
                         continue
-                    pdo.sync_count += 1
-                    if pdo.sync_count >= pdo.transmission_type:
-                        pdo.sync_count = 0
+                    pdo.sync_count, now = count_sync(pdo.sync_count, pdo.transmission_type)
+                    if now:
                         due.append(pdo)
                 if not due:
                     return

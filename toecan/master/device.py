@@ -40,10 +40,16 @@ EDS) reads the results and drives the procedure here, with no Python:
   reads "no prompt" and an acknowledgement aborts 0x08000022.
 - Status 0x3002–0x3006: per wheel status bits, NMT state, lost and
   malformed frames; bus counters.
-- CiA 301: boot-up, PRE-OPERATIONAL, then OPERATIONAL by itself (it is the
-  NMT master, ``auto_start``); NMT commands to 0x10 or to all nodes are
-  obeyed (reset node also aborts a running command); heartbeat from 0x1017;
-  SDO in PRE-OPERATIONAL and OPERATIONAL only. A wheel sensor lost (after it
+- CiA 301 (the services shared with the sensor node: ``toecan.nmt``,
+  ``toecan.heartbeat``, ``toecan.sdoserver``, ``toecan.emcy``,
+  ``toecan.commparams``): boot-up, PRE-OPERATIONAL, then OPERATIONAL by
+  itself (it is the NMT master, ``auto_start``); NMT commands to 0x10 or to
+  all nodes are obeyed; reset node is an application reset (a running
+  command aborted, results not available and the result counter 0x2004 back
+  to 0 until the next set, 0x1003 cleared); no SYNC while STOPPED (the
+  master's SYNC producer pauses); heartbeat from 0x1017; SDO in
+  PRE-OPERATIONAL and OPERATIONAL only; TPDO COB-IDs and 0x1005 refuse the
+  restricted CAN-IDs of CiA 301 (0x06090030). A wheel sensor lost (after it
   had been alive) raises EMCY 0x8130 with its node id in manufacturer byte 0
   and the communication bit in 0x1001; when every lost wheel is back an EMCY
   0x0000 follows. 0x1003 keeps the history. 0x1005, 0x1006 and 0x1016
@@ -77,7 +83,7 @@ from canopen.objectdictionary import datatypes
 from canopen.sdo import SdoAbortedError
 
 from toecan.alignment import WHEELS, AlignmentResult
-from toecan.commparams import check_sync_cob_id, check_tpdo_cob_id
+from toecan.commparams import check_sync_cob_id, check_tpdo_cob_id, count_sync
 from toecan.emcy import EmcyProducer
 from toecan.heartbeat import HeartbeatProducer
 from toecan.nmt import SDO_STATES, NmtSlave
@@ -1005,9 +1011,9 @@ class MasterDevice:
                     cob = int(self._param(StdObject.TPDO1_COMM + n, 1))
                     if cob & _COB_INVALID:
                         continue
-                    self._sync_counts[n] += 1
-                    if self._sync_counts[n] >= int(self._param(StdObject.TPDO1_COMM + n, 2)):
-                        self._sync_counts[n] = 0
+                    self._sync_counts[n], now = count_sync(self._sync_counts[n],
+                                                           int(self._param(StdObject.TPDO1_COMM + n, 2)))
+                    if now:
                         due.append((n, cob & 0x7FF))
                 if not due:
                     return
