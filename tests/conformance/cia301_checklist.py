@@ -471,6 +471,32 @@ def sdo_block_errors(dut: Dut) -> None:
     assert dut.abort_of(dut.sdo_raw(bytes([0x60]) + bytes(7))) == BAD_COMMAND  # and nothing is left open
 
 
+@row("SDO-8", "SDO", "block transfer repeats what was lost: a block download segment out of sequence is "
+     "acknowledged with the last good one and taken again; a block upload acknowledged short is sent again from "
+     "there; a block upload within a protocol switch threshold of 32 goes segmented")
+def sdo_block_retransmission(dut: Dut) -> None:
+    assert dut.sdo_raw(struct.pack("<BHBL", 0xC6, 0x1017, 0, 2))[0] & 0xE0 == 0xA0
+    ack = dut.sdo_raw(bytes([0x82]) + struct.pack("<H", 160) + bytes(5))  # segment 2 (last) first: 1 was lost
+    assert ack[:2] == bytes([0xA2, 0]), ack.hex()
+    ack = dut.sdo_raw(bytes([0x81]) + struct.pack("<H", 160) + bytes(5))  # the repetition
+    assert ack[:2] == bytes([0xA2, 1]), ack.hex()
+    end = dut.sdo_raw(struct.pack("<BH5x", 0xC1 | (5 << 2), _crc16(struct.pack("<H", 160))))
+    assert end[0] == 0xA1, end.hex()
+    assert dut.read(0x1017) == 160
+    dut.write(0x1017, 0, int(dut.default(0x1017)))
+    name = dut.default(0x1008).encode("ascii")
+    assert dut.sdo_raw(struct.pack("<BHBBB2x", 0xA4, 0x1008, 0, 2, 0))[0] == 0xC6
+    frames = dut.sdo_frames(bytes([0xA3]) + bytes(7), 2)
+    assert frames[0][1:] == name[:7]
+    frames = dut.sdo_frames(bytes([0xA2, 1, 2]) + bytes(5), 2)  # only segment 1 arrived: again from byte 7
+    assert frames[0][0] & 0x7F == 1 and frames[0][1:] == name[7:14], [f.hex() for f in frames]
+    dut.send(0x600 + dut.node_id, bytes([0x80]) + struct.pack("<HBL", 0x1008, 0, 0x05040000))  # the client gives up
+    assert dut.sdo_raw(_upload(0x1000))[0] == 0x43  # and the server is free
+    answer = dut.sdo_raw(struct.pack("<BHBBB2x", 0xA4, 0x1008, 0, 127, 32))
+    assert answer[0] == 0x41 and struct.unpack_from("<L", answer, 4)[0] == len(name), answer.hex()
+    dut.send(0x600 + dut.node_id, bytes([0x80]) + struct.pack("<HBL", 0x1008, 0, 0x05040000))
+
+
 # ======================================================================= SDO aborts
 @row("SDO-A1", "SDO abort", "object does not exist: 0x06020000")
 def abort_no_object(dut: Dut) -> None:
