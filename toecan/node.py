@@ -7,7 +7,8 @@ it shares with the master device live once each in their own modules:
 ``toecan.nmt`` (NMT slave), ``toecan.heartbeat`` (producer),
 ``toecan.sdoserver`` (the SDO server, block transfer included),
 ``toecan.emcy`` (EMCY and 0x1003), ``toecan.commparams`` (which COB-IDs may
-be configured, every n-th SYNC); this class keeps what is the sensor's own:
+be configured, every n-th SYNC), ``toecan.storerestore`` (0x1010/0x1011
+signatures); this class keeps what is the sensor's own:
 sampling, the process image, capture and calibration, its objects and
 non-volatile memory (``toecan.nvm``).
 
@@ -107,9 +108,10 @@ from canopen import LocalNode, objectdictionary
 from canopen.sdo import SdoAbortedError
 from numpy.typing import NDArray
 
-from toecan.geometry import euler_to_matrix, matrix_to_euler, mean_euler, mean_rotation, wrap_deg
+from toecan import storerestore
 from toecan.commparams import check_sync_cob_id, check_tpdo_cob_id, count_sync
 from toecan.emcy import EmcyProducer
+from toecan.geometry import euler_to_matrix, matrix_to_euler, mean_euler, mean_rotation, wrap_deg
 from toecan.heartbeat import HeartbeatProducer
 from toecan.nmt import SDO_STATES, NmtSlave
 from toecan.nvm import NodeNvm, NvmError, NvmLoad, NvmStatus
@@ -118,9 +120,7 @@ from toecan.protocol import (
     EULER_DEG_PER_LSB,
     NUM_POSES,
     POSE_DEG_PER_LSB,
-    RESTORE_SIGNATURE,
     STATIONARITY_DEG_PER_LSB,
-    STORE_SIGNATURE,
     CalibrationCommand,
     CalibrationState,
     CalibrationSub,
@@ -646,8 +646,8 @@ class WheelSensorNode(LocalNode):
             return self._emcy.read_error_field(sub)
         if index == StdObject.IDENTITY and sub == 4:
             return self.serial_number
-        if index in (StdObject.STORE_PARAMETERS, StdObject.RESTORE_DEFAULTS) and sub == 1:
-            return 1  # CiA 301: stores / restores on command only
+        if index in storerestore.OBJECTS:
+            return storerestore.read(index, sub)  # CiA 301: stores / restores on command only
         if index == SensorObject.CALIBRATION:
             if sub == CalibrationSub.COMMAND:
                 return self._cal_command
@@ -695,21 +695,8 @@ class WheelSensorNode(LocalNode):
             assert isinstance(value, int)
             check_sync_cob_id(value, self._cob_ids_in_use(exclude=index))  # no SYNC producer here
             return True
-        if index == StdObject.STORE_PARAMETERS:
-            if value != STORE_SIGNATURE:
-                raise _abort(SdoAbortCode.CANNOT_STORE)
-            self._store_nvm(frames)
-            return False
-        if index == StdObject.RESTORE_DEFAULTS:
-            if value != RESTORE_SIGNATURE:
-                raise _abort(SdoAbortCode.CANNOT_STORE)
-            try:
-                self.nvm.erase()
-            except NvmError as exc:
-                log.error("%s: %s", self.name, exc)
-                raise _abort(SdoAbortCode.HARDWARE_ERROR) from None
-            self._nvm_cache = {}
-            log.info("%s: stored parameters erased; the defaults apply after the next reset", self.name)
+        if index in storerestore.OBJECTS:
+            storerestore.command(index, value, store=lambda: self._store_nvm(frames), restore=self._erase_nvm)
             return False
         if index in (StdObject.TPDO1_COMM, StdObject.TPDO2_COMM) and sub == 1:
             assert isinstance(value, int)
@@ -831,6 +818,15 @@ class WheelSensorNode(LocalNode):
                 loaded.generation,
                 "valid" if int(self._param(SensorObject.CAL_RESULT, CalResultSub.VALID)) == 1 else "not valid",
             )
+
+    def _erase_nvm(self) -> None:
+        try:
+            self.nvm.erase()
+        except NvmError as exc:
+            log.error("%s: %s", self.name, exc)
+            raise _abort(SdoAbortCode.HARDWARE_ERROR) from None
+        self._nvm_cache = {}
+        log.info("%s: stored parameters erased; the defaults apply after the next reset", self.name)
 
     def _store_nvm(self, frames: list[tuple[int, bytes]]) -> None:
         params: dict[tuple[int, int], int | float] = {}
