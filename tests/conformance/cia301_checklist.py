@@ -114,12 +114,15 @@ def nmt_states(dut: Dut) -> None:
         dut.set_state(command, state)
 
 
-@row("NMT-3", "NMT", "broadcast NMT (node 0) obeyed; commands for another node and unknown commands ignored")
+@row("NMT-3", "NMT", "broadcast NMT (node 0) obeyed; commands for another node, unknown commands and frames that "
+     "are not 2 bytes ignored")
 def nmt_broadcast(dut: Dut) -> None:
     dut.nmt(NMT_STOP, target=0)
     dut.wait_state(HB_STOPPED)
     dut.nmt(NMT_START, target=(dut.node_id % 127) + 1)  # another node
     dut.nmt(0x55)  # no such command
+    dut.send(0x000, bytes([NMT_START, dut.node_id, 0x00]))  # 3 bytes: not an NMT frame (CiA 301: 2)
+    dut.send(0x000, bytes([NMT_START]))
     mark = dut.rec.mark()
     time.sleep(QUIET_S)
     assert set(_hb_states(dut, mark)) == {bytes([HB_STOPPED])}, _hb_states(dut, mark)
@@ -508,7 +511,7 @@ def abort_no_object(dut: Dut) -> None:
 @row("SDO-A2", "SDO abort", "sub-index does not exist: 0x06090011, also a sub-index other than 0 on a VAR object "
      "(upload and download, e.g. 0x1017 sub1)")
 def abort_no_sub(dut: Dut) -> None:
-    for index in (0x1017, 0x1000, 0x1001):
+    for index in (0x1017, 0x1000, 0x1001, 0x1005, 0x1006) if dut.kind == "master" else (0x1017, 0x1000, 0x1001, 0x1005):
         assert dut.abort_of(dut.sdo_raw(_upload(index, 1))) == NO_SUB, hex(index)
     assert dut.abort_of(dut.sdo_raw(_sdo_u16(0x1017, 1, 500))) == NO_SUB
     assert dut.read(0x1017) == int(dut.default(0x1017))
