@@ -2,8 +2,16 @@
 
 The object dictionary is ``eds/toe_sensor.eds`` (or the simulated sensor's
 superset); ``WheelSensorNode`` serves it by SDO and adds what canopen's
-``LocalNode`` leaves to the application (canopen 2.4.1 serves SDO and sends heartbeat,
-but never sends a TPDO by itself, on SYNC or by timer):
+``LocalNode`` leaves to the application (it never sends a TPDO by itself, on
+SYNC or by timer, and its SDO server is replaced by toecan's own). The CiA 301 services
+it shares with the master device live once each in their own modules:
+``toecan.nmt`` (NMT slave), ``toecan.heartbeat`` (producer),
+``toecan.sdoserver`` (the SDO server, block transfer included),
+``toecan.emcy`` (EMCY and 0x1003), ``toecan.commparams`` (which COB-IDs may
+be configured, every n-th SYNC), ``toecan.storerestore`` (0x1010/0x1011
+signatures); this class keeps what is the sensor's own:
+sampling, the process image, capture and calibration, its objects and
+non-volatile memory (``toecan.nvm``).
 
 - NMT: boot-up message, PRE-OPERATIONAL / OPERATIONAL / STOPPED, reset node
   (application and communication objects back to their power-on values from
@@ -101,17 +109,19 @@ from canopen import LocalNode, objectdictionary
 from canopen.sdo import SdoAbortedError
 from numpy.typing import NDArray
 
+from toecan import storerestore
+from toecan.commparams import check_sync_cob_id, check_tpdo_cob_id, count_sync
+from toecan.emcy import EmcyProducer
 from toecan.geometry import euler_to_matrix, matrix_to_euler, mean_euler, mean_rotation, wrap_deg
 from toecan.heartbeat import HeartbeatProducer
+from toecan.nmt import SDO_STATES, NmtSlave
 from toecan.nvm import NodeNvm, NvmError, NvmLoad, NvmStatus
 from toecan.protocol import (
     ACCEL_G_PER_LSB,
     EULER_DEG_PER_LSB,
     NUM_POSES,
     POSE_DEG_PER_LSB,
-    RESTORE_SIGNATURE,
     STATIONARITY_DEG_PER_LSB,
-    STORE_SIGNATURE,
     CalibrationCommand,
     CalibrationState,
     CalibrationSub,
@@ -119,7 +129,6 @@ from toecan.protocol import (
     EmcyCode,
     ErrorRegister,
     FunctionCode,
-    NmtCommand,
     NmtState,
     PoseSub,
     SdoAbortCode,
@@ -128,7 +137,7 @@ from toecan.protocol import (
     StdObject,
     sensor_od,
 )
-from toecan.sdoserver import decode_number, od_entry
+from toecan.sdoserver import SdoServer, decode_number, od_entry
 
 __all__ = [
     "Samples",
@@ -165,11 +174,7 @@ STATIONARY_WINDOW_S = 0.5
 #: The sample thread wakes at most this often (Hz); a faster IMU is read in batches.
 MAX_TICK_HZ = 100.0
 
-_EMCY = struct.Struct("<HB5s")
 _COB_INVALID = 0x80000000
-_COB_NO_RTR = 0x40000000
-_COB_EXTENDED = 0x20000000
-_SYNC_PRODUCER = 0x40000000
 
 
 @runtime_checkable
@@ -336,13 +341,14 @@ class WheelSensorNode(LocalNode):
         sample_thread: bool = True,
     ) -> None:
         super().__init__(node_id, od if od is not None else sensor_od(node_id, simulated=simulated))
+        self.name = name or f"node {node_id}"
+        self.sdo = SdoServer(0x600 + node_id, 0x580 + node_id, self, name=f"{self.name} SDO server")
         rate = getattr(source, "rate_hz", None)
         if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not math.isfinite(rate) or rate <= 0:
             raise ValueError(f"sample source must have a positive rate_hz, got {rate!r}")
         if not 0 <= int(serial_number) <= 0xFFFFFFFF:
             raise ValueError(f"serial number must fit UNSIGNED32, got {serial_number!r}")
         self.source = source
-        self.name = name or f"node {node_id}"
         self.serial_number = int(serial_number)
         self.nvm = NodeNvm(node_id, state_dir)
         self._clock = clock
@@ -352,7 +358,11 @@ class WheelSensorNode(LocalNode):
         self._lock = threading.RLock()
         self._read_lock = threading.Lock()  # one reader of the source at a time, blocks ingested in order
         self._source_failed = False
-        self._state = NmtState.BOOT_UP
+        self._nmt = NmtSlave(
+            self.name, node_id, self._lock, on_state_change=self._nmt_changed,
+            on_reset_node=self.reset_node, on_reset_communication=self.reset_communication,
+            active=lambda: self._running,
+        )
         self._running = False
         self._stop_event = threading.Event()
         self._thread: threading.Thread | None = None
@@ -375,14 +385,14 @@ class WheelSensorNode(LocalNode):
         # Replace canopen's NMT slave (it only sets a state number on reset) and guard the SDO server.
         network.unsubscribe(0, self.nmt.on_command)
         network.unsubscribe(self.sdo.rx_cobid, self.sdo.on_request)
-        network.subscribe(0, self._on_nmt)
+        network.subscribe(0, self._nmt.on_command)
         network.subscribe(self.sdo.rx_cobid, self._on_sdo_request)
 
     def remove_network(self) -> None:
         if not self.has_network():
             return
         network = self.network
-        for cob, cb in ((0, self._on_nmt), (self.sdo.rx_cobid, self._on_sdo_request)):
+        for cob, cb in ((0, self._nmt.on_command), (self.sdo.rx_cobid, self._on_sdo_request)):
             try:
                 network.unsubscribe(cob, cb)
             except (KeyError, ValueError):
@@ -440,7 +450,7 @@ class WheelSensorNode(LocalNode):
 
     @property
     def nmt_state(self) -> NmtState:
-        return self._state
+        return self._nmt.state
 
     def source_time_s(self) -> float:
         """The node's clock as the source sees it: seconds since ``start``."""
@@ -497,45 +507,22 @@ class WheelSensorNode(LocalNode):
         self._send(frames)
         log.info("%s: boot-up, PRE-OPERATIONAL", self.name)
 
-    def _on_nmt(self, can_id: int, data: bytearray, timestamp: float) -> None:
-        try:
-            if len(data) < 2 or not self._running:
-                return
-            command, target = data[0], data[1]
-            if target not in (0, self.id):
-                return
-            if command == NmtCommand.START:
-                with self._lock:
-                    if self._state != NmtState.OPERATIONAL:
-                        for pdo in self._tpdos:
-                            pdo.sync_count = 0
-                    self._set_state(NmtState.OPERATIONAL)
-            elif command == NmtCommand.STOP:
-                with self._lock:
-                    self._set_state(NmtState.STOPPED)
-            elif command == NmtCommand.ENTER_PRE_OPERATIONAL:
-                with self._lock:
-                    self._set_state(NmtState.PRE_OPERATIONAL)
-            elif command == NmtCommand.RESET_NODE:
-                self.reset_node()
-            elif command == NmtCommand.RESET_COMMUNICATION:
-                self.reset_communication()
-            else:
-                log.warning("%s: ignored unknown NMT command 0x%02X", self.name, command)
-        except Exception:
-            log.exception("%s: NMT command %s failed", self.name, bytes(data).hex())
-
     def _set_state(self, state: NmtState) -> None:
-        if state == self._state:
-            return
-        log.debug("%s: NMT %s -> %s", self.name, self._state.label, state.label)
-        self._state = state
-        self.nmt._state = int(state)  # keep canopen's view (node.nmt.state) in step
-        self._heartbeat.update(int(state))
+        self._nmt.set_state(state)
+
+    def _nmt_changed(self, old: NmtState, new: NmtState) -> None:
+        """The NMT state changed (under the lock): canopen's view, the heartbeat, the TPDO counters."""
+        self.nmt._state = int(new)  # keep canopen's view (node.nmt.state) in step
+        self._heartbeat.update(int(new))
+        if new == NmtState.OPERATIONAL:
+            for pdo in self._tpdos:
+                pdo.sync_count = 0  # every n-th SYNC counted from entering OPERATIONAL
+        if new not in SDO_STATES:
+            self.sdo.reset()  # a transfer open when the node stopped or reset is gone
 
     def _start_heartbeat(self) -> None:
         period_ms = int(self._param(StdObject.PRODUCER_HEARTBEAT, 0)) if self._running else 0
-        self._heartbeat.start(self.network, self.id, period_ms, int(self._state))
+        self._heartbeat.start(self.network, self.id, period_ms, int(self._nmt.state))
 
     # ================================================================= SYNC → TPDO
     def _refresh_comm(self) -> None:
@@ -582,19 +569,18 @@ class WheelSensorNode(LocalNode):
 
     def _on_sync(self, can_id: int, data: bytearray, timestamp: float) -> None:
         try:
-            if not self.sample_thread and self._running and self._state == NmtState.OPERATIONAL:
+            if not self.sample_thread and self._running and self._nmt.pdo_allowed:
                 self._sample()  # the TPDOs carry the latest sample
             frames: list[tuple[int, bytes]] = []
             with self._lock:
-                if self._state != NmtState.OPERATIONAL or not self._have_sample:
+                if not self._nmt.pdo_allowed or not self._have_sample:
                     return
                 due = []
                 for pdo in self._tpdos:
                     if not pdo.valid:
                         continue
-                    pdo.sync_count += 1
-                    if pdo.sync_count >= pdo.transmission_type:
-                        pdo.sync_count = 0
+                    pdo.sync_count, now = count_sync(pdo.sync_count, pdo.transmission_type)
+                    if now:
                         due.append(pdo)
                 if not due:
                     return
@@ -609,25 +595,14 @@ class WheelSensorNode(LocalNode):
     # =================================================================== SDO
     def _on_sdo_request(self, can_id: int, data: bytearray, timestamp: float) -> None:
         try:
-            if self._state not in (NmtState.PRE_OPERATIONAL, NmtState.OPERATIONAL) or not self._running:
+            if not self._nmt.sdo_allowed or not self._running:
                 return
-            if len(data) != 8:
-                self._sdo_abort_frame(data, SdoAbortCode.BAD_COMMAND)
-                return
-            if not self.sample_thread and _sdo_index(data) in _SAMPLED_OBJECTS:
+            if (not self.sample_thread and len(data) == 8 and not self.sdo.expects_block_segment
+                    and _sdo_index(data) in _SAMPLED_OBJECTS):
                 self._sample()  # live values, stationarity, capture state and ZERO as of now
-            self.sdo.on_request(can_id, data, timestamp)
+            self.sdo.on_request(can_id, data, timestamp)  # never raises: every failure is an abort
         except Exception:
             log.exception("%s: SDO request %s failed", self.name, bytes(data).hex())
-            self._sdo_abort_frame(data, SdoAbortCode.GENERAL)
-
-    def _sdo_abort_frame(self, request: bytes | bytearray, code: SdoAbortCode) -> None:
-        padded = bytes(request[:4]).ljust(4, b"\x00")
-        index, sub = int.from_bytes(padded[1:3], "little"), padded[3]
-        try:
-            self.network.send_message(self.sdo.tx_cobid, struct.pack("<BHBL", 0x80, index, sub, int(code)))
-        except Exception:
-            log.exception("%s: could not send an SDO abort", self.name)
 
     def _find_object(self, index: int, subindex: int) -> objectdictionary.ODVariable:
         return od_entry(self.object_dictionary, index, subindex)
@@ -669,13 +644,11 @@ class WheelSensorNode(LocalNode):
         if index == StdObject.ERROR_REGISTER:
             return self._error_register()
         if index == StdObject.ERROR_FIELD:
-            if sub == 0:
-                return len(self._history)
-            return self._history[sub - 1] if sub <= len(self._history) else 0
+            return self._emcy.read_error_field(sub)
         if index == StdObject.IDENTITY and sub == 4:
             return self.serial_number
-        if index in (StdObject.STORE_PARAMETERS, StdObject.RESTORE_DEFAULTS) and sub == 1:
-            return 1  # CiA 301: stores / restores on command only
+        if index in storerestore.OBJECTS:
+            return storerestore.read(index, sub)  # CiA 301: stores / restores on command only
         if index == SensorObject.CALIBRATION:
             if sub == CalibrationSub.COMMAND:
                 return self._cal_command
@@ -717,45 +690,25 @@ class WheelSensorNode(LocalNode):
             self._write_hooks[index](sub, value)
             return True
         if index == StdObject.ERROR_FIELD:
-            if value != 0:
-                raise _abort(SdoAbortCode.VALUE_RANGE)
-            self._history.clear()
+            self._emcy.write_error_field(sub, value)
             return False
         if index == StdObject.COB_ID_SYNC:
             assert isinstance(value, int)
-            if value & (_SYNC_PRODUCER | _COB_EXTENDED) or value & 0x1FFFF800:
-                raise _abort(SdoAbortCode.VALUE_RANGE)  # no SYNC producer here; 11-bit identifiers only
+            check_sync_cob_id(value, self._cob_ids_in_use(exclude=index))  # no SYNC producer here
             return True
-        if index == StdObject.STORE_PARAMETERS:
-            if value != STORE_SIGNATURE:
-                raise _abort(SdoAbortCode.CANNOT_STORE)
-            self._store_nvm(frames)
-            return False
-        if index == StdObject.RESTORE_DEFAULTS:
-            if value != RESTORE_SIGNATURE:
-                raise _abort(SdoAbortCode.CANNOT_STORE)
-            try:
-                self.nvm.erase()
-            except NvmError as exc:
-                log.error("%s: %s", self.name, exc)
-                raise _abort(SdoAbortCode.HARDWARE_ERROR) from None
-            self._nvm_cache = {}
-            log.info("%s: stored parameters erased; the defaults apply after the next reset", self.name)
+        if index in storerestore.OBJECTS:
+            storerestore.command(index, value, store=lambda: self._store_nvm(frames), restore=self._erase_nvm)
             return False
         if index in (StdObject.TPDO1_COMM, StdObject.TPDO2_COMM) and sub == 1:
             assert isinstance(value, int)
-            if value & _COB_EXTENDED or value & 0x1FFFF800 or (value & 0x7FF) == 0:
-                raise _abort(SdoAbortCode.VALUE_RANGE)  # 11-bit identifiers only
-            current = int(self._param(index, 1))
-            if not current & _COB_INVALID and not value & _COB_INVALID and (value & 0x7FF) != (current & 0x7FF):
-                raise _abort(SdoAbortCode.VALUE_RANGE)  # CiA 301: set bit 31 before changing the COB-ID
+            check_tpdo_cob_id(value, int(self._param(index, 1)), self._cob_ids_in_use(exclude=index))
             return True
         if index == SensorObject.CALIBRATION and sub == CalibrationSub.COMMAND:
             assert isinstance(value, int)
             self._calibration_command(value)
             return True
         if index == SensorObject.CAL_RESULT:
-            if self._state != NmtState.PRE_OPERATIONAL:
+            if self._nmt.state != NmtState.PRE_OPERATIONAL:
                 raise _abort(SdoAbortCode.DEVICE_STATE)
             if sub == CalResultSub.VALID:
                 if value == 1:
@@ -765,6 +718,18 @@ class WheelSensorNode(LocalNode):
                 self.data_store.setdefault(index, {})[CalResultSub.VALID] = self._find_object(index, CalResultSub.VALID).encode_raw(0)
             return True
         return True
+
+    def _cob_ids_in_use(self, exclude: int) -> dict[int, str]:
+        """The CAN-IDs this node's configurable objects use now, but ``exclude``'s (id → what)."""
+        used = {FunctionCode.EMCY + self.id: "EMCY COB-ID (0x1014)"}
+        if exclude != StdObject.COB_ID_SYNC:
+            used[int(self._param(StdObject.COB_ID_SYNC, 0)) & 0x7FF] = "SYNC COB-ID (0x1005)"
+        for comm in (StdObject.TPDO1_COMM, StdObject.TPDO2_COMM):
+            if comm != exclude and comm in self.object_dictionary:
+                cob = int(self._param(comm, 1))
+                if not cob & _COB_INVALID:
+                    used[cob & 0x7FF] = f"TPDO COB-ID (0x{comm:04X})"
+        return used
 
     def _after_write(self, index: int, sub: int) -> None:
         if index == StdObject.PRODUCER_HEARTBEAT:
@@ -854,6 +819,15 @@ class WheelSensorNode(LocalNode):
                 loaded.generation,
                 "valid" if int(self._param(SensorObject.CAL_RESULT, CalResultSub.VALID)) == 1 else "not valid",
             )
+
+    def _erase_nvm(self) -> None:
+        try:
+            self.nvm.erase()
+        except NvmError as exc:
+            log.error("%s: %s", self.name, exc)
+            raise _abort(SdoAbortCode.HARDWARE_ERROR) from None
+        self._nvm_cache = {}
+        log.info("%s: stored parameters erased; the defaults apply after the next reset", self.name)
 
     def _store_nvm(self, frames: list[tuple[int, bytes]]) -> None:
         params: dict[tuple[int, int], int | float] = {}
@@ -964,7 +938,7 @@ class WheelSensorNode(LocalNode):
         return int(reg | ErrorRegister.GENERIC) if self._conditions else 0
 
     def _emcy_frame(self, code: int, info: int) -> tuple[int, bytes]:
-        return (FunctionCode.EMCY + self.id, _EMCY.pack(code, self._error_register(), bytes([info & 0xFF, 0, 0, 0, 0])))
+        return self._emcy.frame(code, self._error_register(), info)
 
     def _raise_condition(
         self, name: str, code: int, register: int, info: int, frames: list[tuple[int, bytes]] | None = None, send: bool = True
@@ -973,17 +947,16 @@ class WheelSensorNode(LocalNode):
         if current is not None and current.code == code and current.info == info:
             return
         self._conditions[name] = _Condition(int(code), int(register), int(info))
-        self._history.insert(0, (int(code) & 0xFFFF) | ((info & 0xFF) << 16))
-        del self._history[8:]
+        self._emcy.record(code, info)
         log.warning("%s: error 0x%04X (%s, info %d)", self.name, code, EmcyCode(code).name if code in EmcyCode._value2member_map_ else "?", info)
-        if send and frames is not None and self._state in (NmtState.PRE_OPERATIONAL, NmtState.OPERATIONAL):
+        if send and frames is not None and self._nmt.emcy_allowed:
             frames.append(self._emcy_frame(code, info))
 
     def _clear_condition(self, name: str, frames: list[tuple[int, bytes]]) -> None:
         if self._conditions.pop(name, None) is None:
             return
         log.info("%s: error %s cleared", self.name, name)
-        if self._state in (NmtState.PRE_OPERATIONAL, NmtState.OPERATIONAL):
+        if self._nmt.emcy_allowed:
             frames.append(self._emcy_frame(EmcyCode.NO_ERROR, 0))
 
     def _status(self) -> int:
@@ -1009,7 +982,7 @@ class WheelSensorNode(LocalNode):
     def error_history(self) -> list[int]:
         """0x1003 entries, newest first."""
         with self._lock:
-            return list(self._history)
+            return self._emcy.history
 
     # =========================================================== samples
     def _init_application_state(self) -> None:
@@ -1031,7 +1004,7 @@ class WheelSensorNode(LocalNode):
         self._poses: list[Pose] = []
         self._capture: _Capture | None = None
         self._conditions: dict[str, _Condition] = {}
-        self._history: list[int] = []
+        self._emcy = EmcyProducer(self.id)  # 0x1003 starts empty after a reset
 
     def _to_output(self, raw: Array) -> Array:
         """Euler sets relative to the current G0 (the IMU's own, or the one of the last ZERO)."""

@@ -17,6 +17,8 @@ import can
 import canopen
 
 from toecan.alignment import WHEELS, AlignmentResult
+from toecan.emcy import guard_emcy_consumer
+from toecan.heartbeat import guard_heartbeat_consumer
 from toecan.protocol import EMCY_CODE_TEXT, NmtCommand
 
 from .config import CalibrationPlan, MasterConfig
@@ -190,6 +192,8 @@ class AlignmentMaster:
         cfg = self.config
         for wheel in WHEELS:
             self._links[wheel] = NodeLink(wheel, cfg.node_id(wheel), self.network, cfg)
+            guard_heartbeat_consumer(self.network, self._links[wheel].node)  # a 0-byte "heartbeat" is no ERROR
+            guard_emcy_consumer(self.network, self._links[wheel].node)
         self._engine.start()
         if self.network.notifier is None:
             self.network.listeners.append(self._ingest)
@@ -305,6 +309,17 @@ class AlignmentMaster:
     def nmt_reset(self, wheels: str | Iterable[str] | None = None, communication_only: bool = False) -> None:
         """NMT reset node (or reset communication); the boot-up that follows re-configures the node."""
         self._nmt(NmtCommand.RESET_COMMUNICATION if communication_only else NmtCommand.RESET_NODE, wheels)
+
+    def produce_sync(self, on: bool) -> None:
+        """Pause (False) or resume (True) the SYNC producer; the master device calls it on its NMT state
+        (CiA 301: no SYNC in STOPPED). Without a producer (``sync_hz=0``) it does nothing."""
+        sync = self._sync
+        if sync is None or self._closed:
+            return
+        if on:
+            sync.start()
+        else:
+            sync.stop()
 
     def sdo_read(self, wheel: str, index: int, subindex: int, fmt: str) -> int | float:
         """One value by SDO (serialised with every other transfer to that node); ``fmt`` a struct code."""

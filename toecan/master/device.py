@@ -40,10 +40,16 @@ EDS) reads the results and drives the procedure here, with no Python:
   reads "no prompt" and an acknowledgement aborts 0x08000022.
 - Status 0x3002–0x3006: per wheel status bits, NMT state, lost and
   malformed frames; bus counters.
-- CiA 301: boot-up, PRE-OPERATIONAL, then OPERATIONAL by itself (it is the
-  NMT master, ``auto_start``); NMT commands to 0x10 or to all nodes are
-  obeyed (reset node also aborts a running command); heartbeat from 0x1017;
-  SDO in PRE-OPERATIONAL and OPERATIONAL only. A wheel sensor lost (after it
+- CiA 301 (the services shared with the sensor node: ``toecan.nmt``,
+  ``toecan.heartbeat``, ``toecan.sdoserver``, ``toecan.emcy``,
+  ``toecan.commparams``): boot-up, PRE-OPERATIONAL, then OPERATIONAL by
+  itself (it is the NMT master, ``auto_start``); NMT commands to 0x10 or to
+  all nodes are obeyed; reset node is an application reset (a running
+  command aborted, results not available and the result counter 0x2004 back
+  to 0 until the next set, 0x1003 cleared); no SYNC while STOPPED (the
+  master's SYNC producer pauses); heartbeat from 0x1017; SDO in
+  PRE-OPERATIONAL and OPERATIONAL only; TPDO COB-IDs and 0x1005 refuse the
+  restricted CAN-IDs of CiA 301 (0x06090030). A wheel sensor lost (after it
   had been alive) raises EMCY 0x8130 with its node id in manufacturer byte 0
   and the communication bit in 0x1001; when every lost wheel is back an EMCY
   0x0000 follows. 0x1003 keeps the history. 0x1005, 0x1006 and 0x1016
@@ -77,7 +83,10 @@ from canopen.objectdictionary import datatypes
 from canopen.sdo import SdoAbortedError
 
 from toecan.alignment import WHEELS, AlignmentResult
+from toecan.commparams import check_sync_cob_id, check_tpdo_cob_id, count_sync
+from toecan.emcy import EmcyProducer
 from toecan.heartbeat import HeartbeatProducer
+from toecan.nmt import SDO_STATES, NmtSlave
 from toecan.protocol import (
     COB_SYNC,
     MASTER_NODE_ID,
@@ -91,7 +100,6 @@ from toecan.protocol import (
     MasterErrorCode,
     MasterObject,
     MasterTotalsSub,
-    NmtCommand,
     NmtState,
     ProcedureCommand,
     ProcedureState,
@@ -106,7 +114,7 @@ from toecan.protocol import (
     master_od,
     tpdo_mapping,
 )
-from toecan.sdoserver import decode_number, od_entry
+from toecan.sdoserver import SdoServer, decode_number, od_entry
 
 from .errors import ConfigError, MasterError, ProcedureAborted
 from .events import EventKind, MasterEvent
@@ -129,7 +137,6 @@ __all__ = [
 log = logging.getLogger("toecan.master.device")
 
 _COB_INVALID = 0x80000000
-_COB_EXTENDED = 0x20000000
 _SYNC_PRODUCER = 0x40000000
 _STRUCT_CODE = {
     datatypes.INTEGER8: "b", datatypes.UNSIGNED8: "B", datatypes.INTEGER16: "h", datatypes.UNSIGNED16: "H",
@@ -316,19 +323,20 @@ class _DeviceNode(canopen.LocalNode):
     def __init__(self, device: MasterDevice, node_id: int) -> None:
         super().__init__(node_id, master_od(node_id))
         self.device = device
+        self.sdo = SdoServer(0x600 + node_id, 0x580 + node_id, self, name=f"master device (node 0x{node_id:02X}) SDO server")
 
     def associate_network(self, network: canopen.Network) -> None:
         super().associate_network(network)
         network.unsubscribe(0, self.nmt.on_command)
         network.unsubscribe(self.sdo.rx_cobid, self.sdo.on_request)
-        network.subscribe(0, self.device._on_nmt)
+        network.subscribe(0, self.device._nmt.on_command)
         network.subscribe(self.sdo.rx_cobid, self.device._on_sdo_request)
 
     def remove_network(self) -> None:
         if not self.has_network():
             return
         network = self.network
-        for cob, cb in ((0, self.device._on_nmt), (self.sdo.rx_cobid, self.device._on_sdo_request)):
+        for cob, cb in ((0, self.device._nmt.on_command), (self.sdo.rx_cobid, self.device._on_sdo_request)):
             try:
                 network.unsubscribe(cob, cb)
             except (KeyError, ValueError):
@@ -389,7 +397,11 @@ class MasterDevice:
         self.node = _DeviceNode(self, node_id)
         self.od = self.node.object_dictionary
         self._lock = threading.RLock()
-        self._nmt_state = NmtState.BOOT_UP
+        self._nmt = NmtSlave(
+            f"master device (node 0x{node_id:02X})", node_id, self._lock, on_state_change=self._nmt_changed,
+            on_reset_node=self._reset_node, on_reset_communication=self._reset_communication,
+            active=lambda: self._started,
+        )
         self._heartbeat = HeartbeatProducer(f"master device (node 0x{self.node_id:02X})")
         self._params: dict[tuple[int, int], int | float] = {}
         self._tpdo_structs = [self._tpdo_struct(n) for n in _TPDOS]
@@ -422,7 +434,7 @@ class MasterDevice:
         # errors and EMCY
         self._seen_alive: set[str] = set()
         self._lost: set[str] = set()
-        self._history: list[int] = []
+        self._emcy = EmcyProducer(node_id)
         # wiring
         self._removers: list[Callable[[], None]] = []
         self._marked: queue.SimpleQueue[Any] | None = None
@@ -475,7 +487,7 @@ class MasterDevice:
             self._marked = None
         with self._lock:
             self._heartbeat.stop()
-            self._nmt_state = NmtState.BOOT_UP
+            self._nmt.set_state(NmtState.BOOT_UP)  # leaving STOPPED: the master's SYNC is its own again
         self._jobs.put(None)
         if self._worker is not None and self._worker is not threading.current_thread():
             self._worker.join(timeout=5)
@@ -492,7 +504,7 @@ class MasterDevice:
     # ================================================================ public state
     @property
     def nmt_state(self) -> NmtState:
-        return self._nmt_state
+        return self._nmt.state
 
     @property
     def state(self) -> ProcedureState:
@@ -601,16 +613,25 @@ class MasterDevice:
         with self._lock:
             self._heartbeat.stop()
             self._reset_communication_params()
-            if reset_application:
+            if reset_application:  # NMT reset node: the application's power-on state (CiA 301)
                 self._measuring = False
                 self._params.pop((MasterObject.PROMPT, PromptSub.TIMEOUT), None)
                 self._wheel_selector = 0
+                self._encoded = None  # results: not available until the next live reading
+                self._sets.clear()
+                self._set = ResultSet(0, MappingProxyType({**self._empty, (MasterObject.RESULT_COUNTER, 0): 0}),
+                                      None, time.time(), False)
+                self._last_sync_mono = None
+                self._emcy.clear()
+                self._lost.clear()
+                self._seen_alive.clear()
+                self._step = ProcedureStep.NONE if not self._running else self._step
                 if not self._running:
                     self._state = ProcedureState.IDLE
                     self._error = None
                     self._progress = 0
                     self._progress_text = "idle"
-            self._nmt_state = NmtState.BOOT_UP
+            self._nmt.set_state(NmtState.BOOT_UP)
         self._send(frames)
         with self._lock:
             self._set_nmt(NmtState.PRE_OPERATIONAL)
@@ -619,61 +640,43 @@ class MasterDevice:
                 self._set_nmt(NmtState.OPERATIONAL)
 
     def _set_nmt(self, state: NmtState) -> None:
-        if state == NmtState.OPERATIONAL and self._nmt_state != NmtState.OPERATIONAL:
-            self._sync_counts = [0, 0, 0]
-        self._nmt_state = state
-        self._heartbeat.update(int(state))
+        self._nmt.set_state(state)
+
+    def _nmt_changed(self, old: NmtState, new: NmtState) -> None:
+        """The NMT state changed (under the lock): heartbeat, TPDO counters, SDO transfers, the master's SYNC."""
+        if new == NmtState.OPERATIONAL:
+            self._sync_counts = [0, 0, 0]  # every n-th SYNC counted from entering OPERATIONAL
+        self._heartbeat.update(int(new))
+        if new not in SDO_STATES:
+            self.node.sdo.reset()  # a transfer open when the device stopped or reset is gone
+        if (new == NmtState.STOPPED) != (old == NmtState.STOPPED):
+            # CiA 301: in STOPPED only NMT and heartbeat; the master's SYNC is this device's SYNC object
+            self.master.produce_sync(new != NmtState.STOPPED)
 
     def _start_heartbeat(self) -> None:
         period_ms = int(self._param(StdObject.PRODUCER_HEARTBEAT, 0)) if self._started else 0
-        self._heartbeat.start(self.master.network, self.node_id, period_ms, int(self._nmt_state))
+        self._heartbeat.start(self.master.network, self.node_id, period_ms, int(self._nmt.state))
 
-    def _on_nmt(self, can_id: int, data: bytearray, timestamp: float) -> None:
-        try:
-            if len(data) < 2 or not self._started:
-                return
-            command, target = data[0], data[1]
-            if target not in (0, self.node_id):
-                return
-            if command == NmtCommand.START:
-                with self._lock:
-                    self._set_nmt(NmtState.OPERATIONAL)
-            elif command == NmtCommand.STOP:
-                with self._lock:
-                    self._set_nmt(NmtState.STOPPED)
-            elif command == NmtCommand.ENTER_PRE_OPERATIONAL:
-                with self._lock:
-                    self._set_nmt(NmtState.PRE_OPERATIONAL)
-            elif command == NmtCommand.RESET_NODE:
-                log.info("master device: NMT reset node")
-                if self._running:
-                    self._abort.set()
-                    self._wake_prompts()
-                    self.master.abort("aborted by an NMT reset of the master device")
-                self._boot(reset_application=True)
-            elif command == NmtCommand.RESET_COMMUNICATION:
-                log.info("master device: NMT reset communication")
-                self._boot(reset_application=False)
-        except Exception:
-            log.exception("master device: NMT command %s failed", bytes(data).hex())
+    def _reset_node(self) -> None:
+        log.info("master device: NMT reset node")
+        if self._running:
+            self._abort.set()
+            self._wake_prompts()
+            self.master.abort("aborted by an NMT reset of the master device")
+        self._boot(reset_application=True)
+
+    def _reset_communication(self) -> None:
+        log.info("master device: NMT reset communication")
+        self._boot(reset_application=False)
 
     # ================================================================ SDO
     def _on_sdo_request(self, can_id: int, data: bytearray, timestamp: float) -> None:
         try:
-            if self._nmt_state not in (NmtState.PRE_OPERATIONAL, NmtState.OPERATIONAL) or not self._started:
+            if not self._nmt.sdo_allowed or not self._started:
                 return
-            if len(data) != 8:
-                self._sdo_abort_frame(data, SdoAbortCode.BAD_COMMAND)
-                return
-            self.node.sdo.on_request(can_id, data, timestamp)
+            self.node.sdo.on_request(can_id, data, timestamp)  # never raises: every failure is an abort
         except Exception:
             log.exception("master device: SDO request %s failed", bytes(data).hex())
-            self._sdo_abort_frame(data, SdoAbortCode.GENERAL)
-
-    def _sdo_abort_frame(self, request: bytes | bytearray, code: SdoAbortCode) -> None:
-        head = bytes(request[:4]).ljust(4, b"\x00")
-        index, sub = int.from_bytes(head[1:3], "little"), head[3]
-        self._send([(FunctionCode.SDO_TX + self.node_id, struct.pack("<BHBL", 0x80, index, sub, int(code)))])
 
     def _read(self, index: int, sub: int) -> int | float | str | None:
         """The application's value of an object (None: the stored parameter or EDS default)."""
@@ -702,7 +705,7 @@ class MasterDevice:
             return self._error_register()
         if index == StdObject.ERROR_FIELD:
             with self._lock:
-                return len(self._history) if sub == 0 else (self._history[sub - 1] if sub <= len(self._history) else 0)
+                return self._emcy.read_error_field(sub)
         cfg = self.master.config
         if index == StdObject.COB_ID_SYNC:
             return COB_SYNC | (_SYNC_PRODUCER if cfg.sync_hz else 0)
@@ -733,12 +736,11 @@ class MasterDevice:
                     self._params[(index, sub)] = int(value)
             return
         if index == StdObject.ERROR_FIELD:
-            if value != 0:
-                raise CommandRefused("only 0 may be written to 0x1003 sub0 (clears the history)",
-                                     SdoAbortCode.VALUE_RANGE)
             with self._lock:
-                self._history.clear()
+                self._emcy.write_error_field(sub, value)  # only 0 (clears the history), else 0x06090030
             return
+        if index == StdObject.COB_ID_SYNC:
+            check_sync_cob_id(int(value), self._cob_ids_in_use(exclude=index), producer=True)
         if index in (StdObject.COB_ID_SYNC, StdObject.COMM_CYCLE_PERIOD, StdObject.CONSUMER_HEARTBEAT):
             if value != self._read(index, sub):
                 raise CommandRefused(f"0x{index:04X} follows the master's configuration (MasterConfig)",
@@ -754,17 +756,24 @@ class MasterDevice:
             with self._lock:
                 if sub == 1:
                     value = int(value)
-                    if value & _COB_EXTENDED or value & 0x1FFFF800 or (value & 0x7FF) == 0:
-                        raise CommandRefused("11-bit COB-IDs only", SdoAbortCode.VALUE_RANGE)
-                    current = int(self._param(index, 1))
-                    if not current & _COB_INVALID and not value & _COB_INVALID and (value & 0x7FF) != (current & 0x7FF):
-                        raise CommandRefused("set bit 31 before changing a TPDO's COB-ID (CiA 301)",
-                                             SdoAbortCode.VALUE_RANGE)
+                    check_tpdo_cob_id(value, int(self._param(index, 1)), self._cob_ids_in_use(exclude=index))
                 if sub == 2:
                     self._sync_counts[n] = 0
                 self._params[(index, sub)] = value
             return
         raise CommandRefused(f"0x{index:04X} sub{sub} cannot be written", SdoAbortCode.READ_ONLY)
+
+    def _cob_ids_in_use(self, exclude: int) -> dict[int, str]:
+        """The CAN-IDs the device's configurable objects use now, but ``exclude``'s (id → what)."""
+        used = {FunctionCode.EMCY + self.node_id: "EMCY COB-ID (0x1014)"}
+        if exclude != StdObject.COB_ID_SYNC:
+            used[COB_SYNC] = "SYNC COB-ID (0x1005)"
+        for n in _TPDOS:
+            comm = StdObject.TPDO1_COMM + n
+            cob = int(self._param(comm, 1))
+            if comm != exclude and not cob & _COB_INVALID:
+                used[cob & 0x7FF] = f"TPDO COB-ID (0x{comm:04X})"
+        return used
 
     # ================================================================ procedure control
     def _read_procedure(self, sub: int) -> int | str | None:
@@ -941,7 +950,7 @@ class MasterDevice:
 
     # ================================================================ results
     def _transmitting(self) -> bool:
-        if self._nmt_state != NmtState.OPERATIONAL:
+        if not self._nmt.pdo_allowed:
             return False
         if all(int(self._param(StdObject.TPDO1_COMM + n, 1)) & _COB_INVALID for n in _TPDOS):
             return False
@@ -995,16 +1004,16 @@ class MasterDevice:
             frames: list[tuple[int, bytes]] = []
             with self._lock:
                 self._last_sync_mono = time.monotonic()
-                if self._nmt_state != NmtState.OPERATIONAL or not self._started:
+                if not self._nmt.pdo_allowed or not self._started:
                     return
                 due = []
                 for n in _TPDOS:
                     cob = int(self._param(StdObject.TPDO1_COMM + n, 1))
                     if cob & _COB_INVALID:
                         continue
-                    self._sync_counts[n] += 1
-                    if self._sync_counts[n] >= int(self._param(StdObject.TPDO1_COMM + n, 2)):
-                        self._sync_counts[n] = 0
+                    self._sync_counts[n], now = count_sync(self._sync_counts[n],
+                                                           int(self._param(StdObject.TPDO1_COMM + n, 2)))
+                    if now:
                         due.append((n, cob & 0x7FF))
                 if not due:
                     return
@@ -1087,20 +1096,18 @@ class MasterDevice:
                     if wheel in self._lost:
                         self._lost.discard(wheel)
                         if not self._lost:
-                            frames.append(self._emcy(EmcyCode.NO_ERROR, 0))
+                            frames.append(self._emcy_frame(EmcyCode.NO_ERROR, 0))
                 elif wheel in self._seen_alive and wheel not in self._lost:
                     self._lost.add(wheel)
                     nid = self.master.config.node_ids[wheel]
-                    self._history.insert(0, EmcyCode.HEARTBEAT | nid << 16)
-                    del self._history[8:]
-                    frames.append(self._emcy(EmcyCode.HEARTBEAT, nid))
-            if self._nmt_state not in (NmtState.PRE_OPERATIONAL, NmtState.OPERATIONAL):
+                    self._emcy.record(EmcyCode.HEARTBEAT, nid)
+                    frames.append(self._emcy_frame(EmcyCode.HEARTBEAT, nid))
+            if not self._nmt.emcy_allowed:
                 frames = []
         self._send(frames)
 
-    def _emcy(self, code: int, info: int) -> tuple[int, bytes]:
-        return (FunctionCode.EMCY + self.node_id,
-                struct.pack("<HB5s", int(code), self._error_register(), bytes([info & 0xFF]).ljust(5, b"\x00")))
+    def _emcy_frame(self, code: int, info: int) -> tuple[int, bytes]:
+        return self._emcy.frame(code, self._error_register(), info)
 
     def _send(self, frames: list[tuple[int, bytes]]) -> None:
         for cob, data in frames:
