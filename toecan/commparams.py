@@ -3,7 +3,7 @@
 Both of toecan's devices (sensor node, master device) check every write to a
 configurable COB-ID here: the TPDO communication parameters (0x1800+n sub1)
 and the SYNC COB-ID (0x1005). A refusal is ``SdoAbortedError`` 0x06090030
-(value range exceeded), the usual answer (anchors.md).
+(value range exceeded), the usual answer (CANopenNode gives the same).
 
 And the transmission of a synchronous TPDO (``count_sync``): type n
 (1..240) sends on every n-th SYNC, counted from entering OPERATIONAL.

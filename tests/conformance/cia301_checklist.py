@@ -33,7 +33,7 @@ BOTH = ("sensor", "master")
 SENSOR = ("sensor",)
 MASTER = ("master",)
 
-#: CiA 301 Table 3 (anchors.md), inclusive ranges.
+#: CiA 301 Table 3 (restricted CAN-IDs), inclusive ranges.
 RESTRICTED = ((0x000, 0x000), (0x001, 0x07F), (0x101, 0x180), (0x581, 0x5FF), (0x601, 0x67F), (0x6E0, 0x6FF),
               (0x701, 0x77F), (0x780, 0x7FF))
 #: Every range's ends and middle.
