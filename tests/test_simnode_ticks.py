@@ -254,3 +254,92 @@ def test_tpdos_follow_a_turn_however_rarely_the_runner_ticks(bus_config: BusConf
         finally:
             client.disconnect()
             sims.stop()
+
+
+# ------------------------------------------------------------------- SYNC off the Notifier thread
+def test_syncs_are_answered_by_the_tick_thread_never_by_the_notifier(bus_config: BusConfig) -> None:
+    """The Notifier thread only queues a SYNC: reading the simulator for it is the tick thread's job, so an
+    SDO request never waits behind SYNC work (issue 14: "no valid SDO answer from node 3" under load)."""
+    with bus_config.open() as bus, FrameWatcher(bus_config, [0x181, 0x182]) as watch:
+        sims = SimulatedSensors(bus, wheels="FL,FR", grade="paper", tick_hz=0.2).start()
+        client = canopen.Network(bus_config.open())
+        readers: list[str] = []
+        try:
+            for node in sims.nodes.values():
+                real = node.sim_source.read_until
+
+                def spy(t_s: float, real: Any = real) -> Any:
+                    readers.append(threading.current_thread().name)
+                    return real(t_s)
+
+                node.sim_source.read_until = spy  # type: ignore[method-assign]
+            client.NOTIFIER_CYCLE = 0.1
+            client.connect()
+            client.nmt.send_command(1)
+            wait_until(lambda: all(n.nmt_state == 5 for n in sims.nodes.values()), "OPERATIONAL")
+            for i in range(20):
+                client.sync.transmit()
+                wait_until(lambda: len(watch.frames(0x181)) > i and len(watch.frames(0x182)) > i, "TPDO1s")
+            assert readers and set(readers) == {"toecan-sim-tick"}, sorted(set(readers))
+        finally:
+            client.disconnect()
+            sims.stop()
+
+
+def test_an_sdo_request_sees_the_syncs_before_it(bus_config: BusConfig) -> None:
+    """SYNC, then at once an SDO read of the counter 0x2003: the answer counts that SYNC (the order of events on
+    the bus is kept although SYNCs are answered on another thread)."""
+    with bus_config.open() as bus:
+        sims = SimulatedSensors(bus, wheels="FL", grade="paper", tick_hz=0.2).start()
+        client = canopen.Network(bus_config.open())
+        try:
+            client.NOTIFIER_CYCLE = 0.1
+            client.connect()
+            remote = client.add_node(1, str(data_path("eds/toe_sensor_sim.eds")))
+            remote.sdo.RESPONSE_TIMEOUT = 5.0
+            client.nmt.send_command(1)
+            wait_until(lambda: sims["FL"].nmt_state == 5 and sims["FL"]._have_sample, "OPERATIONAL, sampling")
+            for n in range(1, 6):
+                client.sync.transmit()
+                assert remote.sdo[0x2003].raw == n
+        finally:
+            client.disconnect()
+            sims.stop()
+
+
+def test_sdo_answers_stay_prompt_while_syncs_are_expensive(bus_config: BusConfig) -> None:
+    """Four sensors whose every sample read costs 20 ms (a starved CPU), SYNC at 100 Hz: a SYNC's reading
+    costs 80 ms, eight SYNC periods. Answered on the Notifier, the SYNCs piled up in its receive queue and
+    an SDO request waited behind seconds of them; now SYNCs queued behind each other share one read, and
+    every SDO answer comes well within the client's (generous) timeout."""
+    with bus_config.open() as bus:
+        sims = SimulatedSensors(bus, grade="paper", tick_hz=0.2).start()
+        client = canopen.Network(bus_config.open())
+        task = None
+        try:
+            for node in sims.nodes.values():
+                real = node.sim_source.read_until
+
+                def slow(t_s: float, real: Any = real) -> Any:
+                    time.sleep(0.02)
+                    return real(t_s)
+
+                node.sim_source.read_until = slow  # type: ignore[method-assign]
+            client.NOTIFIER_CYCLE = 0.1
+            client.connect()
+            remotes = [client.add_node(i, str(data_path("eds/toe_sensor_sim.eds"))) for i in (1, 2, 3, 4)]
+            for r in remotes:
+                r.sdo.RESPONSE_TIMEOUT = 1.5  # about ten times what an answer takes now
+                r.sdo.MAX_RETRIES = 1  # one attempt (canopen: 0 would retry forever)
+            client.nmt.send_command(1)
+            wait_until(lambda: all(n.nmt_state == 5 for n in sims.nodes.values()), "OPERATIONAL")
+            task = client.sync.start(0.01)
+            deadline = time.monotonic() + 5.0  # the old backlog grew by 0.9 s per second
+            while time.monotonic() < deadline:
+                for r in remotes:
+                    assert r.sdo[0x5F00][4].raw == 0  # idle; raises SdoCommunicationError if it comes too late
+        finally:
+            if task is not None:
+                client.sync.stop()
+            client.disconnect()
+            sims.stop()

@@ -234,6 +234,12 @@ class _Tpdo:
     transmission_type: int
     mapping: list[objectdictionary.ODVariable]
     sync_count: int = 0
+    pack: struct.Struct | None = None  # all mapped values at once (None: a type struct cannot pack)
+
+    def __post_init__(self) -> None:
+        types = objectdictionary.ODVariable.STRUCT_TYPES
+        if self.mapping and all(v.data_type in types for v in self.mapping):
+            self.pack = struct.Struct("<" + "".join(types[v.data_type].format.lstrip("<") for v in self.mapping))
 
     @property
     def valid(self) -> bool:
@@ -256,6 +262,48 @@ class _Capture:
     def count(self) -> int:
         return sum(len(e) for e in self.euler)
 
+
+class _Window:
+    """The last ``size`` Euler sets (n, 3) in a fixed array: appending a sample costs one copy, not a list."""
+
+    def __init__(self, size: int) -> None:
+        self.size = size
+        self._buf = np.zeros((size, 3))
+        self._count = 0
+        self._next = 0
+
+    def __len__(self) -> int:
+        return self._count
+
+    @property
+    def full(self) -> bool:
+        return self._count == self.size
+
+    def clear(self) -> None:
+        self._count = self._next = 0
+
+    def extend(self, rows: Array) -> None:
+        n = rows.shape[0]
+        if n >= self.size:
+            self._buf[:] = rows[n - self.size:]
+            self._count, self._next = self.size, 0
+            return
+        end = self._next + n
+        if end <= self.size:
+            self._buf[self._next:end] = rows
+        else:
+            k = self.size - self._next
+            self._buf[self._next:] = rows[:k]
+            self._buf[: n - k] = rows[k:]
+        self._next = end % self.size
+        self._count = min(self.size, self._count + n)
+
+    def array(self) -> Array:
+        """The rows held, in no particular order (what the window is used for does not depend on it)."""
+        return self._buf if self.full else self._buf[: self._count]
+
+
+_EULER_INDEX, _ACCEL_INDEX, _COUNTER_INDEX = int(SensorObject.EULER), int(SensorObject.ACCEL), int(SensorObject.COUNTER)
 
 #: Objects whose SDO access reads the due samples first on a node without a sample thread.
 _SAMPLED_OBJECTS = frozenset(
@@ -292,9 +340,10 @@ def _accel_counts(accel_g: Sequence[float]) -> tuple[tuple[int, int, int], bool]
     return (x, y, z), clipped
 
 
-def _spread_deg(euler: Array) -> Array:
-    """Peak-to-peak spread of each angle (deg) of an (n, 3) block, across the ±180° seam."""
-    d = wrap_deg(euler - euler[-1])
+def _spread_deg(euler: Array, ref: Array | None = None) -> Array:
+    """Peak-to-peak spread of each angle (deg) of an (n, 3) block, across the ±180° seam (around ``ref``,
+    one of the rows; default the last)."""
+    d = wrap_deg(euler - (euler[-1] if ref is None else ref))
     return d.max(axis=0) - d.min(axis=0)
 
 
@@ -580,9 +629,13 @@ class WheelSensorNode(LocalNode):
         return variables
 
     def _on_sync(self, can_id: int, data: bytearray, timestamp: float) -> None:
+        if not self.sample_thread and self._running and self._state == NmtState.OPERATIONAL:
+            self._sample()  # the TPDOs carry the latest sample (never raises)
+        self._answer_sync()
+
+    def _answer_sync(self) -> None:
+        """The TPDOs one SYNC makes due, from the process image as it is (never raises)."""
         try:
-            if not self.sample_thread and self._running and self._state == NmtState.OPERATIONAL:
-                self._sample()  # the TPDOs carry the latest sample
             frames: list[tuple[int, bytes]] = []
             with self._lock:
                 if self._state != NmtState.OPERATIONAL or not self._have_sample:
@@ -599,8 +652,7 @@ class WheelSensorNode(LocalNode):
                     return
                 self._counter = (self._counter + 1) & 0xFF
                 for pdo in due:
-                    payload = b"".join(v.encode_raw(self._pdo_value(v)) for v in pdo.mapping)
-                    frames.append((pdo.cob_id, payload))
+                    frames.append((pdo.cob_id, self._tpdo_payload(pdo)))
             self._send(frames)
         except Exception:
             log.exception("%s: SYNC handling failed", self.name)
@@ -694,6 +746,32 @@ class WheelSensorNode(LocalNode):
             if sub == PoseSub.SAMPLES:
                 return pose.samples
         return None
+
+    def _tpdo_payload(self, pdo: _Tpdo) -> bytes:
+        """The bytes of a TPDO: every mapped value packed by one struct (this runs at the SYNC rate).
+
+        The live objects come straight from the process image (what ``_read_value`` would return).
+        """
+        values: list[Any] = []
+        hooks = self._read_hooks
+        for v in pdo.mapping:
+            index, sub = v.index, v.subindex
+            if index in hooks:
+                values.append(self._pdo_value(v))
+            elif index == _EULER_INDEX and 1 <= sub <= 3:
+                values.append(self._euler[sub - 1])
+            elif index == _ACCEL_INDEX and 1 <= sub <= 3:
+                values.append(self._accel[sub - 1])
+            elif index == _COUNTER_INDEX:
+                values.append(self._counter)
+            else:
+                values.append(self._pdo_value(v))
+        if pdo.pack is not None:
+            try:
+                return pdo.pack.pack(*values)
+            except struct.error:
+                pass  # e.g. a float in an integer object: let canopen convert (or refuse) it
+        return b"".join(v.encode_raw(value) for v, value in zip(pdo.mapping, values))
 
     def _pdo_value(self, var: objectdictionary.ODVariable) -> int | float | str:
         value = self._read_value(var.index, var.subindex)
@@ -902,8 +980,8 @@ class WheelSensorNode(LocalNode):
 
     def _reference_now(self) -> Array | None:
         """The gyro frame now for ZERO: the mean of the stationarity window when still, else the latest sample."""
-        if self._stationary and len(self._raw_window) == self._raw_window.maxlen:
-            raw = np.array(self._raw_window)
+        if self._stationary and self._raw_window.full:
+            raw = self._raw_window.array()
             return mean_rotation(euler_to_matrix(raw[:, 0], raw[:, 1], raw[:, 2]))
         if self._last_raw is None:
             return None
@@ -1023,8 +1101,8 @@ class WheelSensorNode(LocalNode):
         self._last_raw: Array | None = None
         self._last_sample_t: float | None = None
         window = max(2, int(round(STATIONARY_WINDOW_S * self._rate_hz)))
-        self._window: deque[Array] = deque(maxlen=window)  # output Euler sets, for the stationary bit
-        self._raw_window: deque[Array] = deque(maxlen=window)  # the IMU's own, for ZERO
+        self._window = _Window(window)  # output Euler sets, for the stationary bit
+        self._raw_window = _Window(window)  # the IMU's own, for ZERO
         self._cal_command = 0
         self._cal_state = CalibrationState.IDLE
         self._poses: list[Pose] = []
@@ -1113,8 +1191,8 @@ class WheelSensorNode(LocalNode):
     def _ingest(self, t: Array, euler: Array, accel: Array, fault: NDArray[np.bool_], frames: list[tuple[int, bytes]]) -> None:
         if t.shape[0] == 0:
             return
-        good = np.isfinite(euler).all(axis=1) & np.isfinite(accel).all(axis=1)
-        if not good.all():
+        if not (np.isfinite(euler).all() and np.isfinite(accel).all()):
+            good = np.isfinite(euler).all(axis=1) & np.isfinite(accel).all(axis=1)
             self._raise_condition("imu", EmcyCode.IMU_FAULT, 0, ImuFaultReason.SOURCE_ERROR, frames)
             if self._capture is not None:
                 self._finish_capture("unusable samples")
@@ -1132,9 +1210,8 @@ class WheelSensorNode(LocalNode):
         self._have_sample = True
         self._window.extend(out)
         self._raw_window.extend(euler)
-        window = np.array(self._window)
         limit = int(self._param(SensorObject.CALIBRATION, CalibrationSub.STATIONARITY_LIMIT)) * STATIONARITY_DEG_PER_LSB
-        self._stationary = len(window) == self._window.maxlen and bool(np.all(_spread_deg(window) <= limit))
+        self._stationary = self._window.full and bool(np.all(_spread_deg(self._window.array(), out[-1]) <= limit))
         if clipped_any and not self._saturated:
             self._saturated = True
             self._raise_condition("saturation", EmcyCode.SATURATED, ErrorRegister.MANUFACTURER, 0, frames)

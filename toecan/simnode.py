@@ -17,7 +17,10 @@
   last one, and SYNC and SDO requests read a node's due samples first (see
   ``toecan.node``), so the TPDOs carry the latest sample and captures get the
   same samples at any tick rate. The simulator's cost is per call, not per
-  sample, so reading four samples at once costs about what one did.
+  sample, so reading four samples at once costs about what one did. The
+  tick thread also answers the SYNCs (the Notifier thread only queues them),
+  so SDO requests never wait behind the simulator; an SDO or NMT request
+  answers its node's queued SYNCs first, so the order of events is kept.
 
 Physical reality survives a reboot, the electronics do not: with a state
 directory each sensor keeps ``node-<id>.world.json`` (where it lies, its
@@ -33,11 +36,13 @@ reproducible.
 
 from __future__ import annotations
 
+import bisect
 import json
 import logging
 import math
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable, Mapping, Sequence
@@ -48,6 +53,7 @@ from toecan.node import WheelSensorNode
 from toecan.nvm import atomic_write_text
 from toecan.protocol import (
     DEFAULT_NODE_IDS,
+    NmtState,
     WHEELS,
     Placement,
     PlatformSub,
@@ -82,30 +88,79 @@ DEFAULT_TICK_HZ = 25.0
 _TRANSFERS = (SimAction.PLACE_ON_PLATFORM, SimAction.PLACE_IN_FIXTURE, SimAction.MOUNT)
 
 
-class SimSource:
-    """A ``SimulatedSensor`` as a node's sample source; technician actions happen at the node's "now"."""
+#: How far ahead of the node's clock ``SimSource`` reads the simulator (s).
+LOOKAHEAD_S = 0.25
+_EMPTY = SampleBlock.empty()  # shared, so read-only
+for _a in (_EMPTY.t_s, _EMPTY.euler_deg, _EMPTY.accel_g, _EMPTY.fault, _EMPTY.stationary_truth):
+    _a.flags.writeable = False
 
-    def __init__(self, sensor: SimulatedSensor) -> None:
+
+class SimSource:
+    """A ``SimulatedSensor`` as a node's sample source; technician actions happen at the node's "now".
+
+    The simulator's cost is per call, not per sample (numpy on a handful of
+    numbers), and a node reads one sample at a time when SYNC and the IMU run
+    at the same rate. So the source reads ``lookahead_s`` ahead in one call
+    and hands the samples out as the node's clock reaches them. An action
+    winds the simulator back to the node's "now" first (``sampling_state``),
+    so it happens then, and the samples before it are the ones the node
+    would have got without the lookahead.
+    """
+
+    def __init__(self, sensor: SimulatedSensor, lookahead_s: float = LOOKAHEAD_S) -> None:
         self.sensor = sensor
         self.rate_hz = float(sensor.rate_hz)
+        self.lookahead_s = float(lookahead_s)
         self.lock = threading.Lock()
         self._pending: list[SampleBlock] = []
+        self._ahead = _EMPTY  # read from the simulator, not handed out yet
+        self._ahead_t: list[float] = []  # its times (bisect on a list: numpy's per-call cost is the point)
+        self._rewind: dict[str, Any] | None = None  # the simulator's sampling state before ``_ahead`` was read
         self.closed = False
 
     def read_until(self, t_s: float) -> SampleBlock:
         with self.lock:
-            block = self.sensor.read_until(t_s)
+            if t_s <= self.sensor.time_s:  # within what was read ahead
+                block = self._take(t_s)
+            else:
+                blocks = [self._ahead] if len(self._ahead) else []
+                self._rewind = self.sensor.sampling_state() if self.lookahead_s > 0 else None
+                self._ahead = self.sensor.read_until(t_s + self.lookahead_s)
+                self._ahead_t = self._ahead.t_s.tolist()
+                blocks.append(self._take(t_s))
+                block = blocks[0] if len(blocks) == 1 else SampleBlock.concat(blocks)
             if self._pending:
                 block = SampleBlock.concat([*self._pending, block])
                 self._pending.clear()
             return block
 
+    def _take(self, t_s: float) -> SampleBlock:
+        """The read-ahead samples up to ``t_s``, removed from it."""
+        ahead = self._ahead
+        i = bisect.bisect_right(self._ahead_t, t_s)
+        if i == 0:
+            return _EMPTY
+        if i == len(self._ahead_t):
+            self._ahead, self._ahead_t = _EMPTY, []
+            return ahead
+        self._ahead = SampleBlock(ahead.t_s[i:], ahead.euler_deg[i:], ahead.accel_g[i:], ahead.fault[i:],
+                                  ahead.stationary_truth[i:])
+        del self._ahead_t[:i]
+        return SampleBlock(ahead.t_s[:i], ahead.euler_deg[:i], ahead.accel_g[:i], ahead.fault[:i],
+                           ahead.stationary_truth[:i])
+
     def act(self, t_s: float, action: Callable[[SimulatedSensor], None]) -> None:
         """Run ``action`` on the sensor at simulated time ``t_s`` (samples before it are kept for the node)."""
         with self.lock:
-            block = self.sensor.read_until(t_s)
-            if len(block):
-                self._pending.append(block)
+            if t_s < self.sensor.time_s and self._rewind is not None:
+                kept = self._take(t_s)
+                self.sensor.restore_sampling_state(self._rewind)
+                self.sensor.read_until(t_s)  # the same samples again, up to now: the node has them (or ``kept``)
+            else:
+                kept = SampleBlock.concat([self._ahead, self.sensor.read_until(t_s)])
+            self._ahead, self._ahead_t, self._rewind = _EMPTY, [], None
+            if len(kept):
+                self._pending.append(kept)
             action(self.sensor)
 
     def close(self) -> None:
@@ -172,6 +227,10 @@ class SimulatedSensorNode(WheelSensorNode):
             )
         self.sensor = sensor
         self.sim_source = SimSource(sensor)
+        # SYNCs received on the Notifier thread, answered by the owner's tick thread (see ``defer_syncs``)
+        self._syncs: deque[float] = deque()  # their timestamps
+        self._sync_answering = threading.Lock()
+        self._sync_wake: Callable[[], None] | None = None
         serial = (seed * 1000 + node_id) & 0xFFFFFFFF
         super().__init__(node_id, self.sim_source, state_dir=state_dir, simulated=True, serial_number=serial,
                          name=f"{wheel} (node {node_id})", sample_thread=sample_thread)
@@ -189,6 +248,56 @@ class SimulatedSensorNode(WheelSensorNode):
         self.add_object_hooks(SimObject.ACTION, read=self._read_action, write=self._write_action)
         self.add_object_hooks(SimObject.TRUE_MISALIGNMENT, read=self._read_truth)
         self.save_world()
+
+    # ------------------------------------------------- SYNC off the Notifier thread
+    def defer_syncs(self, wake: Callable[[], None] | None) -> None:
+        """Answer SYNC on the owner's thread: a SYNC is queued and ``wake()`` called; the owner calls
+        ``answer_syncs``. None: answer on the Notifier thread (the default).
+
+        Why: a SYNC reads the simulator (the TPDOs carry the latest sample), which costs far more than
+        any SDO answer. On the Notifier thread, four sensors at 100 Hz SYNC on a busy machine (or beside a
+        master in the same process, sharing the GIL) left the Notifier behind its receive queue, and SDO
+        requests waited seconds behind SYNCs (the master gave up: "no valid SDO answer"). Queued, they
+        are answered in order by the tick thread; SDO and NMT requests answer the SYNCs queued before
+        them first, so every client sees the same order of events as before.
+        """
+        self._sync_wake = wake
+
+    def _on_sync(self, can_id: int, data: bytearray, timestamp: float) -> None:
+        wake = self._sync_wake
+        if wake is None:
+            super()._on_sync(can_id, data, timestamp)
+            return
+        self._syncs.append(timestamp)
+        wake()
+
+    def answer_syncs(self) -> int:
+        """Answer the SYNCs queued when called, in order (TPDOs as the Notifier would have sent them); how many.
+
+        Only those: SYNCs queued meanwhile wait for the next call, so a caller (an SDO request
+        waiting its turn) is never held up by SYNCs that came after it.
+        """
+        due = len(self._syncs)
+        if not due:
+            return 0
+        n = 0
+        with self._sync_answering:
+            due = min(due, len(self._syncs))  # another thread may have answered some meanwhile
+            if due and self._running and self.nmt_state == NmtState.OPERATIONAL:
+                self._sample()  # once: SYNCs queued behind each other carry the same latest sample
+            while n < due and self._syncs:
+                self._syncs.popleft()
+                self._answer_sync()
+                n += 1
+        return n
+
+    def _on_sdo_request(self, can_id: int, data: bytearray, timestamp: float) -> None:
+        self.answer_syncs()  # a SYNC before the request is answered before it
+        super()._on_sdo_request(can_id, data, timestamp)
+
+    def _on_nmt(self, can_id: int, data: bytearray, timestamp: float) -> None:
+        self.answer_syncs()
+        super()._on_nmt(can_id, data, timestamp)
 
     # ---------------------------------------------------------- world file
     def _restore_world(self, node_id: int, grade: str, seed: int, rate_hz: float | None) -> SimulatedSensor | None:
@@ -468,6 +577,7 @@ class SimulatedSensors:
         self.tick_hz = float(tick_hz)
         self._ticker: threading.Thread | None = None
         self._tick_stop = threading.Event()
+        self._tick_wake = threading.Event()  # a SYNC is queued (or stop)
         self._bus = bus
         self._network = network
         self._spec = _BusSpec(interface, channel, dict(bus_kwargs or {}))
@@ -521,6 +631,7 @@ class SimulatedSensors:
             self._network = network
             self.nodes = nodes
             for node in nodes.values():
+                node.defer_syncs(self._tick_wake.set)
                 node.start()
             self._tick_stop.clear()
             self._ticker = threading.Thread(target=self._run_ticks, args=(list(nodes.values()),),
@@ -534,22 +645,26 @@ class SimulatedSensors:
         return self
 
     def _run_ticks(self, nodes: list[SimulatedSensorNode]) -> None:
-        """The one thread that samples every node (``WheelSensorNode.tick``) at ``tick_hz``."""
+        """The one thread that answers every node's SYNCs as they come and samples them at ``tick_hz``."""
         period = 1.0 / self.tick_hz
         next_tick = time.monotonic()
         while not self._tick_stop.is_set():
+            self._tick_wake.clear()  # before answering: a SYNC queued from now on wakes the next wait
             for node in nodes:
-                node.tick()
-            next_tick += period
-            delay = next_tick - time.monotonic()
-            if delay < -10 * period:  # fell far behind (machine busy): do not catch up tick by tick
-                next_tick = time.monotonic()
-                delay = 0.0
-            self._tick_stop.wait(max(delay, 0.0))
+                node.answer_syncs()
+            now = time.monotonic()
+            if now >= next_tick:
+                for node in nodes:
+                    node.tick()
+                next_tick += period
+                if next_tick < now - 10 * period:  # fell far behind (machine busy): do not catch up tick by tick
+                    next_tick = now
+            self._tick_wake.wait(max(next_tick - time.monotonic(), 0.0))
 
     def stop(self) -> None:
         """Stop every node (heartbeats end), save their worlds, release what was opened here."""
         self._tick_stop.set()
+        self._tick_wake.set()
         ticker, self._ticker = self._ticker, None
         if ticker is not None and ticker is not threading.current_thread():
             ticker.join(timeout=5)

@@ -92,6 +92,49 @@ _BUMP_TRAVEL_M = 0.01
 _TRANSFERS = ("place_on_platform", "place_in_fixture", "mount")
 
 
+_SKEW_AT = np.array([1, 2, 3, 5, 6, 7])  # flat (row-major) positions of the skew part of a 3×3 matrix
+_SKEW_OF = np.array([2, 1, 2, 0, 1, 0])  # the rotation-vector component at each of them
+_SKEW_SIGN = np.array([-1.0, 1.0, 1.0, -1.0, -1.0, 1.0])
+
+
+def _exp_rotvec(v: Array) -> Array:
+    """Rotation matrices (n, 3, 3) of rotation vectors (n, 3), radians: Rodrigues in a few array operations.
+
+    ``cos θ·I + (sin θ/θ)·[v]× + ((1 − cos θ)/θ²)·v·vᵀ``; the same rotation as ``motion.rotvec_to_matrix``
+    (to rounding), which costs ten times as much per call: this runs for every sample the sensor reports.
+    """
+    th2 = np.einsum("ni,ni->n", v, v)
+    th = np.sqrt(th2)
+    tiny = th < 1e-6
+    if tiny.any():  # series: no 0/0 and no cancellation in 1 − cos θ
+        safe = np.where(tiny, 1.0, th)
+        a = np.where(tiny, 1.0 - th2 / 6.0, np.sin(safe) / safe)
+        b = np.where(tiny, 0.5 - th2 / 24.0, (1.0 - np.cos(safe)) / (safe * safe))
+        c = np.where(tiny, 1.0 - th2 / 2.0, np.cos(safe))
+    else:
+        c = np.cos(th)
+        a = np.sin(th) / th
+        b = (1.0 - c) / th2
+    R = (b[:, None] * v)[:, :, None] * v[:, None, :]
+    flat = R.reshape(-1, 9)
+    flat[:, ::4] += c[:, None]
+    flat[:, _SKEW_AT] += (a[:, None] * v)[:, _SKEW_OF] * _SKEW_SIGN
+    return R
+
+
+def _euler_of(R: Array) -> Array:
+    """``geometry.matrix_to_euler`` (degrees) with fewer temporaries; the same numbers, gimbal lock included."""
+    r00, r10 = R[:, 0, 0], R[:, 1, 0]
+    cos_pitch = np.hypot(r00, r10)
+    if (cos_pitch < 1e-12).any():
+        return matrix_to_euler(R)
+    out = np.empty((R.shape[0], 3))
+    np.arctan2(r10, r00, out=out[:, 0])
+    np.arctan2(-R[:, 2, 0], cos_pitch, out=out[:, 1])
+    np.arctan2(R[:, 2, 1], R[:, 2, 2], out=out[:, 2])
+    return np.rad2deg(out, out=out)
+
+
 class SimStateError(RuntimeError):
     """A technician action that makes no sense where the sensor is (e.g. turn() on a wheel)."""
 
@@ -228,6 +271,7 @@ class SimulatedSensor:
         self._next_k = 1
         self._last_good: tuple[Array, Array] | None = None
         self._earth_G0 = np.zeros(3)
+        self._rest_cache: tuple[Array, Array, Array, Array, Array] | None = None
         self.power_on()
 
     # ------------------------------------------------------------------ truth
@@ -547,6 +591,30 @@ class SimulatedSensor:
         self.time_s = t_new
         self._next_k = max(self._next_k, int(math.floor(t_new * self.rate_hz + 1e-9)) + 1)
 
+    # ------------------------------------------------------- sampling state
+
+    @_locked
+    def sampling_state(self) -> dict[str, Any]:
+        """What reading (``read``, ``read_until``, ``advance``) changes, for ``restore_sampling_state``.
+
+        A reader that generates samples ahead of its clock (``toecan.simnode.SimSource``) winds the
+        sensor back with it before a technician action, so the action happens at the reader's "now".
+        Only valid while no action happens in between (actions change the motion plan, not this).
+        """
+        return {
+            "time_s": self.time_s, "next_k": self._next_k, "last_good": self._last_good,
+            "t_state": self._t_state, "E": self._E, "b_rw": self._b_rw, "F_state": self._F_state,
+            "rng": tuple(r.bit_generator.state for r in (self._rng_gyro, self._rng_output, self._rng_accel)),
+        }
+
+    @_locked
+    def restore_sampling_state(self, state: dict[str, Any]) -> None:
+        """Go back to a ``sampling_state``: the samples after it are generated again, the same ones."""
+        self.time_s, self._next_k, self._last_good = state["time_s"], state["next_k"], state["last_good"]
+        self._t_state, self._E, self._b_rw, self._F_state = state["t_state"], state["E"], state["b_rw"], state["F_state"]
+        for r, st in zip((self._rng_gyro, self._rng_output, self._rng_accel), state["rng"]):
+            r.bit_generator.state = st
+
     # ----------------------------------------------------------- world state
 
     @_locked
@@ -741,8 +809,7 @@ class SimulatedSensor:
         R_rest = self._rest_pose(float(all_t[0]), float(all_t[-1]))
         rest = R_rest is not None
         if rest:
-            R_WG_all = R_rest @ self._R_SG
-            R_G0G_all = self._R_WG0.T @ R_WG_all
+            R_WG_all, R_G0G_all = self._rest_frames(R_rest)
             R_G0G_start = R_G0G_all
         else:
             R_WG_all = self._pose_at(all_t) @ self._R_SG
@@ -778,18 +845,28 @@ class SimulatedSensor:
             return R_WG_all, R_G0G_all, E, True
         return R_WG_all[1:], R_G0G_all[1:], E, False
 
+    def _rest_frames(self, R_rest: Array) -> tuple[Array, Array]:
+        """R_WG and R_G0G of a resting housing; cached, as every sample of a long rest needs the same two."""
+        cache = self._rest_cache
+        if cache is not None and cache[0] is R_rest and cache[1] is self._R_WG0:
+            return cache[2], cache[3]
+        R_WG = R_rest @ self._R_SG
+        R_G0G = self._R_WG0.T @ R_WG
+        self._rest_cache = (R_rest, self._R_WG0, R_WG, R_G0G, R_WG.T @ _UP)
+        return R_WG, R_G0G
+
     def _generate(self, times: Array) -> SampleBlock:
         n = times.shape[0]
         R_WG, R_G0G, E, rest = self._propagate(times)
         g = self.grade
-        euler = matrix_to_euler(rotvec_to_matrix(E) @ R_G0G)
+        euler = _euler_of(_exp_rotvec(E) @ R_G0G)
         if g.euler_noise_deg > 0.0:
-            euler = euler + g.euler_noise_deg * self._rng_output.standard_normal((n, 3))
-            euler[:, 0] = wrap_deg(euler[:, 0])
-            euler[:, 2] = wrap_deg(euler[:, 2])
-            euler[:, 1] = np.clip(euler[:, 1], -90.0, 90.0)
+            euler += g.euler_noise_deg * self._rng_output.standard_normal((n, 3))
+            euler[:, ::2] = wrap_deg(euler[:, ::2])  # yaw and roll
+            np.clip(euler[:, 1], -90.0, 90.0, out=euler[:, 1])
         if rest:
-            accel = np.broadcast_to(R_WG.T @ _UP + self._accel_bias, (n, 3))
+            assert self._rest_cache is not None
+            accel = np.broadcast_to(self._rest_cache[4] + self._accel_bias, (n, 3))
         else:
             f_W = _UP + self._accel_motion_at(times)
             accel = np.einsum("nji,nj->ni", R_WG, f_W) + self._accel_bias
@@ -800,8 +877,9 @@ class SimulatedSensor:
             accel = quantize_accel_g(accel)
         fault = np.zeros(n, dtype=bool)
         for start, end in self._faults:
-            fault |= (times >= start) & (times < end)
-        if fault.any():
+            if end > times[0] and start <= times[-1]:
+                fault |= (times >= start) & (times < end)
+        if self._faults and fault.any():
             euler, accel = self._freeze(euler, accel, fault)
         elif n:
             self._last_good = (euler[-1].copy(), accel[-1].copy())
