@@ -12,9 +12,12 @@ What 0x1010 "save" stores survives a power cycle: the node keeps it in
 
 At every instant the main file is the old or the new generation, never a
 mixture, and the backup is a good older one. A crash or power loss mid-write
-leaves a stray temporary file, which loading ignores.
+leaves a stray temporary file, which loading ignores and the next start
+removes (``remove_stale_temporaries``: one process owns a node's files).
 
-Each file carries a SHA-256 of its content. On load a main file that is
+Each file carries a SHA-256 of its content. Any content of a file is data:
+it is read bounded in size and nesting (``toecan.jsonfile``), and whatever it
+holds, it is either a valid generation or reported. On load a main file that is
 missing, truncated, corrupt or for another node is reported (``NvmLoad.status``
 and ``NvmLoad.problems``) and the backup is used; when nothing readable is
 left the defaults apply. A bad main file is never copied over a good backup.
@@ -37,9 +40,12 @@ import re
 import tempfile
 import threading
 import time
+from glob import escape as glob_escape
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
+
+from toecan.jsonfile import JsonFileError, read_json_file
 
 __all__ = [
     "FORMAT",
@@ -49,6 +55,7 @@ __all__ = [
     "NvmLoad",
     "NodeNvm",
     "atomic_write_text",
+    "remove_stale_temporaries",
     "param_key",
     "parse_param_key",
 ]
@@ -59,6 +66,7 @@ FORMAT = "toecan-nvm"
 VERSION = 1
 
 Parameters = dict[tuple[int, int], "int | float"]
+_LARGEST = 2**64  # no stored integer is larger (UNSIGNED64 at most); a larger one is not a float either
 
 
 class NvmError(OSError):
@@ -135,6 +143,28 @@ def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:
     _fsync_dir(target.parent)
 
 
+def remove_stale_temporaries(path: str | os.PathLike[str]) -> list[Path]:
+    """Remove the temporary files ``atomic_write_text`` left for ``path`` when a process died mid-write.
+
+    Call it at start, before anything writes ``path``; returns what was removed (never raises).
+    """
+    target = Path(path)
+    removed: list[Path] = []
+    try:
+        stale = list(target.parent.glob(f".{glob_escape(target.name)}.{'?' * 8}.tmp"))  # mkstemp's 8 characters
+    except OSError:
+        return removed
+    for tmp in stale:
+        try:
+            tmp.unlink()
+            removed.append(tmp)
+        except OSError as exc:
+            log.warning("cannot remove the stale temporary file %s: %s", tmp, exc)
+    if removed:
+        log.warning("removed %d temporary file(s) of %s left by an interrupted write", len(removed), target)
+    return removed
+
+
 def _digest(body: Mapping[str, Any]) -> str:
     canonical = json.dumps(body, sort_keys=True, separators=(",", ":"), allow_nan=False)
     return hashlib.sha256(canonical.encode("utf-8")).hexdigest()
@@ -156,6 +186,9 @@ class NodeNvm:
                 self.state_dir.mkdir(parents=True, exist_ok=True)
             except OSError as exc:
                 raise NvmError(f"cannot create the state directory {self.state_dir}: {exc}") from exc
+            assert self.path is not None and self.backup_path is not None
+            for p in (self.path, self.backup_path):
+                remove_stale_temporaries(p)
 
     @property
     def path(self) -> Path | None:
@@ -210,13 +243,11 @@ class NodeNvm:
     def _read(self, path: Path) -> tuple[Parameters, int]:
         """Parameters and generation of one file; ValueError saying what is wrong with it."""
         try:
-            text = path.read_text(encoding="utf-8")
-        except (OSError, UnicodeDecodeError) as exc:
+            data = read_json_file(path)
+        except OSError as exc:
             raise ValueError(f"{path} cannot be read: {exc}") from None
-        try:
-            data = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise ValueError(f"{path} is corrupt or half-written (not valid JSON: {exc})") from None
+        except JsonFileError as exc:
+            raise ValueError(f"{path} is corrupt or half-written ({exc})") from None
         if not isinstance(data, dict) or data.get("format") != FORMAT:
             raise ValueError(f"{path} is not a toecan state file")
         if data.get("version") != VERSION:
@@ -224,7 +255,7 @@ class NodeNvm:
         checksum = data.pop("sha256", None)
         try:
             ok = checksum == _digest(data)
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, RecursionError):
             ok = False
         if not ok:
             raise ValueError(f"{path} is corrupt (checksum mismatch)")
@@ -232,7 +263,8 @@ class NodeNvm:
             raise ValueError(f"{path} belongs to node {data.get('node_id')!r}, not node {self.node_id}")
         generation = data.get("generation")
         raw = data.get("parameters")
-        if not isinstance(generation, int) or not isinstance(raw, dict):
+        if isinstance(generation, bool) or not isinstance(generation, int) or not 0 <= generation < 2**63 \
+                or not isinstance(raw, dict):
             raise ValueError(f"{path} lacks its generation or parameters")
         params: Parameters = {}
         for key, value in raw.items():
@@ -240,8 +272,9 @@ class NodeNvm:
                 index, sub = parse_param_key(key)
             except ValueError as exc:
                 raise ValueError(f"{path}: {exc}") from None
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise ValueError(f"{path}: parameter {key} = {value!r} is not a finite number")
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or (
+                    abs(value) > _LARGEST if isinstance(value, int) else not math.isfinite(value)):
+                raise ValueError(f"{path}: parameter {key} = {value!r:.40} is not a finite number of 64 bits")
             params[(index, sub)] = value
         return params, generation
 

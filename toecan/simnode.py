@@ -50,7 +50,8 @@ from typing import TYPE_CHECKING, Any, Callable, Mapping, Sequence
 import numpy as np
 
 from toecan.node import WheelSensorNode
-from toecan.nvm import atomic_write_text
+from toecan.jsonfile import read_json_file
+from toecan.nvm import atomic_write_text, remove_stale_temporaries
 from toecan.protocol import (
     DEFAULT_NODE_IDS,
     NmtState,
@@ -301,13 +302,16 @@ class SimulatedSensorNode(WheelSensorNode):
 
     # ---------------------------------------------------------- world file
     def _restore_world(self, node_id: int, grade: str, seed: int, rate_hz: float | None) -> SimulatedSensor | None:
-        if self.world_path is None or not self.world_path.exists():
+        if self.world_path is None:
+            return None
+        remove_stale_temporaries(self.world_path)  # a process killed while saving the world
+        if not self.world_path.exists():
             return None
         try:
-            data = json.loads(self.world_path.read_text(encoding="utf-8"))
-            if data.get("format") != WORLD_FORMAT or data.get("node_id") != node_id:
+            data = read_json_file(self.world_path)
+            if not isinstance(data, dict) or data.get("format") != WORLD_FORMAT or data.get("node_id") != node_id:
                 raise ValueError("not this node's world file")
-            self.boots = int(data.get("boots", 0)) + 1
+            boots = int(data.get("boots", 0)) + 1
             world = dict(data["world"])
             if world.get("grade") != grade:
                 log.warning("%s: the restored sensor is of grade %r, not %r: keeping the unit's own",
@@ -319,10 +323,12 @@ class SimulatedSensorNode(WheelSensorNode):
                 log.info("%s: IMU rate %g Hz (the saved world had %s Hz)", self.world_path, rate, world.get("rate_hz"))
             world["rate_hz"] = rate
             sensor = SimulatedSensor.from_world_state(
-                world, seed=np.random.SeedSequence([seed, node_id, self.boots]), name=f"{self.wheel} (node {node_id})"
+                world, seed=np.random.SeedSequence([seed, node_id, boots]), name=f"{self.wheel} (node {node_id})"
             )
-        except (OSError, ValueError, KeyError, TypeError) as exc:
-            log.error("%s: cannot restore the simulated world (%s): starting a fresh sensor", self.world_path, exc)
+            self.boots = boots
+        except Exception as exc:  # any content of the file is data: whatever is wrong, start afresh
+            log.error("%s: cannot restore the simulated world (%s: %s): starting a fresh sensor",
+                      self.world_path, type(exc).__name__, exc)
             return None
         log.info("%s: restored where it was: %s (boot %d)", sensor.name, self._where(sensor), self.boots)
         return sensor

@@ -23,6 +23,7 @@ from importlib import resources
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Mapping
 
+from toecan.jsonfile import JsonFileError, read_json_file
 from toecan.sim.grades import GRADES
 from toecan.sim.motion import WHEELS
 
@@ -39,6 +40,16 @@ class VehicleFileError(ValueError):
     """A vehicle file (or dict) that is missing keys or holds bad values."""
 
 
+def _finite(v: Any) -> bool:
+    """A finite int or float (an integer too large for a float is not)."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        return False
+    try:
+        return math.isfinite(v)
+    except OverflowError:
+        return False
+
+
 def _wheel_map(key: str, value: Any, where: str) -> dict[str, float]:
     if not isinstance(value, Mapping):
         raise VehicleFileError(f"{where}: {key} must be an object keyed {', '.join(WHEELS)}, got {type(value).__name__}")
@@ -52,8 +63,8 @@ def _wheel_map(key: str, value: Any, where: str) -> dict[str, float]:
     out: dict[str, float] = {}
     for w in WHEELS:
         v = value[w]
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            raise VehicleFileError(f"{where}: {key}.{w} must be a finite number of degrees, got {v!r}")
+        if not _finite(v):
+            raise VehicleFileError(f"{where}: {key}.{w} must be a finite number of degrees, got {v!r:.40}")
         if not lo <= v <= hi:
             raise VehicleFileError(f"{where}: {key}.{w} = {v} is outside the plausible range [{lo:g}, {hi:g}]°")
         out[w] = float(v)
@@ -78,10 +89,10 @@ class Vehicle:
         object.__setattr__(self, "camber_deg", _wheel_map("camber_deg", self.camber_deg, where))
         object.__setattr__(self, "runout_deg", _wheel_map("runout_deg", self.runout_deg, where))
         y = self.vehicle_yaw_deg
-        if isinstance(y, bool) or not isinstance(y, (int, float)) or not math.isfinite(y) or abs(y) > 45:
-            raise VehicleFileError(f"{where}: vehicle_yaw_deg must be a finite number within ±45°, got {y!r}")
+        if not _finite(y) or abs(y) > 45:
+            raise VehicleFileError(f"{where}: vehicle_yaw_deg must be a finite number within ±45°, got {y!r:.40}")
         object.__setattr__(self, "vehicle_yaw_deg", float(y))
-        if self.imu_grade is not None and self.imu_grade not in GRADES:
+        if self.imu_grade is not None and (not isinstance(self.imu_grade, str) or self.imu_grade not in GRADES):
             raise VehicleFileError(f"{where}: unknown imu_grade {self.imu_grade!r}; known: {', '.join(sorted(GRADES))}")
 
     @classmethod
@@ -93,11 +104,13 @@ class Vehicle:
             path = Path(source)
             where = str(path)
             try:
-                data = json.loads(path.read_text(encoding="utf-8"))
+                data = read_json_file(path)  # bounded: any content is data, never a RecursionError
             except FileNotFoundError:
                 raise VehicleFileError(f"vehicle file {where} not found") from None
-            except json.JSONDecodeError as exc:
-                raise VehicleFileError(f"{where}: not valid JSON ({exc})") from None
+            except OSError as exc:
+                raise VehicleFileError(f"vehicle file {where} cannot be read: {exc}") from None
+            except JsonFileError as exc:
+                raise VehicleFileError(f"{where}: {exc}") from None
         if not isinstance(data, Mapping):
             raise VehicleFileError(f"{where}: must hold a JSON object, got {type(data).__name__}")
         for key in ("toe_deg", "camber_deg"):
