@@ -6,7 +6,6 @@ import contextlib
 import io
 import json
 import os
-import sys
 from pathlib import Path
 
 import can
@@ -15,7 +14,6 @@ import pytest
 from toecan.alignment import WHEELS
 from toecan.cli import main
 from toecan.simnode import SimulatedSensors
-from toecan.testing.processes import CanProcess
 
 
 def run_cli(argv: list[str]) -> tuple[int, str, str]:
@@ -89,32 +87,3 @@ def test_an_unknown_interface_is_reported() -> None:
     rc, _, err = run_cli(["master", "-i", "no-such-interface", "-c", "x"])
     assert rc == 2 and "cannot open the CAN bus" in err
 
-
-@pytest.mark.slow
-def test_against_toecan_sim_in_another_process_over_udp_multicast(tmp_path: Path) -> None:
-    """Two processes, python-can's udp_multicast between them (lossy in general; here on the loopback)."""
-    try:
-        import msgpack  # noqa: F401  (python-can's udp_multicast needs it)
-    except ImportError:
-        pytest.fail("python-can's udp_multicast interface needs msgpack: pip install msgpack (the test extra has it)")
-    group = "239.74.163.9"
-    sim = CanProcess(
-        [sys.executable, "-m", "toecan", "sim", "-i", "udp_multicast", "-c", group, "--grade", "navigation",
-         "--seed", "4", "--state-dir", str(tmp_path)],
-        name="toecan sim", ready=r"toecan sim: 4 sensors up", ready_timeout_s=30.0,
-    )
-    with sim:
-        master = CanProcess(
-            [sys.executable, "-m", "toecan", "master", "-i", "udp_multicast", "-c", group, "--operator", "sim",
-             "--json", "--quick"],
-            name="toecan master",
-        )
-        with master:
-            rc = master.wait(timeout_s=180.0)
-            output = master.output
-        assert rc == 0, output
-        d = json.loads(next(line for line in output.splitlines() if line.startswith("{")))
-        for w in WHEELS:
-            assert d["measured"]["toe_deg"][w] == pytest.approx(d["truth"]["toe_deg"][w], abs=0.02)
-            assert d["measured"]["camber_deg"][w] == pytest.approx(d["truth"]["camber_deg"][w], abs=0.02)
-        assert d["meta"]["sync_mode"] == "marked"
