@@ -68,10 +68,12 @@ class BlockScanner:
         return starts, ends, ok
 
     def ids(self, block: bytes, starts: np.ndarray) -> np.ndarray:
-        """The 11-bit ids of canonical lines."""
+        """The 11-bit ids of canonical lines (for any other line of ``starts`` a value that
+        means nothing: a short last line has no id column, so indices are clipped)."""
         a = np.frombuffer(block, dtype=np.uint8)
         at = starts + self._id_idx
-        return (_HEX_VALUE[np.take(a, at)] << 8) | (_HEX_VALUE[np.take(a, at + 1)] << 4) | _HEX_VALUE[np.take(a, at + 2)]
+        return (_HEX_VALUE[np.take(a, at, mode="clip")] << 8) | (_HEX_VALUE[np.take(a, at + 1, mode="clip")] << 4) \
+            | _HEX_VALUE[np.take(a, at + 2, mode="clip")]
 
     def view(self, block: bytes, starts: np.ndarray, ends: np.ndarray, width: int, indent_sff: bool,
              timestamps: bool) -> bytes:
