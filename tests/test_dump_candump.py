@@ -43,7 +43,8 @@ def frame(can_id: int, data: bytes = b"", flags: int = 0, dlc: int | None = None
         ("(1436509052.249713) vcan0 044#2A366C2BBA",
          Frame("1436509052.249713", "vcan0", 0x044, 0, bytes.fromhex("2A366C2BBA"), 5)),
         ("(0000000001.000000) can1 080#", Frame("0000000001.000000", "can1", 0x080, 0, b"", 0)),
-        ("(1.5) vcan0 1ABCDEF0#DEADBEEF", Frame("1.5", "vcan0", 0x1ABCDEF0, EXTENDED, bytes.fromhex("DEADBEEF"), 4)),
+        ("(1.500000) vcan0 1ABCDEF0#DEADBEEF",
+         Frame("1.500000", "vcan0", 0x1ABCDEF0, EXTENDED, bytes.fromhex("DEADBEEF"), 4)),
         ("(1.000000) vcan0 123#R", Frame("1.000000", "vcan0", 0x123, REMOTE, b"", 0)),
         ("(1.000000) vcan0 123#R3", Frame("1.000000", "vcan0", 0x123, REMOTE, b"", 3)),
         ("(1.000000) vcan0 123##1" + "11" * 12,
@@ -97,8 +98,8 @@ def test_fast_path_agrees_with_the_full_parser() -> None:
     line = "(1700000000.028222) vcan0 181#2A00EAFFA9FF0345\n"
     assert fast_log_line(line) == parse_log_line(line)
     assert log_fields(line) == tuple(parse_log_line(line))
-    assert log_fields("(1.0) vcan0 181#R\n") is None  # remote frames take the full parser
-    assert log_fields("(1.0) vcan0 181##100\n") is None
+    assert log_fields("(1.000000) vcan0 181#R\n") is None  # remote frames take the full parser
+    assert log_fields("(1.000000) vcan0 181##100\n") is None
 
 
 @pytest.mark.parametrize(

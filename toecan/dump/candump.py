@@ -28,6 +28,7 @@ __all__ = [
     "FDF",
     "Frame",
     "LineError",
+    "MAX_LINE",
     "fast_log_line",
     "log_fields",
     "parse_log_line",
@@ -51,11 +52,14 @@ BRS = 16  # CAN FD bit rate switch
 ESI = 32  # CAN FD error state indicator
 FDF = 64  # CAN FD frame flag CANFD_FDF (Linux >= 5.14 sets it on received FD frames: "##5…")
 
+MAX_LINE = 4096  # characters: a longer line is not candump text (its longest frame line is ~200)
+
 _SOCKETCAN_ERR_FLAG = 0x20000000
 _SFF_MASK = 0x7FF
 _EFF_MASK = 0x1FFFFFFF
 _HEX = frozenset("0123456789abcdefABCDEF")
 _UPPER_HEX = frozenset("0123456789ABCDEF")
+_LEN8_DLC = "9ABCDEFabcdef"  # candump's _X suffix: a raw DLC above 8
 
 
 class Frame(NamedTuple):
@@ -63,7 +67,8 @@ class Frame(NamedTuple):
 
     ``ts``: seconds as text (``"1436509052.249713"``) or None when the source
     has none; ``dlc``: the data length code (for a remote frame the requested
-    length, otherwise ``len(data)``).
+    length, otherwise ``len(data)``; for a classic frame of 8 bytes it may be
+    9..15, Linux's ``len8_dlc``, candump's ``_9``..``_F`` suffix).
     """
 
     ts: str | None
@@ -141,8 +146,11 @@ def _parse_frame_field(text: str) -> tuple[int, int, bytes, int]:
             return can_id, flags | REMOTE, b"", 0
         if len(dlc_text) == 1 and dlc_text in "012345678":
             return can_id, flags | REMOTE, b"", int(dlc_text)
+        if len(dlc_text) == 3 and dlc_text[:2] == "8_" and dlc_text[2] in _LEN8_DLC:
+            return can_id, flags | REMOTE, b"", int(dlc_text[2], 16)
         raise LineError(f"bad remote frame length {dlc_text!r}")
     maxlen = 8
+    len8_dlc = 0
     if rest[:1] == "#":
         fd_flags = rest[1:2]
         if not fd_flags or fd_flags not in "0123456789ABCDEFabcdef":
@@ -151,6 +159,11 @@ def _parse_frame_field(text: str) -> tuple[int, int, bytes, int]:
         flags |= FD | (BRS if bits & 1 else 0) | (ESI if bits & 2 else 0) | (FDF if bits & 4 else 0)
         rest = rest[2:]
         maxlen = 64
+    elif "_" in rest:  # lib.c: "_" and one hex digit 9..F after exactly 8 bytes, the raw DLC
+        rest, _, suffix = rest.partition("_")
+        if len(suffix) != 1 or suffix not in _LEN8_DLC:
+            raise LineError(f"bad len8_dlc suffix {'_' + suffix!r} (_9 .. _F after 8 data bytes)")
+        len8_dlc = int(suffix, 16)
     if "." in rest:  # lib.c skips one '.' before a byte ("11.22.33"), nowhere else
         parts = rest.split(".")
         if any(len(p) % 2 or (not p and 0 < k < len(parts) - 1) for k, p in enumerate(parts)):
@@ -166,14 +179,20 @@ def _parse_frame_field(text: str) -> tuple[int, int, bytes, int]:
         raise LineError(f"bad hex data {rest!r}")
     if len(data) > maxlen:
         raise LineError(f"{len(data)} data bytes in a {'CAN FD' if maxlen == 64 else 'classic CAN'} frame")
+    if len8_dlc:
+        if len(data) != 8:
+            raise LineError(f"len8_dlc suffix after {len(data)} data bytes (only after 8)")
+        return can_id, flags, data, len8_dlc
     return can_id, flags, data, len(data)
 
 
 def _check_ts(ts: str) -> str:
-    """Seconds with a fraction, digits only (``1436509052.249713``)."""
+    """Seconds and exactly six digits of microseconds (``1436509052.249713``), as candump
+    writes them: can-utils reads ``(1.5)`` as 1 s and 5 µs, python-can as 1.5 s, so a
+    fraction of any other length is ambiguous and the line malformed."""
     sec, dot, frac = ts.partition(".")
-    if not (dot and sec.isdigit() and sec.isascii() and frac.isdigit() and frac.isascii()):
-        raise LineError(f"bad timestamp {ts!r}")
+    if not (dot and sec.isdigit() and sec.isascii() and len(frac) == 6 and frac.isdigit() and frac.isascii()):
+        raise LineError(f"bad timestamp {ts!r} (seconds and six digits of microseconds)")
     return ts
 
 
@@ -186,7 +205,7 @@ def log_fields(line: str) -> tuple[str, str, int, int, bytes, int] | None:
     ASCII) as a plain tuple in :class:`Frame` order, or None when the line needs
     the full parser (which says what is wrong). The hot path of a dump."""
     parts = line.split()
-    if len(parts) != 3:
+    if len(parts) != 3 or len(line) > MAX_LINE:
         return None
     ts, channel, field = parts
     if ts[0] != "(" or ts[-1] != ")" or field[3:4] != "#" or not line.isascii():
@@ -196,7 +215,7 @@ def log_fields(line: str) -> tuple[str, str, int, int, bytes, int] | None:
         return None
     ts = ts[1:-1]
     sec, dot, frac = ts.partition(".")
-    if not (dot and sec.isdigit() and frac.isdigit()):
+    if not (dot and sec.isdigit() and frac.isdigit() and len(frac) == 6):
         return None
     try:
         data = bytes.fromhex(field[4:])  # rejects R (remote), # (CAN FD) and bad hex
@@ -217,6 +236,8 @@ def fast_log_line(line: str) -> Frame | None:
 def parse_log_line(line: str) -> Frame:
     """Parse one ``candump -L`` line: ``(ts) channel frame`` with an optional
     trailing ``R``/``T`` (direction, newer can-utils)."""
+    if len(line) > MAX_LINE:
+        raise LineError(f"line of {len(line)} characters")
     if not line.isascii():
         raise LineError(f"non-ASCII characters in {line.strip()[:40]!r}")
     parts = line.split()
@@ -246,8 +267,8 @@ def _parse_view_timestamp(parts: list[str]) -> tuple[str | None, int]:
         seconds = int(time.mktime(time.strptime(clock, "%Y-%m-%d %H:%M:%S")))
     except (ValueError, OverflowError):
         raise LineError(f"bad timestamp {text!r}") from None
-    if not dot or not (frac.isdigit() and frac.isascii()):
-        raise LineError(f"bad timestamp {text!r}")
+    if not dot or not (len(frac) == 6 and frac.isdigit() and frac.isascii()):
+        raise LineError(f"bad timestamp {text!r} (seconds and six digits of microseconds)")
     return f"{seconds}.{frac}", 2
 
 
@@ -256,6 +277,8 @@ def parse_view_line(line: str) -> Frame:
 
     Anything after the payload (ASCII column, ``ERRORFRAME``, a meaning) is ignored.
     """
+    if len(line) > MAX_LINE:
+        raise LineError(f"line of {len(line)} characters")
     if not line.isascii():
         raise LineError(f"non-ASCII characters in {line.strip()[:40]!r}")
     parts = line.split()
@@ -317,10 +340,15 @@ def format_log_field(frame: Frame) -> str:
         head = f"{frame.can_id:08X}#"
     else:
         head = f"{frame.can_id:03X}#"
+    dlc = frame.dlc
     if flags & REMOTE and not flags & FD:
-        return f"{head}R{frame.dlc}" if 0 < frame.dlc <= 8 else f"{head}R"
+        if 8 < dlc <= 15:
+            return f"{head}R8_{dlc:X}"
+        return f"{head}R{dlc}" if 0 < dlc <= 8 else f"{head}R"
     if flags & FD:
         head = f"{head}#{(1 if flags & BRS else 0) | (2 if flags & ESI else 0) | (4 if flags & FDF else 0):X}"
+    elif 8 < dlc <= 15 and len(frame.data) == 8:
+        return f"{head}{frame.data.hex().upper()}_{dlc:X}"
     return head + frame.data.hex().upper()
 
 
@@ -354,7 +382,7 @@ def format_view(frame: Frame, indent_sff: bool = False, ascii: bool = False) -> 
     if flags & FD:
         text = f"{head}[{n:02d}]  {data.hex(' ').upper()}" if n else f"{head}[00] "
     elif flags & REMOTE:
-        return f"{head} [{frame.dlc}]  remote request"
+        return f"{head} [{min(frame.dlc, 8)}]  remote request"
     else:
         text = f"{head} [{n}]  {data.hex(' ').upper()}" if n else f"{head} [0] "
     if n > 8:

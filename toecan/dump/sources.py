@@ -13,11 +13,11 @@ import io
 import sys
 import time
 from pathlib import Path
-from typing import Any, BinaryIO, Iterator, TextIO
+from typing import Any, BinaryIO, Iterator, NamedTuple, TextIO
 
 from toecan.dump.candump import BRS, ERROR, ESI, EXTENDED, FD, REMOTE, Frame
 
-__all__ = ["SourceError", "TextSource", "MessageSource", "LogReaderSource", "BusSource", "open_source",
+__all__ = ["SourceError", "TextSource", "LongLine", "MessageSource", "LogReaderSource", "BusSource", "open_source",
            "PYTHON_CAN_SUFFIXES", "frame_from_message"]
 
 #: suffixes python-can's LogReader reads (``.log``, candump's own, has a faster reader here)
@@ -60,11 +60,14 @@ class TextSource:
         except OSError as exc:
             raise SourceError(f"{self.name}: {exc.strerror or exc}") from None
 
-    def blocks(self, stream: BinaryIO, max_line: int) -> Iterator[bytes]:
+    def blocks(self, stream: BinaryIO, max_line: int) -> Iterator[bytes | LongLine]:
         """Blocks of whole lines, each ending with a newline, except perhaps the last
-        (a file whose last line has none). A "line" longer than ``max_line`` bytes
-        without a newline ends the reading with SourceError: it is not text."""
+        (a file whose last line has none). A "line" longer than ``max_line`` bytes is
+        not kept: it comes as one :class:`LongLine` in its place, so what follows it
+        is read on (memory stays bounded by ``max_line``)."""
         carry = b""
+        skipped = 0  # > 0: inside a long line, this many bytes of it dropped so far
+        head = b""
         # read1: what is there now (a pipe from candump trickles), at most a block; for
         # gzip one compressed chunk at a time, so a damaged file still yields what precedes it
         read = getattr(stream, "read1", stream.read)
@@ -72,18 +75,38 @@ class TextSource:
             chunk = read(self.block_size)
             if not chunk:
                 break
+            if skipped:
+                end = chunk.find(b"\n")
+                if end < 0:
+                    skipped += len(chunk)
+                    continue
+                yield LongLine(skipped + end, head, True)
+                skipped, chunk = 0, chunk[end + 1:]
+                if not chunk:
+                    continue
             if carry:
                 chunk = carry + chunk
             cut = chunk.rfind(b"\n") + 1
             if cut == 0:
                 carry = chunk
                 if len(carry) > max_line:
-                    raise SourceError(f"{self.name}: {len(carry)} bytes without a line end: not a CAN log in text form")
+                    skipped, head, carry = len(carry), carry[:80], b""
                 continue
             carry = chunk[cut:]
             yield chunk if not carry else chunk[:cut]
-        if carry:
+        if skipped:
+            yield LongLine(skipped, head, False)
+        elif carry:
             yield carry
+
+
+class LongLine(NamedTuple):
+    """A "line" too long to be text of a CAN log, left out of :meth:`TextSource.blocks`:
+    its length in bytes, its first bytes, and whether a newline ended it."""
+
+    length: int
+    head: bytes
+    terminated: bool
 
 
 class _EncodedText:

@@ -45,6 +45,7 @@ from toecan.dump.candump import (
     FD,
     REMOTE,
     Frame,
+    MAX_LINE,
     LineError,
     log_fields,
     format_log,
@@ -55,7 +56,7 @@ from toecan.dump.candump import (
     view_timestamp,
 )
 from toecan.dump.filters import FilterSet
-from toecan.dump.sources import MessageSource, SourceError, TextSource, open_source
+from toecan.dump.sources import LongLine, MessageSource, SourceError, TextSource, open_source
 from toecan.dump.summary import Summary
 
 if TYPE_CHECKING:  # imported when a run interprets frames: cantools costs ~0.15 s to import
@@ -65,7 +66,8 @@ __all__ = ["DumpOptions", "Dump", "DumpError", "run_dump", "DEFAULT_LOAD_BITRATE
 
 DEFAULT_LOAD_BITRATE = protocol.BITRATE  # 500 kbit/s, the bus load's default
 _FLUSH_LINES = 4096
-_MAX_LINE = 4096  # characters; a longer "line" is not candump text
+_MAX_WIDTH = 16  # the interface column pads to the longest name up to this (Linux: IFNAMSIZ 16);
+# a longer name is printed in full on its own line and widens no other
 _BINARY_LINES = 8  # binary lines (and more than half of all lines) before giving up
 _BAD_RUN = 1000  # consecutive malformed lines before giving up
 _SEPARATOR = "  :: "
@@ -320,7 +322,7 @@ class Dump:
         """The default view of any frame (remote, error, CAN FD, 29-bit, ASCII, a new id or
         interface); it also fills the fast path's slot for the next frame of this id."""
         ts, channel, can_id, flags, data, dlc = frame
-        if len(channel) > self._width:
+        if self._width < len(channel) <= _MAX_WIDTH:
             self._width = len(channel)  # candump pads interface names to the longest seen
             self._slots.clear()
         if flags & EXTENDED and not self._indent_sff:
@@ -437,6 +439,11 @@ class Dump:
         try:
             interactive = source.name == "-"
             for block in source.blocks(stream, 4 * source.block_size):
+                if isinstance(block, LongLine):  # megabytes without a newline: skipped, not kept
+                    self._lineno += 1
+                    self._bad_line(name, self._lineno, block.head.decode("utf-8", "surrogateescape"),
+                                   LineError(f"line of {block.length} bytes, not a CAN frame"))
+                    continue
                 if not block.endswith(b"\n"):  # the last line, without its newline
                     text = block.decode("utf-8", "surrogateescape")
                     self._lineno += 1
@@ -506,7 +513,7 @@ class Dump:
         """A line the fast parser did not take: parse it fully, or report it.
         Returns the output line ("" if nothing to print), or None (skipped or filtered)."""
         lineno = self._lineno
-        if len(line) > _MAX_LINE:
+        if len(line) > MAX_LINE:
             self._bad_line(self._name, lineno, line[:200], LineError(f"line of {len(line)} characters"), terminated)
             return None
         if not line.strip():
@@ -575,7 +582,7 @@ class Dump:
         if self.options.log_format:
             self._buf.append(block[int(starts[0]):int(ends[-1]) + 1].decode("ascii"))
         else:
-            if len(scanner.channel) > self._width:
+            if self._width < len(scanner.channel) <= _MAX_WIDTH:
                 self._width = len(scanner.channel)
                 self._slots.clear()
             self._buf.append(scanner.view(block, starts, ends, self._width, self._indent_sff,
