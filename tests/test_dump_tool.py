@@ -414,7 +414,8 @@ ODD_LINES = [
     "(1700000000.500000) vcan0 123##1AABB",
     "(1700000000.500000) vcan0 181#aabbccdd",  # lower-case data
     "(1700000000.500000) vcan1234 181#00",  # another, longer interface name
-    "(1700000000.5) vcan0 181#00",  # a short timestamp
+    "(1700000000.500000) vcan0 181#0011223344556677_C",  # candump's len8_dlc suffix
+    "(1700000000.5) vcan0 181#00",  # a short timestamp: malformed
     "(1700000000.500000)  vcan0 181#00",  # two spaces
     "(1700000000.500000) vcan0 181#00\r",  # CRLF
     "(1700000000.500000) vcan0 181#0G",  # malformed
@@ -449,7 +450,7 @@ def test_the_block_path_prints_what_the_line_path_prints(tmp_path: Path, monkeyp
     assert fast == slow
     assert fast[0] == 0 and "line " in fast[2]
     if mode == {"decode": False}:
-        assert fast[1].count("\n") == len(lines) + 1 - 3 * 2  # less 3 malformed and 3 blank lines
+        assert fast[1].count("\n") == len(lines) + 1 - 3 * 3  # less 6 malformed and 3 blank lines
 
 
 def test_colour_only_when_asked_or_on_a_terminal(log: tuple[Path, buslog.BusLogTruth]) -> None:

@@ -10,15 +10,17 @@ from __future__ import annotations
 
 import gzip
 import io
+import logging
 import sys
 import time
+import zlib
 from pathlib import Path
 from typing import Any, BinaryIO, Iterator, NamedTuple, TextIO
 
 from toecan.dump.candump import BRS, ERROR, ESI, EXTENDED, FD, REMOTE, Frame
 
 __all__ = ["SourceError", "TextSource", "LongLine", "MessageSource", "LogReaderSource", "BusSource", "open_source",
-           "PYTHON_CAN_SUFFIXES", "frame_from_message"]
+           "PYTHON_CAN_SUFFIXES", "frame_from_message", "interface_name", "Damaged"]
 
 #: suffixes python-can's LogReader reads (``.log``, candump's own, has a faster reader here)
 PYTHON_CAN_SUFFIXES = (".asc", ".blf", ".csv", ".db", ".mf4", ".trc")
@@ -125,7 +127,10 @@ class _EncodedText:
 
 
 def frame_from_message(msg: Any, channel: str | None = None) -> Frame:
-    """A python-can ``Message`` as a candump frame."""
+    """A python-can ``Message`` as a candump frame.
+
+    More than 8 data bytes make a CAN FD frame even where the format keeps no FD flag
+    (python-can's CSV); a classic 8-byte frame keeps a raw DLC of 9..15 (len8_dlc)."""
     flags = 0
     if msg.is_extended_id:
         flags |= EXTENDED
@@ -133,19 +138,47 @@ def frame_from_message(msg: Any, channel: str | None = None) -> Frame:
         flags |= REMOTE
     if msg.is_error_frame:
         flags |= ERROR | EXTENDED
-    if msg.is_fd:
+    data = bytes(msg.data or b"")
+    if msg.is_fd or len(data) > 8:
         flags |= FD
         if msg.bitrate_switch:
             flags |= BRS
         if msg.error_state_indicator:
             flags |= ESI
-    data = bytes(msg.data or b"")
     ts = f"{msg.timestamp:.6f}" if msg.timestamp is not None else None
     name = channel if channel is not None else (str(msg.channel) if msg.channel is not None else "can0")
     if " " in name or not name:
         name = name.replace(" ", "_") or "can0"
-    dlc = msg.dlc if msg.is_remote_frame else len(data)
+    if msg.is_remote_frame:
+        dlc = msg.dlc
+    elif not flags & FD and len(data) == 8 and isinstance(msg.dlc, int) and 8 < msg.dlc <= 15:
+        dlc = msg.dlc
+    else:
+        dlc = len(data)
     return tuple.__new__(Frame, (ts, name, msg.arbitration_id, flags, data, dlc))
+
+
+def interface_name(channel: Any, one_based: bool = False) -> str:
+    """The interface name candump would show for a python-can log's channel.
+
+    python-can numbers the channels of ASC, BLF and MF4 from 0 (TRC from 1, as PEAK
+    does); candump names the first interface ``can0``. A named channel keeps its name;
+    a format without channels (CSV, SQLite) is ``can0``."""
+    if channel is None:
+        return "can0"
+    if isinstance(channel, int) or (isinstance(channel, str) and channel.isdigit()):
+        n = int(channel) - (1 if one_based else 0)
+        return f"can{max(n, 0)}"
+    return str(channel).replace(" ", "_") or "can0"
+
+
+class Damaged(NamedTuple):
+    """A record of a python-can log that is not a whole frame: where (``line 12``,
+    ``record 7``), why, and whether it is the file's cut-off last line."""
+
+    where: str
+    why: str
+    truncated: bool = False
 
 
 class MessageSource:
@@ -161,40 +194,203 @@ class MessageSource:
         pass
 
 
+class _Lines:
+    """A text file read line by line for a python-can reader, counting the lines (and
+    taking back a line the reader must see again after a restart)."""
+
+    def __init__(self, f: TextIO) -> None:
+        self._f = f
+        self.lineno = 0
+        self.line = ""
+        self.pushed: list[str] = []
+
+    def __iter__(self) -> _Lines:
+        return self
+
+    def __next__(self) -> str:
+        if self.pushed:
+            return self.pushed.pop()
+        line = self._f.readline()
+        if not line:
+            raise StopIteration
+        self.lineno += 1
+        self.line = line
+        return line
+
+    def close(self) -> None:
+        self._f.close()
+
+
+class _Warnings(logging.Handler):
+    """python-can's reader warnings ("Failed to parse message …"), kept with the line
+    being read when they came, instead of reaching the user without a line number."""
+
+    def __init__(self, lines: _Lines) -> None:
+        super().__init__(logging.WARNING)
+        self.lines = lines
+        self.seen: list[Damaged] = []
+
+    def emit(self, record: logging.LogRecord) -> None:
+        lines = self.lines
+        self.seen.append(Damaged(f"line {lines.lineno}", f"python-can: {record.getMessage()}",
+                                 not lines.line.endswith("\n")))
+
+
+_TEXT_READERS = {".asc": "ASCReader", ".trc": "TRCReader", ".csv": "CSVReader"}
+_BAD_RUN = 1000  # damaged records in a row: not this format at all
+
+
 class LogReaderSource(MessageSource):
-    """A log file python-can reads by its suffix (.asc .blf .csv .db .mf4 .trc, optionally .gz)."""
+    """A log file python-can reads by its suffix (.asc .blf .csv .db .mf4 .trc, optionally .gz).
+
+    Frames come with candump's interface names (:func:`interface_name`). The text
+    formats (ASC, TRC, CSV) are read through a line counter: a record python-can
+    cannot read, or reads short of its DLC, comes as :class:`Damaged` with its line
+    number in place of a frame, and the reading goes on."""
 
     def __init__(self, path: str | Path) -> None:
         self.name = str(path)
+        self.frames_read = 0
+        self.damaged = 0
 
-    def frames(self) -> Iterator[Frame]:
-        import can
+    def _suffix(self) -> str:
+        lower = self.name.lower()
+        return Path(lower[:-3] if lower.endswith(".gz") else lower).suffix
 
+    def frames(self) -> Iterator[Frame | Damaged]:
         path = Path(self.name)
         if not path.exists():
             raise SourceError(f"{self.name}: no such file")
+        if path.is_dir():
+            raise SourceError(f"{self.name}: is a directory")
+        suffix = self._suffix()
+        if suffix in _TEXT_READERS:
+            return self._text_frames(suffix)
+        return self._binary_frames(path)
+
+    def _text_frames(self, suffix: str) -> Iterator[Frame | Damaged]:
+        import can
+
+        try:
+            if self.name.lower().endswith(".gz"):
+                f = gzip.open(self.name, "rt", encoding="utf-8", errors="replace")
+            else:
+                f = open(self.name, encoding="utf-8", errors="replace")
+        except OSError as exc:
+            raise SourceError(f"{self.name}: {exc.strerror or exc}") from None
+        lines = _Lines(f)  # type: ignore[arg-type]
+        kwargs = {"relative_timestamp": False} if suffix == ".asc" else {}  # ASC: the header's date
+        try:
+            reader = getattr(can, _TEXT_READERS[suffix])(lines, **kwargs)
+        except Exception as exc:
+            f.close()
+            raise SourceError(f"{self.name}: cannot open: {exc}") from None
+        warnings = _Warnings(lines)
+        log = logging.getLogger("can.io")
+        log.addHandler(warnings)
+        propagate, log.propagate = log.propagate, False
+        one_based = suffix == ".trc"
+        names: dict[Any, str] = {}
+        run = 0
+        try:
+            records = iter(reader)
+            while True:
+                try:
+                    msg = next(records)
+                except StopIteration:
+                    break
+                except (KeyboardInterrupt, GeneratorExit):
+                    raise
+                except Exception as exc:  # python-can gave up on this line: report it, read on
+                    warnings.seen.append(Damaged(f"line {lines.lineno}", f"{type(exc).__name__}: {exc}",
+                                                 not lines.line.endswith("\n")))
+                    # a fresh pass over the same reader: its header is read, the file goes on
+                    reader._extract_header = lambda: None  # type: ignore[method-assign]  # ASC, TRC
+                    if suffix == ".csv":
+                        lines.pushed.append("header\n")  # CSVReader skips one header line
+                    records = iter(reader)
+                    msg = None
+                if warnings.seen:
+                    for damage in warnings.seen:
+                        self.damaged += 1
+                        yield damage
+                    run += len(warnings.seen)
+                    warnings.seen.clear()
+                    if run >= _BAD_RUN:
+                        raise SourceError(f"{self.name}: {run} damaged records in a row (line {lines.lineno}): "
+                                          f"not a {suffix[1:].upper()} log?")
+                if msg is None:
+                    continue
+                why = _short(msg)
+                if why is not None:
+                    self.damaged += 1
+                    run += 1
+                    yield Damaged(f"line {lines.lineno}", why, not lines.line.endswith("\n"))
+                    continue
+                run = 0
+                channel = names.get(msg.channel)
+                if channel is None:
+                    channel = names[msg.channel] = interface_name(msg.channel, one_based)
+                self.frames_read += 1
+                yield frame_from_message(msg, channel)
+        except (OSError, EOFError, zlib.error) as exc:
+            raise SourceError(f"{self.name}: unreadable after line {lines.lineno}: {exc}") from None
+        finally:
+            log.removeHandler(warnings)
+            log.propagate = propagate
+            f.close()
+
+    def _binary_frames(self, path: Path) -> Iterator[Frame | Damaged]:
+        import can
+
         try:
             reader = can.LogReader(self.name)
         except Exception as exc:  # python-can raises assorted types for unreadable files
             raise SourceError(f"{self.name}: cannot open: {exc}") from None
         n = 0
+        names: dict[Any, str] = {}
         try:
             with reader:
                 for msg in reader:
                     n += 1
-                    yield frame_from_message(msg)
+                    channel = names.get(msg.channel)
+                    if channel is None:
+                        channel = names[msg.channel] = interface_name(msg.channel)
+                    why = _short(msg)
+                    if why is not None:
+                        self.damaged += 1
+                        yield Damaged(f"record {n}", why)
+                        continue
+                    self.frames_read += 1
+                    yield frame_from_message(msg, channel)
                 # python-can's BLF reader stops quietly at a cut; its header knows the size
                 expected = getattr(reader, "file_size", None)
                 if isinstance(expected, int) and not self.name.lower().endswith(".gz"):
                     actual = path.stat().st_size
                     if actual < expected:
-                        raise SourceError(f"{self.name}: truncated after {n} frames "
+                        raise SourceError(f"{self.name}: truncated after record {n} "
                                           f"(the header says {expected} bytes, the file has {actual})")
         except SourceError:
             raise
         except Exception as exc:
-            raise SourceError(f"{self.name}: unreadable after {n} frames (truncated or corrupt?): "
+            raise SourceError(f"{self.name}: unreadable after record {n} (truncated or corrupt?): "
                               f"{type(exc).__name__}: {exc}") from None
+
+
+def _short(msg: Any) -> str | None:
+    """Why a python-can message is not a whole frame (fewer data bytes than its DLC), or None."""
+    if msg.is_remote_frame or msg.is_error_frame:
+        return None
+    n = len(msg.data or b"")
+    dlc = msg.dlc
+    if msg.is_fd or n > 8:
+        from can.util import dlc2len
+
+        if n == dlc or (isinstance(dlc, int) and 0 <= dlc <= 15 and n == dlc2len(dlc)):
+            return None
+    elif n == min(dlc, 8):
+        return None
+    return f"{n} data bytes for DLC {dlc}"
 
 
 class BusSource(MessageSource):

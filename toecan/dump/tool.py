@@ -56,13 +56,23 @@ from toecan.dump.candump import (
     view_timestamp,
 )
 from toecan.dump.filters import FilterSet
-from toecan.dump.sources import LongLine, MessageSource, SourceError, TextSource, open_source
+from toecan.dump.sources import (
+    Damaged,
+    LogReaderSource,
+    LongLine,
+    MessageSource,
+    SourceError,
+    TextSource,
+    open_source,
+)
 from toecan.dump.summary import Summary
 
 if TYPE_CHECKING:  # imported when a run interprets frames: cantools costs ~0.15 s to import
     from toecan.dump.interpret import Interpreter, Meaning
 
-__all__ = ["DumpOptions", "Dump", "DumpError", "run_dump", "DEFAULT_LOAD_BITRATE"]
+__all__ = ["DumpOptions", "Dump", "DumpError", "run_dump", "DEFAULT_LOAD_BITRATE", "INTERRUPTED"]
+
+INTERRUPTED = 130  # the exit status after Ctrl-C (or SIGTERM on a live bus), as a shell gives 128 + SIGINT
 
 DEFAULT_LOAD_BITRATE = protocol.BITRATE  # 500 kbit/s, the bus load's default
 _FLUSH_LINES = 4096
@@ -382,18 +392,24 @@ class Dump:
         try:
             if isinstance(source, TextSource):
                 self._run_text(source)
+                if not self._last_good and self.summary.malformed_lines:
+                    raise _Fatal(f"{self._name}: not a CAN log: not one of its lines is a CAN frame "
+                                 f"({self.summary.malformed_lines} malformed)")
             else:
                 self._run_messages(source)
+                if isinstance(source, LogReaderSource) and not source.frames_read and source.damaged:
+                    raise _Fatal(f"{source.name}: not a CAN log: not one of its records is a whole frame "
+                                 f"({source.damaged} damaged)")
         except _Fatal as exc:
             status = self._fail(str(exc))
         except SourceError as exc:
             status = self._fail(str(exc))
-        except KeyboardInterrupt:
-            pass  # like candump: Ctrl-C ends the dump, the summary still follows
+        except KeyboardInterrupt:  # like candump: Ctrl-C ends the dump, the summary still follows
+            status = INTERRUPTED
         finally:
             if isinstance(source, MessageSource):
                 source.close()
-        if status == 0 or self.summary.load.frames:  # no summary of a file that was no log at all
+        if status != 1 or self.summary.load.frames:  # no summary of a file that was no log at all
             self._finish(live=o.source is None)
         return status
 
@@ -625,6 +641,18 @@ class Dump:
             self._lineno = lineno
             self._last_good = lineno
 
+    def _damaged(self, source: MessageSource, damage: Damaged) -> None:
+        """Report and count one damaged record of a python-can log; a cut-off last line
+        ends the run (as a truncated candump text does)."""
+        self.summary.malformed_lines += 1
+        if damage.truncated:
+            raise _Fatal(f"{source.name}: {damage.where}: truncated last line ({damage.why})")
+        if self._reported < self.options.max_reports:
+            self._reported += 1
+            self.err.write(f"toecan dump: {damage.where}: {damage.why} \u2014 skipped\n")
+            if self._reported == self.options.max_reports:
+                self.err.write("toecan dump: further damaged records are counted, not reported\n")
+
     def _run_messages(self, source: MessageSource) -> None:
         render = self.render
         out = self.out
@@ -633,6 +661,12 @@ class Dump:
         shown = 0
         try:
             for frame in source.frames():
+                if type(frame) is Damaged:
+                    if buf:  # what came before it goes out first
+                        out.write("".join(buf))
+                        buf.clear()
+                    self._damaged(source, frame)
+                    continue
                 if frame is None:  # the live bus paused: show what we have
                     if buf:
                         out.write("".join(buf))
