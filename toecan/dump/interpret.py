@@ -31,7 +31,11 @@ Handler = Callable[[bytes, "str | None"], str]
 #: ``describe(data, ts) -> (meaning text, fields for JSON)``
 Describer = Callable[[bytes, "str | None"], "tuple[str, dict[str, Any]]"]
 
-_TIME_EPOCH = datetime.datetime(1984, 1, 1)  # CiA 301 TIME_OF_DAY counts days from here
+_TIME_EPOCH = datetime.datetime(1984, 1, 1)
+# NMT commands after which the node sends no PDOs until it is started again (CiA 301)
+_NO_PDO_COMMANDS = frozenset(int(c) for c in (protocol.NmtCommand.STOP, protocol.NmtCommand.ENTER_PRE_OPERATIONAL,
+                                               protocol.NmtCommand.RESET_NODE,
+                                               protocol.NmtCommand.RESET_COMMUNICATION))  # CiA 301 TIME_OF_DAY counts days from here
 
 
 def default_node_names() -> dict[int, str]:
@@ -282,6 +286,8 @@ class Interpreter:
         except ValueError:
             command = f"unknown command 0x{cmd:02X}"
         who = "all nodes" if target == 0 else self.label(target)
+        if cmd in _NO_PDO_COMMANDS:
+            self.summary.pdos_paused(target or None)
         if target:
             self.summary.nmt(target, self.label(target), _t(ts), command)
         else:

@@ -23,6 +23,8 @@ from toecan.dump.candump import EXTENDED, FD, REMOTE, ts_micros
 __all__ = ["frame_bits", "BusLoad", "PdoStats", "NodeSummary", "Summary", "STUFFING_NOTE"]
 
 _KEEP_EVENTS = 8  # EMCYs / aborts kept per node (the counts are kept in full)
+# NMT states in which a node sends no PDOs (CiA 301): its counters jump, nothing is lost
+_NO_PDO_STATES = ("stopped", "pre-operational")
 
 STUFFING_NOTE = {
     "worst": "worst-case bit stuffing: 55+10n bits per standard frame, 80+10n extended (canbusload default)",
@@ -261,13 +263,21 @@ class Summary:
             ns = self.nodes[node] = NodeSummary(node, name)
         return ns
 
+    def pdos_paused(self, node: int | None) -> None:
+        """The node (None: every node) entered a state without PDOs (stopped,
+        pre-operational, a reset): its counters start afresh, the jump is no loss."""
+        for ns in (self.nodes.values() if node is None else [self.nodes.get(node)]):
+            if ns is not None:
+                for pdo in ns.pdos.values():
+                    pdo.last_counter = None
+
     def heartbeat(self, node: int, name: str, t: float | None, state: str, bootup: bool) -> None:
         ns = self.node(node, name)
         ns.state = state
+        if bootup or state in _NO_PDO_STATES:
+            self.pdos_paused(node)  # a rebooted, stopped or pre-operational node sends no PDOs
         if bootup:
             ns.bootups += 1
-            for pdo in ns.pdos.values():  # a rebooted node starts counting afresh
-                pdo.last_counter = None
             return
         ns.heartbeats += 1
         if t is not None:
