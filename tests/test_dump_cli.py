@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import subprocess
+import uuid
 import sys
 from pathlib import Path
 
@@ -88,12 +89,73 @@ def test_a_closed_pipe_is_not_an_error(small_log: Path) -> None:
 def test_candump_style_channel_with_filters(monkeypatch: pytest.MonkeyPatch) -> None:
     seen = {}
 
-    def fake_run_dump(options: object) -> int:
-        seen["options"] = options
+    def fake_run(self: object) -> int:
+        seen["options"] = self.options  # type: ignore[attr-defined]
         return 0
 
-    monkeypatch.setattr("toecan.dump.tool.run_dump", fake_run_dump)
+    monkeypatch.setattr("toecan.dump.tool.Dump.run", fake_run)
     assert main(["dump", "--interface", "socketcan", "--channel", "vcan0,123:7FF,400:700", "-F", "j"]) == 0
     options = seen["options"]
     assert options.channel == "vcan0"  # type: ignore[attr-defined]
     assert options.filters == ["j", "123:7FF,400:700"]  # type: ignore[attr-defined]
+
+
+def test_python_cans_bus_options_as_sim_and_master_spell_them(capsys: pytest.CaptureFixture[str]) -> None:
+    channel = f"dump-cli-{uuid.uuid4().hex[:8]}"
+    assert main(["dump", "-i", "virtual", "-c", channel, "--duration", "0.2", "--summary"]) == 0
+    assert capsys.readouterr().out.startswith("== summary: 0 frames")
+    assert main(["dump", "--interface", "virtual", "--channel", channel, "-b", "250000", "--duration", "0.2",
+                 "--summary"]) == 0
+    assert "bus load @ 250000 bit/s" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as exc:
+        main(["dump", "-i", "no-such-interface"])
+    assert exc.value.code == 2
+
+
+def test_help_states_the_exit_statuses_and_what_is_not_a_log(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit):
+        main(["dump", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    for needle in ("1 runtime failure", "2 usage", "130 interrupted", "not one CAN frame", "not a CAN log: exit status 1",
+                   "-i INTERFACE", "-c CHANNEL"):
+        assert needle in text, needle
+
+
+def test_an_eds_that_cannot_be_read_is_a_usage_error(small_log: Path, tmp_path: Path,
+                                                      capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["dump", str(small_log), "--eds", f"1={tmp_path / 'nonexistent.eds'}"]) == 2
+    err = capsys.readouterr().err
+    assert "nonexistent.eds" in err and "Traceback" not in err
+
+
+def test_runtime_failures_exit_1(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    letter = tmp_path / "letter.txt"
+    letter.write_text("Dear customer,\nplease find the log attached.\n")
+    assert main(["dump", str(letter)]) == 1
+    assert "not a CAN log" in capsys.readouterr().err
+    assert main(["dump", "-i", "socketcan", "-c", "no-such-can-interface-x", "--duration", "1"]) == 1
+    assert "cannot open bus" in capsys.readouterr().err
+
+
+def test_ctrl_c_ends_the_dump_with_130_after_the_summary(small_log: Path, monkeypatch: pytest.MonkeyPatch,
+                                                          capsys: pytest.CaptureFixture[str]) -> None:
+    data = small_log.read_bytes()
+
+    class Interrupted:
+        def __init__(self) -> None:
+            self.reads = 0
+
+        def read1(self, n: int = -1) -> bytes:
+            self.reads += 1
+            if self.reads > 1:
+                raise KeyboardInterrupt
+            return data[: len(data) // 2]
+
+        read = read1
+
+    class Stdin:
+        buffer = Interrupted()
+    monkeypatch.setattr(sys, "stdin", Stdin)
+    assert main(["dump", "-", "--color", "never"]) == 130
+    out = capsys.readouterr().out
+    assert "\n== summary: " in out and out.startswith("  vcan0  701")

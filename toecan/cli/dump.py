@@ -9,8 +9,10 @@ from typing import Any
 _EPILOG = """\
 sources: a candump -L log (.log), candump text (any other name; '-' = stdin,
 in the default view with or without -t/-a), python-can logs by extension
-(.asc .blf .csv .db .mf4 .trc), each also gzip-compressed (.gz). Without a
-file, the live bus: --interface/--channel, or python-can's configuration
+(.asc .blf .csv .db .mf4 .trc), each also gzip-compressed (.gz); their
+interfaces are named as candump would (python-can's channel 0 = can0). Without
+a file, the live bus: -i/--interface, -c/--channel (as toecan sim and master
+take them, and python-can's own tools), or python-can's configuration
 (~/.canrc, can.ini, CAN_INTERFACE, CAN_CHANNEL, CAN_BITRATE).
 
 filters (candump's): 123:7FF passes ids with id & 7FF == 123, 123~7FF the
@@ -23,14 +25,23 @@ cantools and python-can read it; a well-formed input line is copied byte for
 byte); its summary goes to stderr. After a file the summary follows unless
 --no-summary; --no-decode prints frames only.
 
-exit status: 0 done (malformed lines are reported on stderr and skipped),
-1 the input failed (not a log, truncated, unreadable, bus error), 2 usage.
+bad input: a malformed line (or a damaged ASC/TRC/CSV record) is reported on
+stderr with its line number and skipped, also a line of megabytes; timestamps
+need candump's six fraction digits. An input with lines but not one CAN frame
+(prose, the wrong file) is not a CAN log: exit status 1. An empty file is a log
+of an idle bus: 0 frames, exit status 0.
+
+exit status: 0 done (malformed lines skipped, see above), 1 runtime failure
+(not a CAN log, truncated, unreadable, the bus cannot open or fails), 2 usage
+(bad options, unreadable --dbc/--eds), 130 interrupted (Ctrl-C; SIGTERM on a
+live bus): the summary is still printed.
 
 examples:
   toecan dump candump-2024-05-01.log            meaning of every frame, then the summary
   toecan dump --summary --bitrate 250000 bus.log.gz
   candump -L vcan0 | toecan dump -               live, through candump
-  toecan dump --interface socketcan --channel vcan0 -F 181:7FF,281:7FF
+  toecan dump -i socketcan -c vcan0 -F 181:7FF,281:7FF
+  toecan dump -i virtual -c toecan --duration 10   the bus of toecan sim -i virtual -c toecan
   toecan dump -L --no-decode -F 700~780 in.log > no-heartbeats.log
 """
 
@@ -93,10 +104,18 @@ def register(subparsers: Any) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("source", nargs="?", help="log file, or - for stdin (default: the live bus)")
-    bus = p.add_argument_group("live bus")
-    bus.add_argument("--interface", help="python-can interface, e.g. socketcan, virtual (default: python-can config)")
-    bus.add_argument("--channel", help="python-can channel, e.g. vcan0, or candump's vcan0,123:7FF,... "
-                                       "with filters (default: python-can config)")
+    from can.cli import add_bus_arguments
+
+    add_bus_arguments(p, group_title="live bus (python-can's options: -i, -c, -b as toecan sim and master)")
+    options = p._option_string_actions  # python-can's help, said for a dump
+    options["--interface"].metavar = "INTERFACE"
+    options["--interface"].help = ("python-can interface: " + ", ".join(options["--interface"].choices or ())
+                                   + " (default: python-can's configuration)")
+    options["--channel"].help = ("python-can channel, e.g. vcan0, or candump's vcan0,123:7FF,... with filters "
+                                 "(default: python-can's configuration)")
+    options["--bitrate"].metavar = "BIT/S"
+    options["--bitrate"].help = "bit rate: given to a live bus, and the bus load's (default 500000)"
+    bus = p.add_argument_group("live bus: when to stop")
     bus.add_argument("-T", dest="idle_ms", type=_positive_int, metavar="MSECS",
                      help="stop after MSECS without a frame (as candump -T)")
     bus.add_argument("--duration", type=_positive_float, metavar="SECONDS", help="stop after SECONDS")
@@ -126,17 +145,15 @@ def register(subparsers: Any) -> None:
     summ = p.add_argument_group("summary")
     summ.add_argument("--summary", action="store_true", help="print only the summary (at the end, or on Ctrl-C)")
     summ.add_argument("--no-summary", action="store_true", help="no summary after a file")
-    summ.add_argument("--bitrate", type=_positive_int, metavar="BIT/S",
-                      help="bus bit rate for the load (default 500000); also given to a live bus")
     summ.add_argument("--stuffing", choices=("worst", "none"), default="worst",
                       help="bit stuffing the load headline assumes (default worst, as canbusload)")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from toecan.dump.tool import DumpError, DumpOptions, run_dump
+    from toecan.dump.tool import Dump, DumpError, DumpOptions
 
-    channel, filters = args.channel, list(args.filter)
+    channel, filters = getattr(args, "channel", None), list(args.filter)
     if channel and "," in channel:  # candump's own "vcan0,123:7FF,400:700"
         channel, _, more = channel.partition(",")
         filters.append(more)
@@ -145,9 +162,10 @@ def run(args: argparse.Namespace) -> int:
         return 2
     options = DumpOptions(
         source=args.source,
-        interface=args.interface,
+        interface=getattr(args, "interface", None),
         channel=channel,
-        bitrate=args.bitrate,
+        bitrate=getattr(args, "bitrate", None),
+        bus_config=_bus_config(args),
         filters=filters,
         log_format=args.log_format,
         timestamps=args.timestamps,
@@ -173,10 +191,19 @@ def run(args: argparse.Namespace) -> int:
 
         signal.signal(signal.SIGTERM, stop)
     try:
-        return run_dump(options)
-    except DumpError as exc:
+        dump = Dump(options)
+    except (DumpError, ValueError) as exc:  # options that do not fit, a bad filter, an unreadable DBC/EDS
         print(f"toecan dump: error: {exc}", file=sys.stderr)
         return 2
-    except ValueError as exc:  # a bad filter (FilterError) and the like
-        print(f"toecan dump: error: {exc}", file=sys.stderr)
-        return 2
+    return dump.run()  # 0, 1 runtime failure, 130 interrupted
+
+
+def _bus_config(args: argparse.Namespace) -> dict[str, Any]:
+    """python-can's further bus options as can.Bus keywords (as can.cli.create_bus_from_namespace
+    builds them), for the dump's own BusSource, which says why a bus does not open."""
+    config: dict[str, Any] = {}
+    for key in ("fd", "data_bitrate", "timing"):
+        if key in args:
+            config[key] = getattr(args, key)
+    config.update(getattr(args, "bus_kwargs", {}))
+    return config

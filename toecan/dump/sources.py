@@ -15,7 +15,7 @@ import sys
 import time
 import zlib
 from pathlib import Path
-from typing import Any, BinaryIO, Iterator, NamedTuple, TextIO
+from typing import Any, BinaryIO, Iterator, Mapping, NamedTuple, TextIO
 
 from toecan.dump.candump import BRS, ERROR, ESI, EXTENDED, FD, REMOTE, Frame
 
@@ -401,8 +401,9 @@ class BusSource(MessageSource):
 
     def __init__(self, interface: str | None = None, channel: str | None = None, bitrate: int | None = None,
                  idle_timeout: float | None = None, duration: float | None = None,
-                 bus: Any = None) -> None:
+                 bus: Any = None, config: Mapping[str, Any] | None = None) -> None:
         self.interface = interface
+        self.config = dict(config or {})  # more can.Bus keywords: fd, data_bitrate, timing, ...
         self.channel = channel
         self.bitrate = bitrate
         self.idle_timeout = idle_timeout  # stop after this long without a frame (candump -T)
@@ -416,7 +417,7 @@ class BusSource(MessageSource):
         if self._bus is None:
             import can
 
-            kwargs: dict[str, Any] = {}
+            kwargs: dict[str, Any] = dict(self.config)
             if self.bitrate is not None:
                 kwargs["bitrate"] = self.bitrate
             if self.interface is None:
@@ -468,10 +469,12 @@ class BusSource(MessageSource):
 
 def open_source(path: str | None, interface: str | None = None, channel: str | None = None,
                 bitrate: int | None = None, idle_timeout: float | None = None,
-                duration: float | None = None) -> TextSource | MessageSource:
-    """The source for a path (``-`` = stdin) or, without one, the live bus."""
+                duration: float | None = None, bus_config: Mapping[str, Any] | None = None,
+                ) -> TextSource | MessageSource:
+    """The source for a path (``-`` = stdin) or, without one, the live bus
+    (``bus_config``: further ``can.Bus`` keywords)."""
     if path is None:
-        return BusSource(interface, channel, bitrate, idle_timeout, duration)
+        return BusSource(interface, channel, bitrate, idle_timeout, duration, config=bus_config)
     if path == "-":
         return TextSource("-")
     lower = path.lower()

@@ -97,6 +97,7 @@ class DumpOptions:
     interface: str | None = None  # python-can interface (live bus); None: python-can's configuration
     channel: str | None = None  # python-can channel (live bus); None: python-can's configuration
     bitrate: int | None = None  # bit/s: given to the bus (live) and used for the bus load
+    bus_config: Mapping[str, Any] = field(default_factory=dict)  # live: more can.Bus keywords (fd, timing, ...)
     filters: Sequence[str] = ()  # candump filters: "123:7FF", "123~7FF", "#ERRMASK", "j"
     log_format: bool = False  # -L
     timestamps: str | None = None  # -t a|d|z|A
@@ -131,8 +132,8 @@ class DumpOptions:
             raise DumpError(f"bit rate must be 1..10000000 bit/s, got {self.bitrate!r}")
         if self.log_format and (self.json or self.ascii or self.timestamps):
             raise DumpError("-L writes candump's log form: it does not combine with --json, -a or -t")
-        if self.source is not None and (self.interface or self.channel):
-            raise DumpError("give either a log file or a bus (--interface/--channel), not both")
+        if self.source is not None and (self.interface or self.channel or self.bus_config):
+            raise DumpError("give either a log file or a bus (-i/--interface, -c/--channel, …), not both")
         if self.source is not None and (self.idle_timeout is not None or self.duration is not None):
             raise DumpError("-T and --duration apply to a live bus only")
         for value, what in ((self.idle_timeout, "-T"), (self.duration, "--duration")):
@@ -225,7 +226,11 @@ class Dump:
             if wheel in protocol.DEFAULT_NODE_IDS and node not in o.eds:
                 eds[node] = protocol.data_path(protocol.SENSOR_SIM_EDS)
         eds.update(o.eds)
-        return Interpreter(dbc, self.summary, NodeNames(names), ObjectNames(eds), canopen=o.canopen)
+        objects = ObjectNames(eds)
+        for node in o.eds:  # the user's own EDS files are read now: a bad one is a usage error
+            if objects.od(node) is None and objects.errors:
+                raise DumpError(objects.errors[-1])
+        return Interpreter(dbc, self.summary, NodeNames(names), objects, canopen=o.canopen)
 
     def _meaning(self, can_id: int, flags: int) -> Meaning:
         key = (can_id, flags)
@@ -385,7 +390,8 @@ class Dump:
     def run(self) -> int:
         o = self.options
         try:
-            source = open_source(o.source, o.interface, o.channel, o.bitrate, o.idle_timeout, o.duration)
+            source = open_source(o.source, o.interface, o.channel, o.bitrate, o.idle_timeout, o.duration,
+                                 o.bus_config)
         except SourceError as exc:
             return self._fail(str(exc))
         status = 0
