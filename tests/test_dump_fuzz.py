@@ -9,6 +9,7 @@ together), not by the parser under test.
 from __future__ import annotations
 
 import io
+import json
 import random
 import re
 import string
@@ -26,15 +27,18 @@ N_GOOD = 3000
 N_BAD = 3000
 
 _DATA = r"\.?(?:[0-9A-Fa-f]{2}\.?)*"
+_LEN8 = r"_[9A-Fa-f]"  # can-utils' raw DLC 9..F after exactly 8 bytes
 _LOG = re.compile(
-    r"\s*\((?P<ts>[0-9]+\.[0-9]+)\)\s+(?P<ch>\S+)\s+"
+    r"\s*\((?P<ts>[0-9]+\.[0-9]{6})\)\s+(?P<ch>\S+)\s+"  # six fraction digits, as candump writes
     r"(?P<id>[0-9A-Fa-f]{3}|[0-9A-Fa-f]{8})#"
-    r"(?P<body>R[0-8]?|#[0-9A-Fa-f]" + _DATA + "|" + _DATA + r")(?:\s+[RT])?\s*\n?"
+    r"(?P<body>[Rr](?:[0-8]|8" + _LEN8 + ")?|#[0-9A-Fa-f]" + _DATA + "|" + _DATA + "(?:" + _LEN8 + r")?)"
+    r"(?:\s+[RT])?\s*\n?"
 )
+MAX_LINE = 4096  # characters; a longer line is not candump text
 
 
 def well_formed(line: str) -> bool:
-    if not line.isascii():
+    if not line.isascii() or len(line.rstrip("\n")) > MAX_LINE:
         return False
     m = _LOG.fullmatch(line)
     if not m:
@@ -46,10 +50,13 @@ def well_formed(line: str) -> bool:
     error = len(m["id"]) == 8 and bool(can_id & 0x20000000)
     if len(m["id"]) == 8 and not error and can_id > 0x1FFFFFFF:
         return False
-    if body.startswith("R"):
+    if body[:1] in "Rr":
         return not error
     fd = body.startswith("#")
     payload = body[2:] if fd else body
+    if "_" in payload:
+        payload = payload.partition("_")[0]
+        return len(payload.replace(".", "")) // 2 == 8
     return len(payload.replace(".", "")) // 2 <= (64 if fd else 8)
 
 
@@ -72,8 +79,11 @@ def good_lines(rng: random.Random) -> list[str]:
         elif kind < 0.8:
             fd = bytes(rng.randrange(256) for _ in range(rng.choice([0, 1, 8, 12, 24, 64]))).hex().upper()
             field = f"{rng.randrange(0x800):03X}##{rng.randrange(16):X}{fd}"
-        elif kind < 0.85:
+        elif kind < 0.83:
             field = f"{0x20000000 | rng.randrange(0x200):08X}#{bytes(8).hex()}"
+        elif kind < 0.85:  # candump's len8_dlc: a raw DLC of 9..F after 8 bytes
+            field = f"{rng.randrange(0x800):03X}#{bytes(rng.randrange(256) for _ in range(8)).hex().upper()}" \
+                    f"_{rng.choice('9ABCDEF')}"
         elif kind < 0.9:
             field = f"{rng.randrange(0x800):03X}#{'.'.join(data[i:i + 2] for i in range(0, len(data), 2))}"
         else:
@@ -200,3 +210,123 @@ def test_random_bytes_never_escape_as_an_exception(tmp_path: Path, monkeypatch: 
         monkeypatch.setattr(sys, "stdin", io.TextIOWrapper(io.BytesIO(blob)))
         status = run_dump(DumpOptions(source="-", log_format=True, decode=False), io.StringIO(), io.StringIO())
         assert status in (0, 1)
+
+
+# -- mixtures of good lines, junk, blank and long lines, through files and pipes, in every view ---------
+
+VIEWS = {
+    "default": {"summary": "none"},
+    "no-decode": {"decode": False},
+    "-L": {"log_format": True, "summary": "none"},
+    "json": {"json": True, "summary": "none"},
+    "summary": {"summary": "only"},
+}
+_VIEW_ARGV = {"default": ["--no-summary"], "no-decode": ["--no-decode"], "-L": ["-L", "--no-summary"],
+              "json": ["--json", "--no-summary"], "summary": ["--summary"]}
+
+
+def mixture(seed: int) -> list[str]:
+    """Good lines with junk, blank lines and long lines among them: one line of 5 MB
+    (longer than a read), lines over 4096 characters, a long interface name."""
+    rng = random.Random(seed)
+    good = good_lines(rng)[:2000]
+    junk = [mutate(rng.choice(good), rng) if rng.random() < 0.6 else random_line(rng) for _ in range(1200)]
+    blank = [rng.choice(["\n", "   \n", "\t\n", "\r\n"]) for _ in range(300)]
+    long = ["x" * rng.randrange(4097, 200_000) + "\n" for _ in range(3)]
+    long += [f"(1700000000.000000) {'v' * 5000} 123#00\n",  # 5000-character interface: over 4096
+             "0123456789ABCDEF" * 320_000 + "\n"]  # 5 MB, beyond the reader's longest line
+    named = [f"(1700000000.{k:06d}) {'n' * 1000} 181#{k:02X}\n" for k in range(3)]  # long, but a frame
+    lines = good + junk + blank + long + named
+    rng.shuffle(lines)
+    return lines
+
+
+def expected_frames(lines: list[str]) -> list[tuple[str, int, bytes]]:
+    frames = [parse_log_line(line) for line in lines if well_formed(line)]
+    return [(f.channel, f.can_id, f.data) for f in frames]
+
+
+def check_view(view: str, lines: list[str], status: int, out: str, err: str) -> None:
+    assert "Traceback" not in err
+    assert status == 0, err[-2000:]
+    good = [line for line in lines if well_formed(line)]
+    frames = expected_frames(lines)
+    bad = sum(1 for line in lines if line.strip() and not well_formed(line))
+    assert len(good) > 1500 and bad > 1000
+    if view == "-L":
+        assert out == "".join(good)  # every good line, in order, byte for byte
+    elif view == "json":
+        objects = [json.loads(line) for line in out.splitlines()]
+        assert [(o["channel"], o["id"], bytes.fromhex(o["data"])) for o in objects] == frames
+    elif view == "summary":
+        assert out.startswith(f"== summary: {len(good)} frames, ")
+        assert f", {bad} malformed lines skipped ==" in out.splitlines()[0]
+    else:
+        shown = [parse_view_line(line.split("  :: ")[0]) for line in out.splitlines()]
+        assert [(f.channel, f.can_id, f.data) for f in shown] == frames
+        # the interface column is padded to the longest name up to 16 characters, not to 1000
+        assert max(len(line.split("  :: ")[0]) for line in out.splitlines() if "nnnn" not in line) < 250
+
+
+@pytest.fixture(scope="module")
+def mixed() -> list[str]:
+    return mixture(SEED + 3)
+
+
+@pytest.mark.parametrize("view", VIEWS)
+def test_a_mixture_through_a_file_in_every_view(view: str, mixed: list[str], tmp_path: Path) -> None:
+    path = tmp_path / "mixed.log"
+    path.write_text("".join(mixed), encoding="utf-8")
+    out, err = io.StringIO(), io.StringIO()
+    status = run_dump(DumpOptions(source=str(path), color="never", max_reports=10**6, **VIEWS[view]), out, err)
+    check_view(view, mixed, status, out.getvalue(), err.getvalue())
+    lineno = mixed.index("0123456789ABCDEF" * 320_000 + "\n") + 1
+    assert f"line {lineno}: line of 5120000 " in err.getvalue()  # bytes (too long to read) or characters
+
+
+class _Pipe(io.RawIOBase):
+    """stdin as a pipe delivers it: reads of random sizes, so lines and blocks are cut anywhere."""
+
+    def __init__(self, data: bytes, rng: random.Random) -> None:
+        self._data, self._rng, self._at = data, rng, 0
+
+    def readable(self) -> bool:
+        return True
+
+    def read1(self, n: int = -1) -> bytes:
+        size = self._rng.choice([1, 7, 64, 4095, 4096, 65536, 1 << 20])
+        size = min(size, n) if n and n > 0 else size
+        piece = self._data[self._at:self._at + size]
+        self._at += len(piece)
+        return piece
+
+    read = read1
+
+
+@pytest.mark.parametrize("view", VIEWS)
+def test_a_mixture_through_a_pipe_with_random_read_boundaries(view: str, mixed: list[str],
+                                                              monkeypatch: pytest.MonkeyPatch) -> None:
+    pipe = _Pipe("".join(mixed).encode(), random.Random(SEED + 4))
+
+    class Stdin:
+        buffer = pipe
+    monkeypatch.setattr(sys, "stdin", Stdin)
+    out, err = io.StringIO(), io.StringIO()
+    status = run_dump(DumpOptions(source="-", color="never", max_reports=10, **VIEWS[view]), out, err)
+    check_view(view, mixed, status, out.getvalue(), err.getvalue())
+
+
+@pytest.mark.parametrize("view", VIEWS)
+def test_a_mixture_through_a_real_pipe(view: str, mixed: list[str], tmp_path: Path) -> None:
+    import subprocess
+
+    path = tmp_path / "mixed.log"
+    path.write_text("".join(mixed), encoding="utf-8")
+    with open(path, "rb") as stdin:  # the shell's `toecan dump - < file` is a file; `cat |` a pipe
+        cat = subprocess.Popen(["cat"], stdin=stdin, stdout=subprocess.PIPE)
+        proc = subprocess.run([sys.executable, "-m", "toecan", "dump", "-", "--color", "never", *_VIEW_ARGV[view]],
+                              stdin=cat.stdout, capture_output=True, timeout=600)
+        assert cat.stdout is not None
+        cat.stdout.close()
+        cat.wait(timeout=60)
+    check_view(view, mixed, proc.returncode, proc.stdout.decode(), proc.stderr.decode())
