@@ -326,3 +326,15 @@ def test_a_gap_while_operational_is_still_lost(tmp_path: Path) -> None:
     status, out, _ = dump(source=str(path), summary="only")
     assert status == 0
     assert "counter: 19 lost in 1 gap" in out
+
+
+def test_python_cans_own_warning_about_a_trc_line_gets_its_line_number(tmp_path: Path) -> None:
+    path = tmp_path / "v11.trc"
+    path.write_text(";$FILEVERSION=1.1\n;$STARTTIME=45244.925927354816\n;\n"
+                    "     1)         0.0  Rx         0181  8  00 01 02 03 04 05 06 07\n"
+                    "     2)        10.0  Rx         0181  8  00 01 02\n"
+                    "     3)        20.0  Rx         0181  8  00 01 02 03 04 05 06 07\n")
+    status, out, err = dump(source=str(path), log_format=True, decode=False)
+    assert status == 0, err
+    assert [line.split()[2] for line in out.splitlines()] == ["181#0001020304050607"] * 2
+    assert "line 5: python-can: TRCReader: Failed to parse message" in err and "skipped" in err

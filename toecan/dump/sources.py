@@ -289,6 +289,8 @@ class LogReaderSource(MessageSource):
         log = logging.getLogger("can.io")
         log.addHandler(warnings)
         propagate, log.propagate = log.propagate, False
+        level = log.level
+        log.setLevel(min(log.getEffectiveLevel(), logging.WARNING))  # its warnings are what is damaged
         one_based = suffix == ".trc"
         names: dict[Any, str] = {}
         run = 0
@@ -338,6 +340,7 @@ class LogReaderSource(MessageSource):
         finally:
             log.removeHandler(warnings)
             log.propagate = propagate
+            log.setLevel(level)
             f.close()
 
     def _binary_frames(self, path: Path) -> Iterator[Frame | Damaged]:

@@ -14,9 +14,12 @@ Output, one line per frame:
   byte for byte); the meaning is left out, use the default view or ``--json``;
 * ``--json``: one JSON object per frame.
 
-Malformed lines are reported on ``err`` with their line number and skipped;
-input that cannot be a CAN log (binary data, a truncated last line, a broken
-gzip or python-can file, a bus that fails) ends the run with exit status 1.
+Malformed lines (and damaged records of python-can's text logs, and lines of
+megabytes) are reported on ``err`` with their line number and skipped; input
+that cannot be a CAN log (lines but not one frame, binary data, a truncated
+last line, a broken gzip or python-can file, a bus that fails) ends the run
+with exit status 1. An empty input is the log of an idle bus (status 0);
+Ctrl-C ends the run with status 130 after the summary.
 
 Speed: text is read in blocks of whole lines; numpy (``blockscan``) marks the
 lines of candump's canonical shape, which skip parsing (their layout is known)
@@ -169,7 +172,8 @@ class _Fatal(Exception):
 
 
 class Dump:
-    """One dump run; ``run()`` returns the exit status (0 fine, 1 the input failed)."""
+    """One dump run; ``run()`` returns the exit status (0 fine, 1 the input failed,
+    130 interrupted)."""
 
     def __init__(self, options: DumpOptions, out: TextIO | None = None, err: TextIO | None = None) -> None:
         options.check()
@@ -715,5 +719,5 @@ class Dump:
 
 
 def run_dump(options: DumpOptions, out: TextIO | None = None, err: TextIO | None = None) -> int:
-    """Run a dump to the end; returns the exit status (0 fine, 1 the input failed)."""
+    """Run a dump to the end; returns the exit status (0 fine, 1 the input failed, 130 interrupted)."""
     return Dump(options, out, err).run()
