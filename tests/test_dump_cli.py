@@ -107,9 +107,11 @@ def test_python_cans_bus_options_as_sim_and_master_spell_them(capsys: pytest.Cap
     assert main(["dump", "--interface", "virtual", "--channel", channel, "-b", "250000", "--duration", "0.2",
                  "--summary"]) == 0
     assert "bus load @ 250000 bit/s" in capsys.readouterr().out
-    with pytest.raises(SystemExit) as exc:
-        main(["dump", "-i", "no-such-interface"])
-    assert exc.value.code == 2
+    assert main(["dump", "-i", "no-such-interface"]) == 2
+    assert "unknown interface 'no-such-interface'" in capsys.readouterr().err
+    assert main(["dump", "-i", "virtual", "-c", channel, "--bus-kwargs", "receive_own_messages=True",
+                 "--duration", "0.2", "--summary"]) == 0
+    assert main(["dump", "-i", "virtual", "--bus-kwargs", "not a keyword"]) == 2
 
 
 def test_help_states_the_exit_statuses_and_what_is_not_a_log(capsys: pytest.CaptureFixture[str]) -> None:

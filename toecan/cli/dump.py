@@ -104,17 +104,21 @@ def register(subparsers: Any) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("source", nargs="?", help="log file, or - for stdin (default: the live bus)")
-    from can.cli import add_bus_arguments
-
-    add_bus_arguments(p, group_title="live bus (python-can's options: -i, -c, -b as toecan sim and master)")
-    options = p._option_string_actions  # python-can's help, said for a dump
-    options["--interface"].metavar = "INTERFACE"
-    options["--interface"].help = ("python-can interface: " + ", ".join(options["--interface"].choices or ())
-                                   + " (default: python-can's configuration)")
-    options["--channel"].help = ("python-can channel, e.g. vcan0, or candump's vcan0,123:7FF,... with filters "
-                                 "(default: python-can's configuration)")
-    options["--bitrate"].metavar = "BIT/S"
-    options["--bitrate"].help = "bit rate: given to a live bus, and the bus load's (default 500000)"
+    # python-can's own spelling (can.cli.add_bus_arguments, as toecan sim and master take -i/-c), written
+    # out here: importing python-can to build the parser would cost every toecan command ~0.2 s
+    bus = p.add_argument_group("live bus (python-can's options)")
+    bus.add_argument("-c", "--channel", metavar="CHANNEL",
+                     help="python-can channel, e.g. vcan0, or candump's vcan0,123:7FF,... with filters "
+                          "(default: python-can's configuration)")
+    bus.add_argument("-i", "--interface", metavar="INTERFACE",
+                     help="python-can interface, e.g. socketcan, virtual, udp_multicast, pcan "
+                          "(default: python-can's configuration)")
+    bus.add_argument("-b", "--bitrate", type=_positive_int, metavar="BIT/S",
+                     help="bit rate: given to a live bus, and the bus load's (default 500000)")
+    bus.add_argument("--fd", action="store_true", default=None, help="open the bus for CAN FD")
+    bus.add_argument("--data-bitrate", type=_positive_int, metavar="BIT/S", help="CAN FD data phase bit rate")
+    bus.add_argument("--bus-kwargs", nargs="+", metavar="KEY=VALUE", default=[],
+                     help="more keywords for can.Bus, e.g. receive_own_messages=True (as python-can's tools)")
     bus = p.add_argument_group("live bus: when to stop")
     bus.add_argument("-T", dest="idle_ms", type=_positive_int, metavar="MSECS",
                      help="stop after MSECS without a frame (as candump -T)")
@@ -153,19 +157,24 @@ def register(subparsers: Any) -> None:
 def run(args: argparse.Namespace) -> int:
     from toecan.dump.tool import Dump, DumpError, DumpOptions
 
-    channel, filters = getattr(args, "channel", None), list(args.filter)
+    channel, filters = args.channel, list(args.filter)
     if channel and "," in channel:  # candump's own "vcan0,123:7FF,400:700"
         channel, _, more = channel.partition(",")
         filters.append(more)
     if args.summary and args.no_summary:
         print("toecan dump: error: --summary and --no-summary exclude each other", file=sys.stderr)
         return 2
+    try:
+        bus_config = _bus_config(args)
+    except ValueError as exc:
+        print(f"toecan dump: error: {exc}", file=sys.stderr)
+        return 2
     options = DumpOptions(
         source=args.source,
-        interface=getattr(args, "interface", None),
+        interface=args.interface,
         channel=channel,
-        bitrate=getattr(args, "bitrate", None),
-        bus_config=_bus_config(args),
+        bitrate=args.bitrate,
+        bus_config=bus_config,
         filters=filters,
         log_format=args.log_format,
         timestamps=args.timestamps,
@@ -200,10 +209,23 @@ def run(args: argparse.Namespace) -> int:
 
 def _bus_config(args: argparse.Namespace) -> dict[str, Any]:
     """python-can's further bus options as can.Bus keywords (as can.cli.create_bus_from_namespace
-    builds them), for the dump's own BusSource, which says why a bus does not open."""
+    builds them); an unknown interface is a usage error. python-can is imported only for a bus."""
     config: dict[str, Any] = {}
-    for key in ("fd", "data_bitrate", "timing"):
-        if key in args:
-            config[key] = getattr(args, key)
-    config.update(getattr(args, "bus_kwargs", {}))
+    if args.interface is None and args.fd is None and args.data_bitrate is None and not args.bus_kwargs:
+        return config
+    import can
+    from can.util import cast_from_string
+
+    if args.interface is not None and args.interface not in can.VALID_INTERFACES:
+        raise ValueError(f"unknown interface {args.interface!r}; python-can has "
+                         + ", ".join(sorted(can.VALID_INTERFACES)))
+    if args.fd is not None:
+        config["fd"] = True
+    if args.data_bitrate is not None:
+        config["data_bitrate"] = args.data_bitrate
+    for item in args.bus_kwargs:
+        key, sep, value = item.partition("=")
+        if not sep or not key.isidentifier():
+            raise ValueError(f"--bus-kwargs: expected KEY=VALUE, got {item!r}")
+        config[key] = cast_from_string(value)
     return config
