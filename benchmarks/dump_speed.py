@@ -5,6 +5,8 @@ TPDO1/TPDO2 at 100 Hz, master results, SYNC, heartbeats, SDO, EMCY) in a
 temporary directory, then runs each contender as a subprocess on the same file
 with its output to /dev/null, one after the other, and prints lines per second
 (wall time, process start included) and the ratio of the full decode to cantools.
+It prints the CPU seconds of each run too (user + system of the child): on a
+loaded machine wall time measures the others' load, CPU time much less so.
 
     .venv/bin/python benchmarks/dump_speed.py [--frames 1000000] [--repeat 1]
 
@@ -15,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import shutil
 import subprocess
 import sys
@@ -39,23 +42,31 @@ def _bin(name: str) -> str:
     return found
 
 
-def _run(argv: list[str], stdin_path: Path | None, repeat: int) -> float:
-    """Best wall time of ``repeat`` runs, output to /dev/null."""
-    best = float("inf")
+def _children_cpu() -> float:
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
+def _run(argv: list[str], stdin_path: Path | None, repeat: int) -> tuple[float, float]:
+    """Best wall time and best CPU time (user + system) of ``repeat`` runs, output to /dev/null."""
+    best = best_cpu = float("inf")
     for _ in range(repeat):
         with open(os.devnull, "wb") as devnull:
             stdin = open(stdin_path, "rb") if stdin_path is not None else subprocess.DEVNULL
             try:
+                cpu = _children_cpu()
                 start = time.perf_counter()
                 proc = subprocess.run(argv, stdin=stdin, stdout=devnull, stderr=subprocess.PIPE, check=False)
                 elapsed = time.perf_counter() - start
+                cpu = _children_cpu() - cpu
             finally:
                 if stdin_path is not None:
                     stdin.close()  # type: ignore[union-attr]
         if proc.returncode != 0:
             raise SystemExit(f"{' '.join(argv)} failed ({proc.returncode}): {proc.stderr.decode()[-500:]}")
         best = min(best, elapsed)
-    return best
+        best_cpu = min(best_cpu, cpu)
+    return best, best_cpu
 
 
 def main() -> None:
@@ -90,11 +101,12 @@ def main() -> None:
             ("cantools decode --single-line", [cantools, "decode", "--single-line", str(dbc)], log),
         ]
         results: dict[str, float] = {}
-        print(f"\n{'contender':<38}{'seconds':>9}{'lines/s':>14}")
+        print(f"\n{'contender':<38}{'seconds':>9}{'lines/s':>14}{'CPU s':>9}{'lines/CPU s':>14}")
         for name, argv, stdin in contenders:
-            seconds = _run(argv, stdin, args.repeat)
+            seconds, cpu = _run(argv, stdin, args.repeat)
             results[name] = seconds
-            print(f"{name:<38}{seconds:9.2f}{truth.frames / seconds:14,.0f}", flush=True)
+            print(f"{name:<38}{seconds:9.2f}{truth.frames / seconds:14,.0f}{cpu:9.2f}"
+                  f"{truth.frames / max(cpu, 1e-3):14,.0f}", flush=True)
         full = truth.frames / results["toecan dump (full decode + summary)"]
         ref = truth.frames / results["cantools decode"]
         ref1 = truth.frames / results["cantools decode --single-line"]
