@@ -100,7 +100,7 @@ class DumpOptions:
     interface: str | None = None  # python-can interface (live bus); None: python-can's configuration
     channel: str | None = None  # python-can channel (live bus); None: python-can's configuration
     bitrate: int | None = None  # bit/s: given to the bus (live) and used for the bus load
-    bus_config: Mapping[str, Any] = field(default_factory=dict)  # live: more can.Bus keywords (fd, timing, ...)
+    bus_config: Mapping[str, Any] = field(default_factory=dict)  # live: more can.Bus keywords (fd, data_bitrate, …)
     filters: Sequence[str] = ()  # candump filters: "123:7FF", "123~7FF", "#ERRMASK", "j"
     log_format: bool = False  # -L
     timestamps: str | None = None  # -t a|d|z|A
