@@ -269,7 +269,6 @@ def test_a_truncated_trc_is_reported_with_its_line_number(tmp_path: Path) -> Non
     assert status == 1
     assert len(out.splitlines()) == 4
     assert f"line {len(lines)}" in err and "Traceback" not in err
-    assert "TRCReader" not in err or f"line {len(lines)}" in err
 
 
 # -- prose -------------------------------------------------------------------------------------------
