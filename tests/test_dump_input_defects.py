@@ -337,3 +337,14 @@ def test_python_cans_own_warning_about_a_trc_line_gets_its_line_number(tmp_path:
     assert status == 0, err
     assert [line.split()[2] for line in out.splitlines()] == ["181#0001020304050607"] * 2
     assert "line 5: python-can: TRCReader: Failed to parse message" in err and "skipped" in err
+
+
+def test_candumps_raw_dlc_view_is_read_too() -> None:
+    """candump -8 shows the DLC in braces, {C} for 8 bytes with len8_dlc 12."""
+    f = parse_view_line("  can0  123  {C}  00 11 22 33 44 55 66 77")
+    assert f.data == bytes.fromhex("0011223344556677") and f.dlc == 12
+    assert format_log(f).endswith("123#0011223344556677_C")
+    assert parse_view_line("  can0  123  {3}  00 11 22").dlc == 3
+    assert parse_view_line("  can0  123  {A}  remote request").dlc == 10
+    with pytest.raises(LineError):
+        parse_view_line("  can0  123  {C}  00 11 22")

@@ -6,7 +6,8 @@ Two forms exist:
   python-can read: ``(1436509052.249713) vcan0 181#0011223344556677``;
 * the default view: ``  vcan0  181   [8]  00 11 22 33 44 55 66 77``, with
   ``-t a|d|z|A`` a timestamp in front, ``-a`` the payload as ASCII behind,
-  ``-x`` ``RX - -`` after the interface, error frames marked ``ERRORFRAME``.
+  ``-x`` ``RX - -`` after the interface, ``-8`` the raw DLC in braces (``{C}``),
+  error frames marked ``ERRORFRAME``.
 
 A frame is a :class:`Frame`; timestamps stay text (``"1436509052.249713"``,
 seconds with six decimals, as candump prints them) so a log is reproduced
@@ -295,18 +296,23 @@ def parse_view_line(line: str) -> Frame:
         i += 3
     can_id, flags = _parse_can_id(parts[i])
     dlc_text = parts[i + 1]
-    if dlc_text[:1] != "[" or dlc_text[-1:] != "]" or not dlc_text[1:-1].isdigit():
-        raise LineError(f"bad length field {dlc_text!r}")
-    dlc = int(dlc_text[1:-1])
-    if len(dlc_text) == 4:  # "[08]", "[12]": the CAN FD view
-        flags |= FD | extra
-        if dlc > 64:
+    raw_dlc = 0
+    if len(dlc_text) == 3 and dlc_text[0] == "{" and dlc_text[2] == "}" and dlc_text[1] in _UPPER_HEX:
+        raw_dlc = int(dlc_text[1], 16)  # candump -8: the raw DLC of a classic frame, "{C}" for 8 bytes
+        dlc = min(raw_dlc, 8)
+    else:
+        if dlc_text[:1] != "[" or dlc_text[-1:] != "]" or not dlc_text[1:-1].isdigit():
             raise LineError(f"bad length field {dlc_text!r}")
-    elif dlc > 8:
-        raise LineError(f"bad length field {dlc_text!r}")
+        dlc = int(dlc_text[1:-1])
+        if len(dlc_text) == 4:  # "[08]", "[12]": the CAN FD view
+            flags |= FD | extra
+            if dlc > 64:
+                raise LineError(f"bad length field {dlc_text!r}")
+        elif dlc > 8:
+            raise LineError(f"bad length field {dlc_text!r}")
     body = parts[i + 2 :]
     if body[:2] == ["remote", "request"]:
-        return _new(ts, channel, can_id, flags | REMOTE, b"", dlc)
+        return _new(ts, channel, can_id, flags | REMOTE, b"", max(dlc, raw_dlc))
     if len(body) < dlc:
         raise LineError(f"{len(body)} data bytes for length {dlc}")
     hex_bytes = body[:dlc]
@@ -315,7 +321,7 @@ def parse_view_line(line: str) -> Frame:
             raise LineError(f"bad hex data {pair!r}")
     if len(body) > dlc and len(body[dlc]) == 2 and set(body[dlc]) <= _UPPER_HEX:
         raise LineError(f"more data bytes than length {dlc}")
-    return _new(ts, channel, can_id, flags, bytes.fromhex("".join(hex_bytes)), dlc)
+    return _new(ts, channel, can_id, flags, bytes.fromhex("".join(hex_bytes)), max(dlc, raw_dlc))
 
 
 def is_log_form(line: str) -> bool:
