@@ -14,9 +14,12 @@ Output, one line per frame:
   byte for byte); the meaning is left out, use the default view or ``--json``;
 * ``--json``: one JSON object per frame.
 
-Malformed lines are reported on ``err`` with their line number and skipped;
-input that cannot be a CAN log (binary data, a truncated last line, a broken
-gzip or python-can file, a bus that fails) ends the run with exit status 1.
+Malformed lines (and damaged records of python-can's text logs, and lines of
+megabytes) are reported on ``err`` with their line number and skipped; input
+that cannot be a CAN log (lines but not one frame, binary data, a truncated
+last line, a broken gzip or python-can file, a bus that fails) ends the run
+with exit status 1. An empty input is the log of an idle bus (status 0);
+Ctrl-C ends the run with status 130 after the summary.
 
 Speed: text is read in blocks of whole lines; numpy (``blockscan``) marks the
 lines of candump's canonical shape, which skip parsing (their layout is known)
@@ -45,6 +48,7 @@ from toecan.dump.candump import (
     FD,
     REMOTE,
     Frame,
+    MAX_LINE,
     LineError,
     log_fields,
     format_log,
@@ -55,17 +59,28 @@ from toecan.dump.candump import (
     view_timestamp,
 )
 from toecan.dump.filters import FilterSet
-from toecan.dump.sources import MessageSource, SourceError, TextSource, open_source
+from toecan.dump.sources import (
+    Damaged,
+    LogReaderSource,
+    LongLine,
+    MessageSource,
+    SourceError,
+    TextSource,
+    open_source,
+)
 from toecan.dump.summary import Summary
 
 if TYPE_CHECKING:  # imported when a run interprets frames: cantools costs ~0.15 s to import
     from toecan.dump.interpret import Interpreter, Meaning
 
-__all__ = ["DumpOptions", "Dump", "DumpError", "run_dump", "DEFAULT_LOAD_BITRATE"]
+__all__ = ["DumpOptions", "Dump", "DumpError", "run_dump", "DEFAULT_LOAD_BITRATE", "INTERRUPTED"]
+
+INTERRUPTED = 130  # the exit status after Ctrl-C (or SIGTERM on a live bus), as a shell gives 128 + SIGINT
 
 DEFAULT_LOAD_BITRATE = protocol.BITRATE  # 500 kbit/s, the bus load's default
 _FLUSH_LINES = 4096
-_MAX_LINE = 4096  # characters; a longer "line" is not candump text
+_MAX_WIDTH = 16  # the interface column pads to the longest name up to this (Linux: IFNAMSIZ 16);
+# a longer name is printed in full on its own line and widens no other
 _BINARY_LINES = 8  # binary lines (and more than half of all lines) before giving up
 _BAD_RUN = 1000  # consecutive malformed lines before giving up
 _SEPARATOR = "  :: "
@@ -85,6 +100,7 @@ class DumpOptions:
     interface: str | None = None  # python-can interface (live bus); None: python-can's configuration
     channel: str | None = None  # python-can channel (live bus); None: python-can's configuration
     bitrate: int | None = None  # bit/s: given to the bus (live) and used for the bus load
+    bus_config: Mapping[str, Any] = field(default_factory=dict)  # live: more can.Bus keywords (fd, data_bitrate, …)
     filters: Sequence[str] = ()  # candump filters: "123:7FF", "123~7FF", "#ERRMASK", "j"
     log_format: bool = False  # -L
     timestamps: str | None = None  # -t a|d|z|A
@@ -119,8 +135,8 @@ class DumpOptions:
             raise DumpError(f"bit rate must be 1..10000000 bit/s, got {self.bitrate!r}")
         if self.log_format and (self.json or self.ascii or self.timestamps):
             raise DumpError("-L writes candump's log form: it does not combine with --json, -a or -t")
-        if self.source is not None and (self.interface or self.channel):
-            raise DumpError("give either a log file or a bus (--interface/--channel), not both")
+        if self.source is not None and (self.interface or self.channel or self.bus_config):
+            raise DumpError("give either a log file or a bus (-i/--interface, -c/--channel, …), not both")
         if self.source is not None and (self.idle_timeout is not None or self.duration is not None):
             raise DumpError("-T and --duration apply to a live bus only")
         for value, what in ((self.idle_timeout, "-T"), (self.duration, "--duration")):
@@ -156,7 +172,8 @@ class _Fatal(Exception):
 
 
 class Dump:
-    """One dump run; ``run()`` returns the exit status (0 fine, 1 the input failed)."""
+    """One dump run; ``run()`` returns the exit status (0 fine, 1 the input failed,
+    130 interrupted)."""
 
     def __init__(self, options: DumpOptions, out: TextIO | None = None, err: TextIO | None = None) -> None:
         options.check()
@@ -213,7 +230,11 @@ class Dump:
             if wheel in protocol.DEFAULT_NODE_IDS and node not in o.eds:
                 eds[node] = protocol.data_path(protocol.SENSOR_SIM_EDS)
         eds.update(o.eds)
-        return Interpreter(dbc, self.summary, NodeNames(names), ObjectNames(eds), canopen=o.canopen)
+        objects = ObjectNames(eds)
+        for node in o.eds:  # the user's own EDS files are read now: a bad one is a usage error
+            if objects.od(node) is None and objects.errors:
+                raise DumpError(objects.errors[-1])
+        return Interpreter(dbc, self.summary, NodeNames(names), objects, canopen=o.canopen)
 
     def _meaning(self, can_id: int, flags: int) -> Meaning:
         key = (can_id, flags)
@@ -320,7 +341,7 @@ class Dump:
         """The default view of any frame (remote, error, CAN FD, 29-bit, ASCII, a new id or
         interface); it also fills the fast path's slot for the next frame of this id."""
         ts, channel, can_id, flags, data, dlc = frame
-        if len(channel) > self._width:
+        if self._width < len(channel) <= _MAX_WIDTH:
             self._width = len(channel)  # candump pads interface names to the longest seen
             self._slots.clear()
         if flags & EXTENDED and not self._indent_sff:
@@ -373,25 +394,32 @@ class Dump:
     def run(self) -> int:
         o = self.options
         try:
-            source = open_source(o.source, o.interface, o.channel, o.bitrate, o.idle_timeout, o.duration)
+            source = open_source(o.source, o.interface, o.channel, o.bitrate, o.idle_timeout, o.duration,
+                                 o.bus_config)
         except SourceError as exc:
             return self._fail(str(exc))
         status = 0
         try:
             if isinstance(source, TextSource):
                 self._run_text(source)
+                if not self._last_good and self.summary.malformed_lines:
+                    raise _Fatal(f"{self._name}: not a CAN log: not one of its lines is a CAN frame "
+                                 f"({self.summary.malformed_lines} malformed)")
             else:
                 self._run_messages(source)
+                if isinstance(source, LogReaderSource) and not source.frames_read and source.damaged:
+                    raise _Fatal(f"{source.name}: not a CAN log: not one of its records is a whole frame "
+                                 f"({source.damaged} damaged)")
         except _Fatal as exc:
             status = self._fail(str(exc))
         except SourceError as exc:
             status = self._fail(str(exc))
-        except KeyboardInterrupt:
-            pass  # like candump: Ctrl-C ends the dump, the summary still follows
+        except KeyboardInterrupt:  # like candump: Ctrl-C ends the dump, the summary still follows
+            status = INTERRUPTED
         finally:
             if isinstance(source, MessageSource):
                 source.close()
-        if status == 0 or self.summary.load.frames:  # no summary of a file that was no log at all
+        if status != 1 or self.summary.load.frames:  # no summary of a file that was no log at all
             self._finish(live=o.source is None)
         return status
 
@@ -437,6 +465,11 @@ class Dump:
         try:
             interactive = source.name == "-"
             for block in source.blocks(stream, 4 * source.block_size):
+                if isinstance(block, LongLine):  # megabytes without a newline: skipped, not kept
+                    self._lineno += 1
+                    self._bad_line(name, self._lineno, block.head.decode("utf-8", "surrogateescape"),
+                                   LineError(f"line of {block.length} bytes, not a CAN frame"))
+                    continue
                 if not block.endswith(b"\n"):  # the last line, without its newline
                     text = block.decode("utf-8", "surrogateescape")
                     self._lineno += 1
@@ -506,7 +539,7 @@ class Dump:
         """A line the fast parser did not take: parse it fully, or report it.
         Returns the output line ("" if nothing to print), or None (skipped or filtered)."""
         lineno = self._lineno
-        if len(line) > _MAX_LINE:
+        if len(line) > MAX_LINE:
             self._bad_line(self._name, lineno, line[:200], LineError(f"line of {len(line)} characters"), terminated)
             return None
         if not line.strip():
@@ -575,7 +608,7 @@ class Dump:
         if self.options.log_format:
             self._buf.append(block[int(starts[0]):int(ends[-1]) + 1].decode("ascii"))
         else:
-            if len(scanner.channel) > self._width:
+            if self._width < len(scanner.channel) <= _MAX_WIDTH:
                 self._width = len(scanner.channel)
                 self._slots.clear()
             self._buf.append(scanner.view(block, starts, ends, self._width, self._indent_sff,
@@ -618,6 +651,18 @@ class Dump:
             self._lineno = lineno
             self._last_good = lineno
 
+    def _damaged(self, source: MessageSource, damage: Damaged) -> None:
+        """Report and count one damaged record of a python-can log; a cut-off last line
+        ends the run (as a truncated candump text does)."""
+        self.summary.malformed_lines += 1
+        if damage.truncated:
+            raise _Fatal(f"{source.name}: {damage.where}: truncated last line ({damage.why})")
+        if self._reported < self.options.max_reports:
+            self._reported += 1
+            self.err.write(f"toecan dump: {damage.where}: {damage.why} \u2014 skipped\n")
+            if self._reported == self.options.max_reports:
+                self.err.write("toecan dump: further damaged records are counted, not reported\n")
+
     def _run_messages(self, source: MessageSource) -> None:
         render = self.render
         out = self.out
@@ -626,6 +671,12 @@ class Dump:
         shown = 0
         try:
             for frame in source.frames():
+                if type(frame) is Damaged:
+                    if buf:  # what came before it goes out first
+                        out.write("".join(buf))
+                        buf.clear()
+                    self._damaged(source, frame)
+                    continue
                 if frame is None:  # the live bus paused: show what we have
                     if buf:
                         out.write("".join(buf))
@@ -668,5 +719,5 @@ class Dump:
 
 
 def run_dump(options: DumpOptions, out: TextIO | None = None, err: TextIO | None = None) -> int:
-    """Run a dump to the end; returns the exit status (0 fine, 1 the input failed)."""
+    """Run a dump to the end; returns the exit status (0 fine, 1 the input failed, 130 interrupted)."""
     return Dump(options, out, err).run()
