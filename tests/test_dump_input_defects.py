@@ -212,10 +212,9 @@ def test_asc_timestamps_keep_the_date_of_the_header(tmp_path: Path) -> None:
     assert json.loads(out.splitlines()[0])["t"] == pytest.approx(t0, abs=0.001)
 
 
-@pytest.mark.parametrize("suffix", [".asc", ".blf", ".trc", ".csv", ".mf4"])
+# MF4 is left out: python-can reads it only with asammdf, which toecan does not install.
+@pytest.mark.parametrize("suffix", [".asc", ".blf", ".trc", ".csv"])
 def test_channels_are_named_as_candump_would_whatever_the_source(suffix: str, tmp_path: Path) -> None:
-    if suffix == ".mf4":
-        pytest.importorskip("asammdf")
     path = tmp_path / f"bus{suffix}"
     _write(path, [can.Message(timestamp=1700000000.0 + k / 10, arbitration_id=0x181, is_extended_id=False,
                               data=bytes(8), channel=k % 2) for k in range(4)])
