@@ -72,11 +72,16 @@ def test_no_sensors_fails_with_a_clear_message() -> None:
 @pytest.mark.parametrize(
     ("argv", "message"),
     [
-        (["--node-ids", "1,2"], "--node-ids needs four ids"),
+        (["--node-ids", "1,2"], "--node-ids needs 4 ids"),
         (["--node-ids", "1,2,x,4"], "comma separated integers"),
-        (["--node-ids", "1,1,3,4"], "node ids must differ"),
+        (["--node-ids", "1,1,3,4"], "node ids must be distinct"),
+        (["--node-ids", "1,2,3,16"], "node id 16 (0x10) is the alignment master's own"),
         (["--sync-hz", "5000"], "sync_hz must be 0"),
-        (["--duration", "-1"], "--duration must be a positive number"),
+        (["--sync-hz", "nan"], "--sync-hz must be a finite number"),
+        (["--duration", "-1", "--live"], "--duration must be a finite number > 0"),
+        (["--duration", "5"], "--duration applies only with --live"),
+        (["--boot-timeout", "inf"], "--boot-timeout must be a finite number"),
+        (["--html", "/nonexistent-dir/report.html"], "--html /nonexistent-dir/report.html: the directory"),
         (["--spec", "no-such-spec"], "no-such-spec"),
     ],
 )
@@ -85,9 +90,20 @@ def test_bad_master_arguments_exit_2(argv: list[str], message: str) -> None:
     assert rc == 2 and message in err and "Traceback" not in err
 
 
-def test_an_unknown_interface_is_reported() -> None:
+def test_an_unknown_interface_is_a_usage_error_and_a_bus_that_fails_to_open_a_runtime_failure() -> None:
     rc, _, err = run_cli(["master", "-i", "no-such-interface", "-c", "x"])
-    assert rc == 2 and "cannot open the CAN bus" in err
+    assert rc == 2 and "unknown python-can interface 'no-such-interface'" in err
+    # the same rule as toecan sim (and dump): a bus that will not open is a runtime failure, status 1
+    rc, _, err = run_cli(["master", "-i", "socketcan", "-c", "no-such-can9"])
+    assert rc == 1 and "cannot open the CAN bus" in err and "Traceback" not in err
+
+
+def test_help_states_the_exit_status_rule(capsys: pytest.CaptureFixture[str]) -> None:
+    for cmd in ("demo", "sim", "master"):
+        with pytest.raises(SystemExit):
+            main([cmd, "--help"])
+        out = capsys.readouterr().out
+        assert "exit status:" in out and "2    usage error" in out and "130  interrupted" in out, cmd
 
 
 @pytest.mark.slow

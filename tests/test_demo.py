@@ -87,7 +87,7 @@ def test_a_live_row_shows_dashes_for_invalid_values() -> None:
         (["demo", "--seed", "-1"], "--seed must be >= 0"),
         (["demo", "--vehicle", "/nonexistent/car.json"], "vehicle file /nonexistent/car.json not found"),
         (["demo", "--spec", "no-such-spec"], "no-such-spec"),
-        (["demo", "--live", "-2"], "--live must be >= 0"),
+        (["demo", "--live", "-2"], "--live must be a finite number >= 0"),
     ],
 )
 def test_bad_demo_arguments_exit_2_with_a_clear_message(argv: list[str], message: str) -> None:

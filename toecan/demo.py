@@ -155,18 +155,25 @@ def run_demo(
     channel: str | None = None,
     state_dir: str | os.PathLike[str] | None = None,
     motion_s: Mapping[str, float] | None = None,
+    status: Callable[[str, float | None], None] | None = None,
 ) -> DemoResult:
     """Run the whole demo and return its result (see the module docstring).
 
-    ``grade``: IMU grade (default: the vehicle file's ``imu_grade`` when a
-    vehicle is given that names one, else ``DEMO_GRADE``). ``vehicle``: a
+    ``grade``: IMU grade (default ``DEMO_GRADE``, with any vehicle: a vehicle
+    file's ``imu_grade`` is for ``toecan sim``). ``vehicle``: a
     ``toecan.sim.Vehicle``, a vehicle file path or dict (default: the demo
     vehicle). ``config``: a ``MasterConfig`` (default ``MasterConfig.quick()`` with the
     grade's datasheet ARW and turn-on bias, as an integrator would configure).
     ``progress(line)`` receives progress lines; ``live(t_s, reading)`` every
     live reading during the ``live_s`` seconds of live display after the
     measurement. ``motion_s``: durations of the simulated technician's
-    motions (keys turn, transfer, mount, roll).
+    motions (keys turn, transfer, mount, roll). ``status(text, fraction)``
+    receives the current step and its progress (``fraction`` 0..1 where the
+    length is known, else None) for a progress display.
+
+    Reproducible: the simulated truth, the sensor units and their noise are
+    a function of ``seed``, ``grade`` and the vehicle alone (``toecan.sim``);
+    thread timing may only move the sample a capture or reading starts at.
     """
     import can
 
@@ -176,12 +183,11 @@ def run_demo(
 
     t_start = time.monotonic()
     say = progress or (lambda line: None)
-    if vehicle is None:
-        veh = Vehicle.demo()
-        chosen = grade or DEMO_GRADE
-    else:
-        veh = vehicle if isinstance(vehicle, Vehicle) else Vehicle.from_json(vehicle)
-        chosen = grade or veh.imu_grade or DEMO_GRADE
+    # the demo's grade is its own (the best one, which meets the 0.02° bar) unless asked for: a vehicle file's
+    # imu_grade describes the sensor units `toecan sim` simulates, so `toecan demo` and `toecan demo --vehicle
+    # toecan/vehicles/demo.json` (imu_grade industrial) run the same
+    veh = Vehicle.demo() if vehicle is None else (vehicle if isinstance(vehicle, Vehicle) else Vehicle.from_json(vehicle))
+    chosen = grade or DEMO_GRADE
     if chosen not in GRADES:
         raise ValueError(f"unknown IMU grade {chosen!r}; known grades: {', '.join(sorted(GRADES))}")
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
@@ -198,7 +204,16 @@ def run_demo(
     def clock() -> str:
         return f"[{time.monotonic() - t_start:5.1f} s]"
 
+    show = status or (lambda text, fraction: None)
+
     def on_event(ev: MasterEvent) -> None:
+        if ev.kind is EventKind.STEP_STARTED:
+            show(f"step: {ev.message}", None)
+        elif ev.kind is EventKind.PROMPT:
+            show(f"technician: {ev.message}", None)
+        elif ev.kind is EventKind.PROGRESS:
+            fraction = ev.data.get("fraction")
+            show(ev.message, None if fraction is None else float(fraction))
         if ev.kind in (EventKind.STEP_STARTED, EventKind.STEP_DONE, EventKind.STEP_FAILED, EventKind.PROMPT,
                        EventKind.CALIBRATION_STORED, EventKind.NODE_CONFIGURED, EventKind.NODE_LOST,
                        EventKind.NODE_RETURNED, EventKind.WARNING, EventKind.EMCY):
@@ -207,15 +222,16 @@ def run_demo(
             say(f"{clock()} {prefix}{who}{ev.message}")
 
     tmp = None
+    sensor_bus = None
     if state_dir is None:
         tmp = tempfile.TemporaryDirectory(prefix="toecan-demo-")
         state = Path(tmp.name)
     else:
         state = Path(state_dir)
-    say(f"toecan demo: 4 simulated wheel sensors (IMU grade {chosen}, seed {seed}, vehicle {veh.name!r}) "
-        f"and the master on python-can's virtual bus {ch!r}")
-    sensor_bus = can.Bus(interface="virtual", channel=ch)
-    try:
+    try:  # from here on the temporary directory is removed whatever happens (SIGTERM raises in the CLI)
+        say(f"toecan demo: 4 simulated wheel sensors (IMU grade {chosen}, seed {seed}, vehicle {veh.name!r}) "
+            f"and the master on python-can's virtual bus {ch!r}")
+        sensor_bus = can.Bus(interface="virtual", channel=ch)
         with SimulatedSensors(sensor_bus, vehicle=veh, grade=chosen, seed=seed, state_dir=state):
             master = AlignmentMaster.open("virtual", ch, config=cfg)
             try:
@@ -237,6 +253,7 @@ def run_demo(
                                 break
                             if live is not None:
                                 live(time.monotonic() - t_start, r)
+                            show("live readings", 1.0 - max(end - time.monotonic(), 0.0) / live_s)
                             if time.monotonic() - last >= 0.5:
                                 last = time.monotonic()
                                 flags = "".join(w[0] + w[1].lower() if lw.valid else "--"
@@ -246,9 +263,12 @@ def run_demo(
             finally:
                 master.close()
     finally:
-        sensor_bus.shutdown()
-        if tmp is not None:
-            tmp.cleanup()
+        try:
+            if sensor_bus is not None:
+                sensor_bus.shutdown()
+        finally:
+            if tmp is not None:
+                tmp.cleanup()
     truth = truth_result(veh.toe_deg, veh.camber_deg)
     cals = {w: c.to_dict() for w, c in proc.calibrations.items()}
     meta = {

@@ -2,11 +2,28 @@
 
 from __future__ import annotations
 
+import _thread
 import argparse
 import json
-import sys
+import threading
 from pathlib import Path
 from typing import Any
+
+from toecan.cli.common import (
+    EXIT_FAILURE,
+    EXIT_INTERRUPTED,
+    EXIT_OK,
+    EXIT_STATUS_HELP,
+    EXIT_USAGE,
+    Interrupted,
+    StatusLine,
+    UsageError,
+    check_number,
+    check_output_file,
+    fail,
+    silence_stdout,
+    stop_on_signals,
+)
 
 __all__ = ["register", "run", "text_summary"]
 
@@ -16,12 +33,26 @@ python-can's in-process virtual bus: calibrate all four sensors (z-axis,
 Theorem 1 beside the estimator), zero them in the fixture, mount, runout,
 measure, a few seconds of live readings, the report, and measured against truth.
 
+IMU grade: --grade, else "navigation" (the best grade, where the demo measures
+within 0.02 deg), with or without --vehicle: a vehicle file's "imu_grade" is the
+sensor unit's for `toecan sim` and is not used here.
+
+Reproducible: the same --seed, --grade and vehicle give the same simulated
+truth, sensor units (misalignment, scale factors, biases) and noise on every
+run; only thread timing may move which sample a capture or reading starts at,
+so the measured values can differ in their last digits.
+
+Progress: on a terminal the step and its progress are shown on stderr (with
+--json nothing but the report goes to stdout).
+
 examples:
   toecan demo
   toecan demo --json > report.json
   toecan demo --grade industrial --seed 3
   toecan demo --vehicle car.json --html report.html
-"""
+  toecan demo --units mm --rim-diameter-mm 406.4
+
+""" + EXIT_STATUS_HELP
 
 
 def register(subparsers: Any) -> None:
@@ -32,76 +63,123 @@ def register(subparsers: Any) -> None:
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--seed", type=int, default=0, help="seed of the simulation (default 0)")
-    p.add_argument("--grade", help="IMU grade (default: the vehicle file's imu_grade, else navigation, the best)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the simulation (default 0; see Reproducible below)")
+    p.add_argument("--grade", help=f"IMU grade (default {DEMO_GRADE_NAME}; see IMU grade below)")
     p.add_argument("--vehicle", type=Path, help="vehicle file (JSON) with the truth; default the demo vehicle")
     p.add_argument("--spec", default="demo", help="specification name or file for the report (default demo)")
     p.add_argument("--json", action="store_true", help="print only the report as one JSON object")
-    p.add_argument("--html", type=Path, help="also write the report as an HTML page to this file")
+    p.add_argument("--html", type=Path, help="also write the report as an HTML page to this file (checked first)")
     p.add_argument("--live", type=float, default=3.0, help="seconds of live readings to show (default 3)")
-    p.add_argument("--units", choices=("deg", "dm", "mm"), default="deg", help="units of the text report")
+    p.add_argument("--units", choices=("deg", "dm", "mm"), default="deg",
+                   help="units of the text and HTML report (mm needs --rim-diameter-mm)")
+    p.add_argument("--rim-diameter-mm", type=float, metavar="D",
+                   help="reference (rim) diameter D in mm for --units mm: toe in mm = D·tan(toe)")
     p.set_defaults(func=run)
 
 
-def _fail(message: str, status: int = 2) -> int:
-    print(f"toecan demo: error: {message}", file=sys.stderr, flush=True)
-    return status
+DEMO_GRADE_NAME = "navigation"  # toecan.demo.DEMO_GRADE, without importing the demo for --help
+
+
+def _fail(message: str, status: int = EXIT_USAGE) -> int:
+    return fail("demo", message, status)
+
+
+def _check(args: argparse.Namespace) -> tuple[Any, Any]:
+    """Every argument and input file, before the run (``UsageError``); returns (spec, vehicle)."""
+    from toecan.sim import GRADES, Vehicle, VehicleFileError
+    from toecan.spec import SpecError, VehicleSpec
+
+    if args.seed < 0:
+        raise UsageError(f"--seed must be >= 0, got {args.seed}")
+    if args.grade is not None and args.grade not in GRADES:
+        raise UsageError(f"unknown IMU grade {args.grade!r}; known grades: {', '.join(sorted(GRADES))}")
+    check_number(args.live, "--live", minimum=0, unit=" seconds")
+    check_number(args.rim_diameter_mm, "--rim-diameter-mm", minimum=0, strict_minimum=True, unit=" mm")
+    if args.units == "mm" and args.rim_diameter_mm is None:
+        raise UsageError("--units mm needs --rim-diameter-mm D (the reference diameter; toe in mm = D·tan(toe))")
+    if args.rim_diameter_mm is not None and args.units != "mm":
+        raise UsageError("--rim-diameter-mm applies only with --units mm")
+    check_output_file(args.html, "--html")
+    try:
+        spec = VehicleSpec.load(args.spec)
+    except (SpecError, OSError, UnicodeDecodeError) as exc:
+        raise UsageError(str(exc)) from None
+    vehicle = None
+    if args.vehicle is not None:
+        try:
+            vehicle = Vehicle.from_json(args.vehicle)
+        except VehicleFileError as exc:
+            raise UsageError(str(exc)) from None
+    return spec, vehicle
 
 
 def run(args: argparse.Namespace) -> int:
     from toecan.demo import run_demo
     from toecan.master import MasterError
-    from toecan.sim import GRADES, VehicleFileError
-    from toecan.spec import SpecError, VehicleSpec
 
-    if args.seed < 0:
-        return _fail(f"--seed must be >= 0, got {args.seed}")
-    if args.grade is not None and args.grade not in GRADES:
-        return _fail(f"unknown IMU grade {args.grade!r}; known grades: {', '.join(sorted(GRADES))}")
-    if args.live < 0:
-        return _fail(f"--live must be >= 0 seconds, got {args.live}")
     try:
-        spec = VehicleSpec.load(args.spec)
-    except (SpecError, OSError) as exc:
+        spec, vehicle = _check(args)
+    except UsageError as exc:
         return _fail(str(exc))
-    vehicle: Any = None
-    if args.vehicle is not None:
-        from toecan.sim import Vehicle
 
-        try:
-            vehicle = Vehicle.from_json(args.vehicle)
-        except VehicleFileError as exc:
-            return _fail(str(exc))
+    status = StatusLine()
+    pipe_closed = threading.Event()
 
     def say(line: str) -> None:
-        print(line, flush=True)
+        if pipe_closed.is_set():
+            return
+        status.clear()
+        try:
+            print(line, flush=True)
+        except BrokenPipeError:  # `toecan demo | head -1`: stop the work, exit quietly
+            pipe_closed.set()
+            silence_stdout()
+            _thread.interrupt_main()
+
+    def show(text: str, fraction: float | None) -> None:
+        status.show(text, fraction)
 
     quiet = args.json
     try:
-        result = run_demo(seed=args.seed, grade=args.grade, vehicle=vehicle, spec=spec,
-                          progress=None if quiet else say, live_s=0.0 if quiet else args.live)
+        with stop_on_signals():
+            result = run_demo(seed=args.seed, grade=args.grade, vehicle=vehicle, spec=spec,
+                              progress=None if quiet else say, live_s=0.0 if quiet else args.live,
+                              status=show if status.enabled else None)
+    except (KeyboardInterrupt, Interrupted):
+        status.clear()
+        if pipe_closed.is_set():
+            return EXIT_OK
+        return _fail("interrupted", EXIT_INTERRUPTED)
     except MasterError as exc:
-        return _fail(f"the procedure failed: {exc}", 1)
+        status.clear()
+        return _fail(f"the procedure failed: {exc}", EXIT_FAILURE)
+    status.clear()
+    if pipe_closed.is_set():
+        return EXIT_OK
+    report_kw: dict[str, Any] = {"units": args.units}
+    if args.units == "mm":
+        report_kw["rim_diameter_mm"] = args.rim_diameter_mm
     if args.html is not None:
         try:
-            args.html.write_text(result.report.to_html(units=args.units), encoding="utf-8")
+            args.html.write_text(result.report.to_html(**report_kw), encoding="utf-8")
         except OSError as exc:
-            return _fail(f"cannot write {args.html}: {exc}")
+            return _fail(f"cannot write {args.html}: {exc.strerror or exc}", EXIT_FAILURE)
     if args.json:
         print(json.dumps(result.to_dict(), ensure_ascii=False, allow_nan=False))
-        return 0
+        return EXIT_OK
     print()
-    print(text_summary(result, units=args.units), end="")
-    return 0
+    print(text_summary(result, **report_kw), end="")
+    return EXIT_OK
 
 
-def text_summary(result: Any, units: str = "deg", colour: bool | None = None) -> str:
+def text_summary(result: Any, units: str = "deg", colour: bool | None = None,
+                 rim_diameter_mm: float | None = None) -> str:
     """The report, then measured − truth with the verdict against ±0.02° (what ``toecan demo`` prints)."""
     from toecan.demo import format_errors
 
     verdict = "yes" if result.within(0.02) else "NO"
     return "".join([
-        result.report.to_text(units=units, colour=colour),
+        result.report.to_text(units=units, rim_diameter_mm=rim_diameter_mm, colour=colour),
         "\n",
         format_errors(result.errors) + "\n",
         f"  largest |error|: toe {result.max_toe_error_deg:.4f}°, camber {result.max_camber_error_deg:.4f}° "

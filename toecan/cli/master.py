@@ -3,8 +3,10 @@
 Thin over ``toecan.master.AlignmentMaster``. ``--operator terminal`` asks a
 person for each action (Enter confirms, q aborts); ``--operator sim`` plays
 the technician on simulated sensors (``toecan sim`` in another process) and
-runs to the end unattended. Exit status 0 on success, 1 when the procedure
-failed (the message says why), 2 for bad arguments, 130 when interrupted.
+runs to the end unattended. Exit status 0 on success, 1 when the bus or the
+procedure failed (the message says why), 2 for bad arguments (checked before
+the bus is opened, output files included), 130 when interrupted (Ctrl-C, SIGTERM).
+On a terminal the current step and its progress show on stderr.
 
 ``--json`` prints the report as one JSON object (``measured``; with
 ``--operator sim`` also ``truth``, read from the simulated sensors' 0x5F01
@@ -25,13 +27,27 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
-import signal
 import sys
 import threading
 import time
 from pathlib import Path
 from typing import Any
+
+from toecan.cli.common import (
+    EXIT_FAILURE,
+    EXIT_INTERRUPTED,
+    EXIT_STATUS_HELP,
+    EXIT_USAGE,
+    Interrupted,
+    StatusLine,
+    UsageError,
+    check_interface,
+    check_number,
+    check_output_file,
+    fail,
+    parse_node_ids,
+    stop_on_signals,
+)
 
 __all__ = ["register", "run"]
 
@@ -44,7 +60,12 @@ examples:
 
 Without --interface/--channel python-can's configuration applies (~/.canrc,
 CAN_INTERFACE, CAN_CHANNEL).
-"""
+
+At the terminal a recoverable slip (a turn too small, a sensor moved, a capture
+not still, not at rest in time) asks whether to redo that pose or step: Enter
+redoes it and keeps what is done, q + Enter aborts.
+
+""" + EXIT_STATUS_HELP
 
 
 def register(subparsers: Any) -> None:
@@ -66,24 +87,46 @@ def register(subparsers: Any) -> None:
     p.add_argument("--calibrate", choices=("auto", "always", "never"), default="auto",
                    help="z-axis calibration: auto = only sensors without a stored one (default)")
     p.add_argument("--no-runout", action="store_true", help="skip the runout compensation step")
-    p.add_argument("--node-ids", help="node ids of FL,FR,RL,RR, comma separated (default 1,2,3,4)")
+    p.add_argument("--node-ids", help="node ids of FL,FR,RL,RR, comma separated, 1..127 but not 16 "
+                                      "(the master's own; default 1,2,3,4)")
     p.add_argument("--sync-hz", type=float, default=100.0, help="SYNC rate in Hz, 0 = SYNC comes from another device "
                    "(default 100; 25-50 inside User-Mode Linux)")
     p.add_argument("--heartbeat-ms", type=int, default=100, help="heartbeat period written to the sensors (default 100)")
     p.add_argument("--quick", action="store_true", help="short captures, windows and dwells (demo and tests)")
     p.add_argument("--boot-timeout", type=float, default=10.0, help="seconds to wait for the four sensors (default 10)")
     p.add_argument("--spec", help="specification name or file for the report")
-    p.add_argument("--html", type=Path, help="also write the report as an HTML page")
+    p.add_argument("--html", type=Path, help="also write the report as an HTML page (checked before the run)")
     p.set_defaults(func=run)
 
 
-def _fail(message: str, status: int = 2) -> int:
-    print(f"toecan master: error: {message}", file=sys.stderr, flush=True)
-    return status
+def _fail(message: str, status: int = EXIT_USAGE) -> int:
+    return fail("master", message, status)
 
 
-class _Stop(Exception):
-    """SIGTERM: end like Ctrl-C."""
+def _check(args: argparse.Namespace) -> tuple[dict[str, int] | None, Any]:
+    """Every argument before the bus is opened (``UsageError``); returns (node ids by wheel, spec)."""
+    from toecan.alignment import WHEELS
+    from toecan.spec import SpecError, VehicleSpec
+
+    node_ids = None
+    if args.node_ids:
+        node_ids = dict(zip(WHEELS, parse_node_ids(args.node_ids, count=len(WHEELS))))
+    check_number(args.duration, "--duration", minimum=0, strict_minimum=True, unit=" seconds")
+    if args.duration is not None and not args.live:
+        raise UsageError("--duration applies only with --live (the procedure itself runs until it is done)")
+    check_number(args.sync_hz, "--sync-hz", minimum=0, unit=" Hz")
+    check_number(args.boot_timeout, "--boot-timeout", minimum=0, strict_minimum=True, unit=" seconds")
+    if args.bitrate is not None and args.bitrate <= 0:
+        raise UsageError(f"--bitrate must be a positive number of bit/s, got {args.bitrate}")
+    check_interface(args.interface)
+    check_output_file(args.html, "--html")
+    spec = None
+    if args.spec:
+        try:
+            spec = VehicleSpec.load(args.spec)
+        except (SpecError, OSError, UnicodeDecodeError) as exc:
+            raise UsageError(str(exc)) from None
+    return node_ids, spec
 
 
 def _sim_truth(master: Any) -> Any:
@@ -119,7 +162,6 @@ def _last_bus_result(device: Any, timeout_s: float) -> Any:
 def run(args: argparse.Namespace) -> int:
     import can
 
-    from toecan.alignment import WHEELS
     from toecan.demo import LIVE_HEADER, format_live_row
     from toecan.master import (
         AlignmentMaster,
@@ -133,25 +175,11 @@ def run(args: argparse.Namespace) -> int:
     )
     from toecan.master.device import MasterDevice
     from toecan.report import AlignmentReport
-    from toecan.spec import SpecError, VehicleSpec
 
-    node_ids = None
-    if args.node_ids:
-        try:
-            ids = [int(x, 0) for x in args.node_ids.split(",") if x.strip()]
-        except ValueError:
-            return _fail(f"--node-ids must be four comma separated integers, got {args.node_ids!r}")
-        if len(ids) != 4:
-            return _fail(f"--node-ids needs four ids (FL,FR,RL,RR), got {len(ids)}")
-        node_ids = dict(zip(WHEELS, ids))
-    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
-        return _fail(f"--duration must be a positive number of seconds, got {args.duration}")
-    spec = None
-    if args.spec:
-        try:
-            spec = VehicleSpec.load(args.spec)
-        except (SpecError, OSError) as exc:
-            return _fail(str(exc))
+    try:
+        node_ids, spec = _check(args)
+    except UsageError as exc:
+        return _fail(str(exc))
     try:
         kw: dict[str, Any] = {"sync_hz": args.sync_hz, "heartbeat_ms": args.heartbeat_ms,
                               "boot_timeout_s": args.boot_timeout}
@@ -174,18 +202,31 @@ def run(args: argparse.Namespace) -> int:
     jsonl = args.json and args.live
     log = sys.stderr if args.json else sys.stdout
 
+    status_line = StatusLine()
+
     def on_event(ev: MasterEvent) -> None:
+        if ev.kind is EventKind.STEP_STARTED:
+            status_line.show(f"step: {ev.message}")
+        elif ev.kind is EventKind.PROMPT:
+            status_line.show(f"technician: {ev.message}")
+        elif ev.kind is EventKind.PROGRESS:
+            fraction = ev.data.get("fraction")
+            status_line.show(ev.message, None if fraction is None else float(fraction))
+        if ev.kind is EventKind.PROGRESS and ev.data.get("fraction") is not None:
+            return  # the updates of a known-length wait: only the status line shows them
         if jsonl:
             emit_json({"type": "event", "kind": ev.kind.value, "wheel": ev.wheel, "message": ev.message,
                        "t_s": ev.t_s})
-        elif ev.kind not in (EventKind.PROGRESS, EventKind.NODE_STATE):
+        elif ev.kind is EventKind.NODE_STATE or (ev.kind is EventKind.PROGRESS and args.operator == "terminal"):
+            pass  # the terminal operator prints the progress text itself
+        else:
             who = f"{ev.wheel} " if ev.wheel else ""
-            print(f"[{ev.kind.value}] {who}{ev.message}", file=log, flush=True)
+            with out_lock:
+                status_line.clear()
+                print(f"[{ev.kind.value}] {who}{ev.message}", file=log, flush=True)
 
-    def on_term(signum: int, frame: Any) -> None:
-        raise _Stop()
-
-    previous = signal.signal(signal.SIGTERM, on_term) if threading.current_thread() is threading.main_thread() else None
+    signals = stop_on_signals()
+    signals.__enter__()
     bus_kwargs: dict[str, Any] = {}
     if args.bitrate:
         bus_kwargs["bitrate"] = args.bitrate
@@ -193,7 +234,8 @@ def run(args: argparse.Namespace) -> int:
         try:
             master = AlignmentMaster.open(args.interface, args.channel, config=config, **bus_kwargs)
         except (can.CanError, OSError, ValueError, ImportError) as exc:
-            return _fail(f"cannot open the CAN bus ({args.interface or 'from config'}:{args.channel or ''}): {exc}")
+            return _fail(f"cannot open the CAN bus ({args.interface or 'from config'}:{args.channel or ''}): {exc}",
+                         EXIT_FAILURE)
         status = 0
         device = MasterDevice(master)
         try:
@@ -203,7 +245,8 @@ def run(args: argparse.Namespace) -> int:
             device.start()  # node 0x10: result PDOs and procedure objects for a lift controller
             calibrate = {"auto": None, "always": True, "never": False}[args.calibrate]
             if calibrate is False and master.needs_calibration():
-                return _fail(f"--calibrate never, but {', '.join(master.needs_calibration())} hold no calibration", 1)
+                return _fail(f"--calibrate never, but {', '.join(master.needs_calibration())} hold no calibration",
+                             EXIT_FAILURE)
             proc = master.run_procedure(calibrate=calibrate, runout=not args.no_runout)
             result = proc.result
             if args.live:
@@ -232,7 +275,7 @@ def run(args: argparse.Namespace) -> int:
                             else:
                                 flags = "".join(w[0] + w[1].lower() if lw.valid else "--" for w, lw in r.wheels.items())
                                 say(format_live_row(time.monotonic() - t0, r.result, flags))
-                    except (KeyboardInterrupt, _Stop):
+                    except (KeyboardInterrupt, Interrupted):
                         pass
                 latest = master.reading()
                 if latest is not None and latest.valid:
@@ -260,8 +303,12 @@ def run(args: argparse.Namespace) -> int:
             if truth is not None:
                 meta["truth_source"] = "simulated sensors' 0x5F01 (toe, camber)"
             report = AlignmentReport(after=result, spec=spec, truth=truth, meta=meta)
+            status_line.clear()
             if args.html is not None:
-                args.html.write_text(report.to_html(), encoding="utf-8")
+                try:
+                    args.html.write_text(report.to_html(), encoding="utf-8")
+                except OSError as exc:  # checked before the run; the report still goes to stdout below
+                    status = _fail(f"cannot write {args.html}: {exc.strerror or exc}", EXIT_FAILURE)
             if jsonl:
                 emit_json({"type": "report", **report.to_dict()})
             elif args.json:
@@ -269,17 +316,17 @@ def run(args: argparse.Namespace) -> int:
             else:
                 print(report.to_text(), end="", flush=True)
         except ProcedureAborted as exc:
-            status = _fail(str(exc), 1)
+            status = _fail(str(exc), EXIT_FAILURE)
         except MasterError as exc:
-            status = _fail(f"the procedure failed: {exc}", 1)
-        except (KeyboardInterrupt, _Stop):
-            status = _fail("interrupted", 130)
+            status = _fail(f"the procedure failed: {exc}", EXIT_FAILURE)
+        except (KeyboardInterrupt, Interrupted):
+            status = _fail("interrupted", EXIT_INTERRUPTED)
         except OSError as exc:
-            status = _fail(str(exc), 1)
+            status = _fail(str(exc), EXIT_FAILURE)
         finally:
+            status_line.clear()
             device.stop()
             master.close()
         return status
     finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+        signals.__exit__(None, None, None)

@@ -81,6 +81,8 @@ class Vehicle:
         if isinstance(y, bool) or not isinstance(y, (int, float)) or not math.isfinite(y) or abs(y) > 45:
             raise VehicleFileError(f"{where}: vehicle_yaw_deg must be a finite number within ±45°, got {y!r}")
         object.__setattr__(self, "vehicle_yaw_deg", float(y))
+        if self.imu_grade is not None and not isinstance(self.imu_grade, str):
+            raise VehicleFileError(f"{where}: imu_grade must be a grade name (a string), got {self.imu_grade!r}")
         if self.imu_grade is not None and self.imu_grade not in GRADES:
             raise VehicleFileError(f"{where}: unknown imu_grade {self.imu_grade!r}; known: {', '.join(sorted(GRADES))}")
 
@@ -96,8 +98,15 @@ class Vehicle:
                 data = json.loads(path.read_text(encoding="utf-8"))
             except FileNotFoundError:
                 raise VehicleFileError(f"vehicle file {where} not found") from None
+            except IsADirectoryError:
+                raise VehicleFileError(f"vehicle file {where} is a directory, not a JSON file") from None
+            except UnicodeDecodeError as exc:
+                raise VehicleFileError(f"{where}: not a UTF-8 text file ({exc.reason} at byte {exc.start}); "
+                                       "a vehicle file is JSON in UTF-8") from None
             except json.JSONDecodeError as exc:
                 raise VehicleFileError(f"{where}: not valid JSON ({exc})") from None
+            except OSError as exc:
+                raise VehicleFileError(f"cannot read vehicle file {where}: {exc.strerror or exc}") from None
         if not isinstance(data, Mapping):
             raise VehicleFileError(f"{where}: must hold a JSON object, got {type(data).__name__}")
         for key in ("toe_deg", "camber_deg"):
@@ -107,6 +116,9 @@ class Vehicle:
         if unknown:
             raise VehicleFileError(f"{where}: unknown key(s) {', '.join(unknown)}; allowed: {', '.join(sorted(_KEYS))}")
         name = data.get("name", Path(where).stem if not isinstance(source, Mapping) else "vehicle")
+        for key, value in (("name", name), ("description", data.get("description", ""))):
+            if not isinstance(value, str):
+                raise VehicleFileError(f"{where}: {key} must be a string, got {value!r}")
         return cls(
             toe_deg=_wheel_map("toe_deg", data["toe_deg"], where),
             camber_deg=_wheel_map("camber_deg", data["camber_deg"], where),

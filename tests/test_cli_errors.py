@@ -1,0 +1,242 @@
+"""toecan demo / sim / master: bad input ends in one line and the one exit-status rule, before any work starts."""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+import pytest
+
+from toecan.cli import main
+from toecan.cli.common import (
+    EXIT_FAILURE,
+    EXIT_INTERRUPTED,
+    EXIT_USAGE,
+    Interrupted,
+    StatusLine,
+    UsageError,
+    check_number,
+    check_output_file,
+    parse_node_ids,
+    stop_on_signals,
+)
+
+GOOD_WHEELS = {"FL": 0.0, "FR": 0.0, "RL": 0.0, "RR": 0.0}
+
+
+def run_cli(argv: list[str]) -> tuple[int, str, str]:
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        rc = main(argv)
+    return rc, out.getvalue(), err.getvalue()
+
+
+def bad_vehicle_files(tmp_path: Path) -> dict[str, tuple[Path, str]]:
+    """name → (path, what the one-line error says)."""
+    rand = tmp_path / "rand.bin"
+    rand.write_bytes(bytes(range(128, 256)) * 4)
+    utf16 = tmp_path / "car-utf16.json"
+    utf16.write_text(json.dumps({"toe_deg": GOOD_WHEELS, "camber_deg": GOOD_WHEELS}), encoding="utf-16")
+    folder = tmp_path / "a-folder"
+    folder.mkdir()
+    grade_list = tmp_path / "grade-list.json"
+    grade_list.write_text(json.dumps({"toe_deg": GOOD_WHEELS, "camber_deg": GOOD_WHEELS, "imu_grade": ["x"]}))
+    name_obj = tmp_path / "name-obj.json"
+    name_obj.write_text(json.dumps({"toe_deg": GOOD_WHEELS, "camber_deg": GOOD_WHEELS, "name": {"a": 1}}))
+    return {
+        "binary": (rand, "not a UTF-8 text file"),
+        "utf-16": (utf16, "not a UTF-8 text file"),
+        "directory": (folder, "is a directory"),
+        "imu_grade list": (grade_list, "imu_grade must be a grade name"),
+        "name object": (name_obj, "name must be a string"),
+    }
+
+
+@pytest.mark.parametrize("case", ["binary", "utf-16", "directory", "imu_grade list", "name object"])
+@pytest.mark.parametrize("command", ["demo", "sim"])
+def test_a_bad_vehicle_file_is_one_line_and_exit_2(command: str, case: str, tmp_path: Path) -> None:
+    path, message = bad_vehicle_files(tmp_path)[case]
+    extra = ["-i", "virtual", "-c", "test-cli-errors"] if command == "sim" else []
+    rc, out, err = run_cli([command, *extra, "--vehicle", str(path)])
+    assert rc == EXIT_USAGE and message in err and "Traceback" not in err
+    assert err.count("\n") == 1 and err.startswith(f"toecan {command}: error: ") and out == ""
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--units", "mm"], "--units mm needs --rim-diameter-mm"),
+        (["--units", "mm", "--rim-diameter-mm", "-5"], "--rim-diameter-mm must be a finite number > 0"),
+        (["--rim-diameter-mm", "400"], "--rim-diameter-mm applies only with --units mm"),
+        (["--live", "nan"], "--live must be a finite number >= 0"),
+        (["--live", "inf"], "--live must be a finite number >= 0"),
+        (["--html", "/nonexistent-dir/report.html"], "the directory /nonexistent-dir does not exist"),
+    ],
+)
+def test_demo_refuses_before_the_run(argv: list[str], message: str) -> None:
+    rc, out, err = run_cli(["demo", *argv])
+    assert rc == EXIT_USAGE and message in err and "Traceback" not in err
+    assert out == ""  # nothing ran: not even the demo's first line
+
+
+def test_demo_html_into_a_directory_is_refused_before_the_run(tmp_path: Path) -> None:
+    rc, out, err = run_cli(["demo", "--html", str(tmp_path)])
+    assert rc == EXIT_USAGE and "is a directory" in err and out == ""
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--misalignment-deg", "-1"], "--misalignment-deg must be a finite number >= 0"),
+        (["--misalignment-deg", "nan"], "--misalignment-deg must be a finite number"),
+        (["--node-ids", "16,2,3,4"], "node id 16 (0x10) is the alignment master's own"),
+        (["--node-ids", "0,2,3,4"], "node ids are 1..127"),
+        (["--node-ids", "1,2"], "--node-ids: 2 ids for 4 wheels"),
+        (["--rate-hz", "1e9"], "--rate-hz must be a finite number > 0 and <= 1000"),
+        (["--rate-hz", "inf"], "--rate-hz must be a finite number"),
+        (["--duration", "nan"], "--duration must be a finite number"),
+        (["-i", "no-such-interface"], "unknown python-can interface 'no-such-interface'"),
+    ],
+)
+def test_sim_argument_errors_are_usage_errors_not_bus_errors(argv: list[str], message: str) -> None:
+    rc, out, err = run_cli(["sim", "-i", "virtual", "-c", "test-cli-errors", *argv, "--duration", "0"]
+                           if "--duration" not in argv else ["sim", "-i", "virtual", "-c", "test-cli-errors", *argv])
+    assert rc == EXIT_USAGE and message in err, err
+    assert "cannot start on the CAN bus" not in err and "Traceback" not in err and out == ""
+
+
+def test_sim_state_dir_that_is_a_file_is_a_usage_error(tmp_path: Path) -> None:
+    f = tmp_path / "state"
+    f.write_text("not a directory")
+    rc, out, err = run_cli(["sim", "-i", "virtual", "-c", "test-cli-errors", "--state-dir", str(f), "--duration", "0"])
+    assert rc == EXIT_USAGE and "--state-dir" in err and "not a directory" in err
+    assert "cannot start on the CAN bus" not in err and out == ""
+
+
+def test_sim_a_bus_that_fails_to_open_is_a_runtime_failure() -> None:
+    rc, _, err = run_cli(["sim", "-i", "socketcan", "-c", "no-such-can9", "--duration", "0"])
+    assert rc == EXIT_FAILURE and "cannot start on the CAN bus" in err and "Traceback" not in err
+
+
+# -- the shared helpers (toecan.cli.common) ------------------------------------------------------------
+
+
+def test_parse_node_ids_refuses_the_masters_id_and_out_of_range_and_duplicates() -> None:
+    assert parse_node_ids("1, 2,0x3,4", count=4) == [1, 2, 3, 4]
+    for text, message in (("16", "alignment master's own"), ("0x10", "alignment master's own"),
+                          ("128", "1..127"), ("0", "1..127"), ("1,1", "distinct"), ("a", "comma separated")):
+        with pytest.raises(UsageError, match=message.replace(".", r"\.")):
+            parse_node_ids(text)
+    with pytest.raises(UsageError, match="needs 4 ids"):
+        parse_node_ids("1,2", count=4)
+
+
+def test_check_number_refuses_nan_and_inf_and_the_bounds() -> None:
+    check_number(None, "--x")
+    check_number(0.0, "--x", minimum=0)
+    for bad in (float("nan"), float("inf"), -1.0):
+        with pytest.raises(UsageError, match="--x must be a finite number"):
+            check_number(bad, "--x", minimum=0)
+    with pytest.raises(UsageError, match="> 0"):
+        check_number(0.0, "--x", minimum=0, strict_minimum=True)
+    with pytest.raises(UsageError, match="<= 10"):
+        check_number(11.0, "--x", maximum=10)
+
+
+def test_check_output_file(tmp_path: Path) -> None:
+    check_output_file(tmp_path / "new.html", "--html")
+    with pytest.raises(UsageError, match="is a directory"):
+        check_output_file(tmp_path, "--html")
+    with pytest.raises(UsageError, match="does not exist"):
+        check_output_file(tmp_path / "missing" / "r.html", "--html")
+
+
+def test_stop_on_signals_raises_then_restores_the_previous_handler() -> None:
+    assert threading.current_thread() is threading.main_thread()
+    calls: list[int] = []
+    previous = signal.signal(signal.SIGUSR1, lambda s, f: calls.append(s))
+    try:
+        with pytest.raises(Interrupted) as info:
+            with stop_on_signals((signal.SIGUSR1,)):
+                signal.raise_signal(signal.SIGUSR1)
+        assert info.value.signame == "SIGUSR1" and calls == []
+        signal.raise_signal(signal.SIGUSR1)  # the handler that was there is back
+        assert calls == [signal.SIGUSR1]
+        names: list[str] = []
+        with stop_on_signals((signal.SIGUSR1,), names.append):
+            signal.raise_signal(signal.SIGUSR1)
+        assert names == ["SIGUSR1"]
+    finally:
+        signal.signal(signal.SIGUSR1, previous)
+
+
+def test_status_line_draws_a_bar_on_a_terminal_and_nothing_elsewhere() -> None:
+    class Tty(io.StringIO):
+        def isatty(self) -> bool:
+            return True
+
+    tty = Tty()
+    s = StatusLine(tty)
+    s.show("holding still 5 s", 0.5)
+    assert "holding still 5 s" in tty.getvalue() and "[##########..........]  50%" in tty.getvalue()
+    s.clear()
+    assert tty.getvalue().endswith("\r\x1b[K")
+    pipe = io.StringIO()
+    StatusLine(pipe).show("x", 0.5)
+    assert pipe.getvalue() == ""
+
+
+# -- whole processes: a closed pipe, SIGTERM ------------------------------------------------------------
+
+
+def toecan(*args: str, env: dict[str, str] | None = None, **kw: object) -> subprocess.Popen[str]:
+    return subprocess.Popen([sys.executable, "-m", "toecan", *args], text=True, env={**os.environ, **(env or {})},
+                            start_new_session=True, **kw)  # type: ignore[call-overload]
+
+
+@pytest.mark.slow
+def test_demo_into_a_closed_pipe_stops_quietly(tmp_path: Path) -> None:
+    """`toecan demo --live 0 | head -1`: no BrokenPipe tracebacks, exit 0, the procedure does not run on."""
+    proc = toecan("-v", "demo", "--live", "0", stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                  env={"TMPDIR": str(tmp_path)})
+    try:
+        assert proc.stdout is not None
+        first = proc.stdout.readline()
+        proc.stdout.close()  # what head -1 does
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert first.startswith("toecan demo: 4 simulated wheel sensors")
+    assert proc.returncode == 0, err
+    assert "Traceback" not in err and "BrokenPipe" not in err
+    assert "measure done" not in err  # -v logs each step: it stopped long before the last one
+    assert list(tmp_path.glob("toecan-demo-*")) == []
+
+
+@pytest.mark.slow
+def test_sigterm_to_the_demo_removes_its_temporary_directory(tmp_path: Path) -> None:
+    proc = toecan("demo", "--live", "0", stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                  env={"TMPDIR": str(tmp_path)})
+    try:
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            if "step: calibrate" in line:
+                break
+        assert [p.name.startswith("toecan-demo-") for p in tmp_path.iterdir()] == [True]
+        assert list(next(tmp_path.iterdir()).glob("node-*.json"))  # the node files the issue saw left behind
+        os.killpg(proc.pid, signal.SIGTERM)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == EXIT_INTERRUPTED, err
+    assert "toecan demo: error: interrupted" in err and "Traceback" not in err
+    assert list(tmp_path.iterdir()) == []
