@@ -240,3 +240,45 @@ def test_sigterm_to_the_demo_removes_its_temporary_directory(tmp_path: Path) -> 
     assert proc.returncode == EXIT_INTERRUPTED, err
     assert "toecan demo: error: interrupted" in err and "Traceback" not in err
     assert list(tmp_path.iterdir()) == []
+
+
+# -- library noise, grades in --help ----------------------------------------------------------------------
+
+NOISE = ("from toecan.cli import main; import logging, sys; main(sys.argv[1:]); "
+         "logging.getLogger('canopen.sdo.client').error('Transfer aborted by client with code 0x05040000'); "
+         "logging.getLogger('can.bus').warning('UdpMulticastBus was not properly shut down')")
+
+
+@pytest.mark.parametrize("verbose", [False, True])
+def test_library_log_lines_only_with_v(verbose: bool) -> None:
+    argv = [*(["-v"] if verbose else []), "demo", "--seed", "-1"]
+    done = subprocess.run([sys.executable, "-c", NOISE, *argv], capture_output=True, text=True, timeout=60)
+    assert "toecan demo: error: --seed must be >= 0" in done.stderr
+    for line in ("Transfer aborted by client", "was not properly shut down"):
+        assert (line in done.stderr) is verbose, done.stderr
+
+
+def test_sim_help_states_the_grade_default_that_applies(capsys: pytest.CaptureFixture[str]) -> None:
+    from toecan.sim import Vehicle
+
+    with pytest.raises(SystemExit):
+        main(["sim", "--help"])
+    out = capsys.readouterr().out
+    assert Vehicle.demo().imu_grade == "industrial"
+    assert "else consumer" in out and "demo vehicle's is industrial" in " ".join(out.split())
+    assert "default consumer)" not in out
+
+
+def test_the_demo_grade_is_the_same_with_and_without_the_demo_vehicle_file(capsys: pytest.CaptureFixture[str]) -> None:
+    import toecan
+    from toecan.demo import DEMO_GRADE, demo_grade
+    from toecan.sim import Vehicle
+
+    file_vehicle = Vehicle.from_json(Path(toecan.__file__).parent / "vehicles" / "demo.json")
+    assert file_vehicle.imu_grade == "industrial"  # `toecan demo --vehicle toecan/vehicles/demo.json`
+    assert demo_grade(None) == demo_grade(None, file_vehicle) == DEMO_GRADE == "navigation"
+    assert demo_grade("industrial", file_vehicle) == "industrial"
+    with pytest.raises(SystemExit):
+        main(["demo", "--help"])
+    out = " ".join(capsys.readouterr().out.split())
+    assert 'IMU grade: --grade, else "navigation"' in out and "Reproducible:" in out

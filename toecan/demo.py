@@ -36,12 +36,17 @@ from toecan.alignment import AXLES, WHEELS, AlignmentResult, truth_result
 from toecan.report import AlignmentReport
 from toecan.spec import VehicleSpec
 
-__all__ = ["DEMO_GRADE", "DemoResult", "run_demo", "errors_deg", "format_errors", "format_live_row", "LIVE_HEADER"]
+__all__ = ["DEMO_GRADE", "demo_grade", "DemoResult", "run_demo", "errors_deg", "format_errors", "format_live_row", "LIVE_HEADER"]
 
 #: The best IMU grade of ``toecan.sim.GRADES``: the demo's default.
 DEMO_GRADE = "navigation"
 
 _channels = itertools.count(1)
+
+
+def demo_grade(grade: str | None, vehicle: Any = None) -> str:
+    """The demo's IMU grade: ``grade``, else ``DEMO_GRADE`` whatever the vehicle (its imu_grade is ``toecan sim``'s)."""
+    return grade or DEMO_GRADE
 
 
 def errors_deg(measured: AlignmentResult, truth: AlignmentResult) -> dict[str, Any]:
@@ -187,7 +192,7 @@ def run_demo(
     # imu_grade describes the sensor units `toecan sim` simulates, so `toecan demo` and `toecan demo --vehicle
     # toecan/vehicles/demo.json` (imu_grade industrial) run the same
     veh = Vehicle.demo() if vehicle is None else (vehicle if isinstance(vehicle, Vehicle) else Vehicle.from_json(vehicle))
-    chosen = grade or DEMO_GRADE
+    chosen = demo_grade(grade, veh)
     if chosen not in GRADES:
         raise ValueError(f"unknown IMU grade {chosen!r}; known grades: {', '.join(sorted(GRADES))}")
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
