@@ -142,7 +142,10 @@ class Plc:
             self.progress.append(self.sdo(PROC, PROGRESS))
             if state == WAITING:
                 seq, code = self.sdo(PROMPT, P_SEQ), self.sdo(PROMPT, P_CODE)
-                if code and seq not in handled:
+                if code == 0x80 and seq not in handled:  # a redo offered after a slip: this PLC declines (ABORT)
+                    handled.add(seq)
+                    self.write(PROC, CMD, ABORT)
+                elif code and seq not in handled:
                     mask, angle, text = self.sdo(PROMPT, P_WHEELS), self.sdo(PROMPT, P_ANGLE), self.sdo(PROMPT, P_TEXT)
                     self.prompts.append((seq, code, mask, angle, text))
                     assert technician is not None, f"unexpected prompt {text!r}"
@@ -309,7 +312,7 @@ def test_commands_in_the_wrong_state_and_wrong_acknowledgements_are_refused() ->
         assert plc.abort_code(PROMPT, P_ACK, 1) == DEVICE_STATE  # no prompt open
         assert plc.abort_code(PROC, CMD, ABORT) == DEVICE_STATE  # nothing to abort
         assert plc.abort_code(PROC, CMD, 0x08) == VALUE_RANGE  # not a command
-        assert plc.abort_code(PROC, CMD, 0x12) == VALUE_RANGE  # beyond the EDS limit
+        assert plc.abort_code(PROC, CMD, 0x13) == VALUE_RANGE  # beyond the EDS limit (0x12 is RETRY)
         assert plc.abort_code(PROC, WHEEL_SEL, 5) == VALUE_RANGE
         assert plc.abort_code(PROC, STATE, 0) == READ_ONLY
         assert plc.abort_code(0x2000, 1, 0) == READ_ONLY
@@ -582,8 +585,9 @@ def test_procedure_enums_match_the_eds_descriptions_and_sub_indices() -> None:
     codes = proc[p.ProcedureSub.ERROR_CODE].description
     assert all(f"0x{e.value:04X}" in codes for e in p.MasterErrorCode if e)
     prompts = prompt[p.PromptSub.CODE].description
-    assert all(f"{c.value} " in prompts for c in p.PromptCode)
-    assert [int(c) for c in p.PromptCode][1:] == [int(p.SimAction[c.name]) for c in p.PromptCode][1:]
+    assert all(f"{f'0x{c.value:02X}' if c >= 0x80 else c.value} " in prompts for c in p.PromptCode)
+    actions = [c for c in p.PromptCode if 0 < c < 0x80]  # RETRY_OFFERED (0x80) is no action
+    assert [int(c) for c in actions] == [int(p.SimAction[c.name]) for c in actions]
     eds = configparser.RawConfigParser()
     eds.read(MASTER_EDS)
     bits = eds["3002"]["Description"]  # canopen keeps no description for an ARRAY

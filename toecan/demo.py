@@ -241,7 +241,7 @@ def run_demo(
             master = AlignmentMaster.open("virtual", ch, config=cfg)
             try:
                 master.operator = SimOperator(master, turn_s=motions["turn"], transfer_s=motions["transfer"],
-                                              mount_s=motions["mount"], roll_s=motions["roll"])
+                                              mount_s=motions["mount"], roll_s=motions["roll"], retries=2)
                 master.on_event(on_event)
                 master.start()
                 proc = master.run_procedure(calibrate=True)

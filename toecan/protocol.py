@@ -460,6 +460,7 @@ class ProcedureCommand(enum.IntEnum):
     FULL_WITH_CALIBRATION = 0x07  # calibrate all four, zero, mount, runout, measure
     ABORT = 0x10
     RESET = 0x11
+    RETRY = 0x12  # while a redo is offered (0x3001 sub1 = RETRY_OFFERED): redo that pose/step, keep what is done
 
 
 class ProcedureState(enum.IntEnum):
@@ -484,7 +485,7 @@ class ProcedureStep(enum.IntEnum):
 
 
 class PromptCode(enum.IntEnum):
-    """Master 0x3001 sub1: what the technician is asked to do (the same numbers as SimAction 1-5)."""
+    """Master 0x3001 sub1: what the technician is asked to do (1-5: the same numbers as SimAction 1-5)."""
 
     NONE = 0
     PLACE_ON_PLATFORM = 1
@@ -492,6 +493,7 @@ class PromptCode(enum.IntEnum):
     PLACE_IN_FIXTURE = 3
     MOUNT = 4
     ROLL_WHEEL = 5  # by 0x3001 sub3 deg
+    RETRY_OFFERED = 0x80  # not an action: a recoverable slip (text in sub6); RETRY (0x3000 sub1 = 0x12) redoes it
 
 
 class MasterErrorCode(enum.IntEnum):

@@ -240,7 +240,7 @@ def run(args: argparse.Namespace) -> int:
         device = MasterDevice(master)
         try:
             master.on_event(on_event)
-            master.operator = SimOperator(master) if args.operator == "sim" else TerminalOperator(output=log)
+            master.operator = SimOperator(master, retries=2) if args.operator == "sim" else TerminalOperator(output=log)
             master.start()
             device.start()  # node 0x10: result PDOs and procedure objects for a lift controller
             calibrate = {"auto": None, "always": True, "never": False}[args.calibrate]

@@ -34,7 +34,8 @@ EDS) reads the results and drives the procedure here, with no Python:
   command the state does not allow aborts 0x08000022, a value out of range
   0x06090030. ABORT ends the command at its next prompt or progress message
   or between steps (the master's steps offer no earlier point); the command
-  then ends in error 0x0001.
+  then ends in error 0x0001. RETRY (0x12) answers a redo offer (0x3001 sub1
+  = 0x80, ``LiftControllerOperator.offer_retry``); at any other time 0x08000022.
 - Technician prompt 0x3001: served by the attached prompt source
   (``toecan.master.liftcontroller.LiftControllerOperator``); without one it
   reads "no prompt" and an acknowledgement aborts 0x08000022.
@@ -797,6 +798,12 @@ class MasterDevice:
         except ValueError:
             raise CommandRefused(f"unknown command 0x{value:02X}", SdoAbortCode.VALUE_RANGE) from None
         wake = False
+        if cmd is ProcedureCommand.RETRY:  # the answer to a redo offer: the prompt source decides (0x08000022 else)
+            prompts = self._prompts
+            if not self._running or prompts is None or not hasattr(prompts, "retry"):
+                raise CommandRefused("RETRY: no command is waiting for a redo", SdoAbortCode.DEVICE_STATE)
+            prompts.retry()
+            return
         with self._lock:
             busy = self._running or self._foreign_step is not None
             if cmd is ProcedureCommand.NONE:

@@ -13,12 +13,21 @@ an NMT reset of the master device, the device stopping) and
 seconds (0 = wait forever). An acknowledgement with no prompt open aborts
 0x08000022, one with another number 0x06090030; neither changes anything.
 
+After a recoverable slip (turn too small, sensor moved, capture not still,
+not at rest in time) it offers a redo: a prompt with code RETRY_OFFERED (0x80),
+the error in its text (sub6) and the wheel in sub2. The lift controller
+writes RETRY (0x3000 sub1 = 0x12) to redo that pose or step with what is
+done kept, or ABORT (0x10) to end the command with the slip's error code;
+acknowledging that prompt by sub5 aborts 0x08000022, and without an answer
+within 0x3001 sub7 seconds the slip's error ends the command.
+
 The integrator's sequence (SDO to node 0x10)::
 
     write 0x3000 sub2 = wheels (0 all), 0x3000 sub1 = command
     loop: read 0x3000 sub3 (state)
           state 2 (waiting): read 0x3001 sub4 (sequence); if new: read sub1 (code),
                  sub2 (wheels), sub3 (angle), sub6 (text); have it done; write sub4's value to 0x3001 sub5
+                 (code 0x80, a redo offered: write 0x3000 sub1 = 0x12 to redo, or 0x10 to end)
           state 3 (done): read the results 0x2000.. (or take TPDO1-3)
           state 0x80 (error): read 0x3000 sub6 (code), sub7 (wheel), sub9 (text); write 0x3000 sub1 = 0x11
 """
@@ -34,7 +43,7 @@ from toecan.alignment import WHEELS
 from toecan.protocol import MASTER_WHEEL_SUB, PromptCode, PromptSub, SdoAbortCode
 
 from .device import CommandRefused, MasterDevice
-from .errors import OperatorError, ProcedureAborted
+from .errors import OperatorError, ProcedureAborted, ProcedureError
 from .operator import Action, Instruction
 
 __all__ = ["Prompt", "PromptTimeoutError", "LiftControllerOperator", "PROMPT_CODES", "wheel_mask"]
@@ -47,6 +56,8 @@ PROMPT_CODES: dict[Action, PromptCode] = {
     Action.MOUNT: PromptCode.MOUNT,
     Action.ROLL_WHEEL: PromptCode.ROLL_WHEEL,
 }
+#: The prompt text of a redo offer: the slip, then what RETRY does.
+RETRY_TEXT = "{error} -- RETRY (0x3000 sub1 = 0x12) redoes {what}, ABORT (0x10) ends"
 
 _NO_PROMPT = "no prompt"
 
@@ -70,7 +81,7 @@ class Prompt:
     wheels: tuple[str, ...]
     angle_deg: float
     text: str
-    instruction: Instruction
+    instruction: Instruction | None  # None for a redo offer (code RETRY_OFFERED)
 
     @property
     def wheel_mask(self) -> int:
@@ -98,6 +109,7 @@ class LiftControllerOperator:
         self._sequence = 0
         self._current: Prompt | None = None
         self._acknowledged = 0
+        self._retry: bool | None = None  # the answer to the open redo offer
         self.prompts: list[Prompt] = []
         self.last_message = ""
         device.attach_prompts(self)
@@ -132,6 +144,45 @@ class LiftControllerOperator:
                 if self._current is prompt:
                     self._current = None
         self._write_log(f"[lift controller] prompt {prompt.sequence} acknowledged")
+
+    def offer_retry(self, error: ProcedureError, what: str) -> bool:
+        """Publish a redo offer and wait for RETRY (True) or ABORT / the prompt timeout (False)."""
+        if self.device.abort_requested:
+            return False
+        timeout_s = self.device.prompt_timeout_s
+        with self._cond:
+            self._sequence = self._sequence % 0xFFFF + 1
+            wheels = (error.wheel,) if error.wheel in MASTER_WHEEL_SUB else ()
+            prompt = Prompt(self._sequence, PromptCode.RETRY_OFFERED, wheels, 0.0,
+                            RETRY_TEXT.format(error=error, what=what), None)
+            self._current = prompt
+            self._retry = None
+            self.prompts.append(prompt)
+        self._write_log(f"[lift controller] prompt {prompt.sequence}: {prompt.text}")
+        deadline = None if timeout_s is None else time.monotonic() + timeout_s
+        with self._cond:
+            try:
+                while self._retry is None and not self.device.abort_requested:
+                    left = None if deadline is None else deadline - time.monotonic()
+                    if left is not None and left <= 0:
+                        break
+                    self._cond.wait(timeout=0.25 if left is None else min(left, 0.25))
+                redo = bool(self._retry)
+            finally:
+                if self._current is prompt:
+                    self._current = None
+                self._retry = None
+        self._write_log(f"[lift controller] prompt {prompt.sequence}: {'RETRY' if redo else 'no retry'}")
+        return redo
+
+    def retry(self) -> None:
+        """RETRY (0x3000 sub1 = 0x12) from the lift controller (``CommandRefused`` unless a redo is offered)."""
+        with self._cond:
+            p = self._current
+            if p is None or p.code is not PromptCode.RETRY_OFFERED:
+                raise CommandRefused("RETRY: no redo is offered (0x3001 sub1 is not 0x80)", SdoAbortCode.DEVICE_STATE)
+            self._retry = True
+            self._cond.notify_all()
 
     def inform(self, message: str) -> None:
         """Progress text (the device shows it in 0x3000 sub10); an abort asked for meanwhile ends the step here."""
@@ -175,6 +226,9 @@ class LiftControllerOperator:
             if sequence != p.sequence:
                 raise CommandRefused(f"acknowledge {sequence}: the open prompt is number {p.sequence}",
                                      SdoAbortCode.VALUE_RANGE)
+            if p.code is PromptCode.RETRY_OFFERED:
+                raise CommandRefused(f"acknowledge {sequence}: a redo is offered; answer RETRY (0x3000 sub1 = "
+                                     "0x12) or ABORT (0x10)", SdoAbortCode.DEVICE_STATE)
             self._acknowledged = sequence
             self._current = None
             self._cond.notify_all()

@@ -13,6 +13,13 @@ The same procedure runs against three kinds of operator:
 An instruction names an action, the wheels (sensors) it applies to and its
 angle; ``perform`` returns when it is done and raises ``ProcedureAborted``
 when the technician gives up. ``inform`` passes progress text.
+
+A technician's slip need not end the job: after a recoverable error (a turn
+too small, a sensor moved, a capture not still, not at rest in time) the
+procedure calls the operator's optional ``offer_retry(error, what)``; True
+redoes ``what`` (that pose, that wait, that sensor's calibration) and keeps
+what is done, False ends the step with the error as before. An operator
+without the method never retries. Aborting stays one answer away.
 """
 
 from __future__ import annotations
@@ -25,9 +32,9 @@ from typing import IO, Protocol, runtime_checkable
 
 from toecan.protocol import SimAction, SimActionState, SimActionSub, SimObject
 
-from .errors import OperatorError, ProcedureAborted
+from .errors import OperatorError, ProcedureAborted, ProcedureError
 
-__all__ = ["Action", "Instruction", "Operator", "SdoAccess", "TerminalOperator", "SimOperator"]
+__all__ = ["Action", "Instruction", "Operator", "RetryOffer", "SdoAccess", "TerminalOperator", "SimOperator"]
 
 
 class Action(str, enum.Enum):
@@ -83,6 +90,15 @@ class Operator(Protocol):
         ...
 
 
+@runtime_checkable
+class RetryOffer(Protocol):
+    """An operator that can redo after a recoverable slip (see the module docstring)."""
+
+    def offer_retry(self, error: ProcedureError, what: str) -> bool:
+        """True: redo ``what`` (what is done is kept); False: end the step with ``error``."""
+        ...
+
+
 class SdoAccess(Protocol):
     """What ``SimOperator`` needs from the master: SDO to a wheel's node, serialised per node."""
 
@@ -111,6 +127,13 @@ class TerminalOperator:
         self.output.write(f"    {message}\n")
         self.output.flush()
 
+    def offer_retry(self, error: ProcedureError, what: str) -> bool:
+        """Ask at the terminal: Enter redoes ``what``, q + Enter (or end of input) ends the step with ``error``."""
+        self.output.write(f"\n!!! {error}\n    Press Enter to redo {what} (what is done is kept), q + Enter aborts: ")
+        self.output.flush()
+        answer = self.input.readline()
+        return answer != "" and answer.strip().lower() not in ("q", "quit", "abort")
+
 
 _SIM_ACTION = {
     Action.PLACE_ON_PLATFORM: SimAction.PLACE_ON_PLATFORM,
@@ -130,7 +153,10 @@ class SimOperator:
     action state ≥ 0x80 (not possible here, bad parameter) raises
     ``OperatorError``. ``wobble_deg`` is left on the sensor after each turn
     (tests set it to make a sensor "move"); durations are simulated motion
-    times in seconds.
+    times in seconds. ``retries``: how many redo offers after a recoverable
+    slip it accepts in all (default 0: the slip ends the step, as tests of
+    each error expect; the demo and ``toecan master --operator sim`` allow
+    2); ``retried`` lists the ``what`` of each accepted one.
     """
 
     def __init__(
@@ -145,6 +171,7 @@ class SimOperator:
         poll_s: float = 0.05,
         timeout_margin_s: float = 10.0,
         log: IO[str] | None = None,
+        retries: int = 0,
     ) -> None:
         self.sdo = sdo
         self.turn_s = turn_s
@@ -156,6 +183,10 @@ class SimOperator:
         self.timeout_margin_s = timeout_margin_s
         self.log = log
         self.performed: list[Instruction] = []
+        if isinstance(retries, bool) or not isinstance(retries, int) or retries < 0:
+            raise ValueError(f"retries must be a non-negative integer, got {retries!r}")
+        self.retries = retries
+        self.retried: list[str] = []
 
     def _duration(self, action: Action) -> float:
         return {
@@ -206,3 +237,12 @@ class SimOperator:
     def inform(self, message: str) -> None:
         if self.log is not None:
             self.log.write(f"    {message}\n")
+
+    def offer_retry(self, error: ProcedureError, what: str) -> bool:
+        """Redo while fewer than ``retries`` redos were accepted (a simulated technician tries again)."""
+        if len(self.retried) >= self.retries:
+            return False
+        self.retried.append(what)
+        if self.log is not None:
+            self.log.write(f"    [sim technician] {error}: redoing {what}\n")
+        return True

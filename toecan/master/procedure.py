@@ -313,22 +313,47 @@ class Procedure:
         self._event(EventKind.PROMPT, ins.text, instruction=ins)
         op.perform(ins)
 
+    def _offer_retry(self, error: ProcedureError, what: str, check: Callable[[], None]) -> bool:
+        """After a recoverable slip: ask the operator whether to redo ``what`` (False: let ``error`` end the step).
+
+        Operators without ``offer_retry`` never retry. An abort asked for
+        meanwhile wins (``check`` raises ProcedureAborted).
+        """
+        check()
+        offer = getattr(self.m.operator, "offer_retry", None)
+        if offer is None:
+            return False
+        self._event(EventKind.WARNING, f"{error.detail} — offering to redo {what}", wheel=error.wheel,
+                    code=error.code, retry=what)
+        redo = bool(offer(error, what))
+        if redo:
+            check()  # an abort asked for while the offer was open wins over the redo
+            self._event(EventKind.WARNING, f"redoing {what} (what is done is kept)", wheel=error.wheel,
+                        code=error.code, retry=what)
+        return redo
+
     def _wait(self, wheels: tuple[str, ...], predicate: Callable[[Any], bool], what: str,
               check: Callable[[], None], timeout_s: float | None = None) -> LiveReading:
         timeout = self.m.config.step_timeout_s if timeout_s is None else timeout_s
-        try:
-            return self.m._engine.wait_for(lambda r: all(predicate(r.wheels[w]) for w in wheels), timeout, check,
-                                           fresh=True)
-        except TimeoutError:
-            latest = self.m._engine.latest
-            detail = ""
-            if latest is not None:
-                bad = {w: latest.wheels[w].reasons for w in wheels if not predicate(latest.wheels[w])}
-                detail = "; ".join(f"{w}: {', '.join(r) or 'not ready'}" for w, r in bad.items())
-            raise SettleTimeoutError(
-                f"{what} not reached within {timeout:g} s ({detail})",
-                hint="make sure the sensors rest undisturbed",
-            ) from None
+        while True:
+            try:
+                return self.m._engine.wait_for(lambda r: all(predicate(r.wheels[w]) for w in wheels), timeout,
+                                               check, fresh=True)
+            except TimeoutError:
+                latest = self.m._engine.latest
+                detail = ""
+                bad_wheels: list[str] = list(wheels)
+                if latest is not None:
+                    bad = {w: latest.wheels[w].reasons for w in wheels if not predicate(latest.wheels[w])}
+                    detail = "; ".join(f"{w}: {', '.join(r) or 'not ready'}" for w, r in bad.items())
+                    bad_wheels = list(bad) or bad_wheels
+                error = SettleTimeoutError(
+                    f"{what} not reached within {timeout:g} s ({detail})",
+                    wheel=bad_wheels[0] if len(bad_wheels) == 1 else None,
+                    hint="make sure the sensors rest undisturbed",
+                )
+            if not self._offer_retry(error, f"the wait for {what}", check):
+                raise error
 
     def _wait_settled(self, wheels: tuple[str, ...], check: Callable[[], None]) -> LiveReading:
         return self._wait(wheels, lambda lw: lw.settled and lw.alive, "sensors at rest", check)
@@ -386,36 +411,86 @@ class Procedure:
                 link.write(SensorObject.CALIBRATION, CalibrationSub.SAMPLES_PER_CAPTURE, "H", plan.samples_per_capture)
                 link.write(SensorObject.CALIBRATION, CalibrationSub.STATIONARITY_LIMIT, "H",
                            int(round(plan.stationarity_limit_deg * 1000)))
+        results: dict[str, CalibrationResult] = {}
+        todo = wheels
+        while todo:  # a sensor whose poses do not fit (moved, platform not level, …) is calibrated again alone
+            try:
+                done, failed = self._calibrate_round(todo, plan, check)
+            except PoseTableFullError as exc:  # retries used the sensor's 8 pose slots: start it again
+                if not self._offer_retry(exc, f"the calibration of {', '.join(todo)}", check):
+                    raise
+                continue
+            if failed:  # nothing of this round is stored unless the technician redoes the failed sensors
+                first = failed[0][1]
+                again = tuple(w for w, _ in failed)
+                if not self._offer_retry(first, f"the calibration of {', '.join(again)}", check):
+                    raise first
+            results.update(self._store_all(done, check))
+            todo = tuple(w for w, _ in failed)
+        self._done("calibrate", t0)
+        return {w: results[w] for w in wheels}
+
+    def _calibrate_round(self, wheels: tuple[str, ...], plan: CalibrationPlan, check: Callable[[], None]
+                         ) -> tuple[dict[str, CalibrationResult], list[tuple[str, ProcedureError]]]:
+        """Platform, ZERO, every pose, the z-axis: the sensors whose poses fit, and those that do not (nothing stored).
+
+        A pose whose turn came out too small is offered for a redo (those
+        sensors only, turned again); the sensor's pose table keeps the
+        rejected capture, so each redo uses one of its 8 slots.
+        """
+        cfg = self.m.config
         self._perform(Action.PLACE_ON_PLATFORM, wheels, 0.0, 0)
         self._progress("waiting for the sensors to rest on the platform")
         self._wait_settled(wheels, check)
         for w in wheels:
             self._zero_sensor(w)
         poses: dict[str, list[PoseRecord]] = {w: [] for w in wheels}
-        heading = 0.0
+        slots = {w: 0 for w in wheels}  # poses in each sensor's table (ZERO cleared it)
         for i in range(plan.n_poses):
-            if i > 0:
-                turn = plan.turns_deg[i - 1]
-                heading += turn
-                self._perform(Action.TURN, wheels, turn, i)
-                self._progress(f"pose {i}: waiting for the sensors to rest")
-                self._wait_settled(wheels, check)
-            self._progress(f"pose {i}: capturing {plan.samples_per_capture} samples")
-            records = self._capture_all(wheels, i, plan, check)
-            for w in wheels:
-                poses[w].append(records[w])
+            todo = wheels
+            while todo:
                 if i > 0:
-                    got = _turn_between(poses[w][i - 1].euler_deg, records[w].euler_deg)
-                    want = abs(((plan.turns_deg[i - 1] + 180.0) % 360.0) - 180.0)
-                    if got < cfg.min_turn_deg and want >= cfg.min_turn_deg:
-                        raise TurnTooSmallError(
-                            f"pose {i} is only {got:.2f}° from pose {i - 1}; a turn of "
-                            f"{plan.turns_deg[i - 1]:+.0f}° was expected (at least {cfg.min_turn_deg:g}°)",
-                            wheel=w, hint=f"turn the sensor by {plan.turns_deg[i - 1]:+.0f}° and repeat the calibration",
-                        )
+                    self._perform(Action.TURN, todo, plan.turns_deg[i - 1], i)
+                    self._progress(f"pose {i}: waiting for the sensors to rest")
+                    self._wait_settled(todo, check)
+                self._progress(f"pose {i}: capturing {plan.samples_per_capture} samples")
+                records = self._capture_all(todo, i, slots, plan, check)
+                short: list[tuple[str, TurnTooSmallError]] = []
+                for w in todo:
+                    if i > 0:
+                        got = _turn_between(poses[w][i - 1].euler_deg, records[w].euler_deg)
+                        want = abs(((plan.turns_deg[i - 1] + 180.0) % 360.0) - 180.0)
+                        if got < cfg.min_turn_deg and want >= cfg.min_turn_deg:
+                            short.append((w, TurnTooSmallError(
+                                f"pose {i} is only {got:.2f}° from pose {i - 1}; a turn of "
+                                f"{plan.turns_deg[i - 1]:+.0f}° was expected (at least {cfg.min_turn_deg:g}°)",
+                                wheel=w, hint=f"turn the sensor by {plan.turns_deg[i - 1]:+.0f}° and repeat "
+                                              "the calibration",
+                            )))
+                            continue
+                    poses[w].append(records[w])
+                if short:
+                    again = tuple(w for w, _ in short)
+                    if not self._offer_retry(short[0][1], f"pose {i} of {', '.join(again)}", check):
+                        raise short[0][1]
+                    todo = again
+                else:
+                    todo = ()
             self._progress(f"pose {i} captured ({', '.join(wheels)})")
-        results = {w: self._evaluate(w, poses[w]) for w in wheels}
+        results: dict[str, CalibrationResult] = {}
+        failed: list[tuple[str, ProcedureError]] = []
         for w in wheels:
+            try:
+                results[w] = self._evaluate(w, poses[w])
+            except (TurnTooSmallError, SensorMovedError, PlatformNotLevelError) as exc:
+                failed.append((w, exc))
+        return results, failed
+
+    def _store_all(self, results: dict[str, CalibrationResult], check: Callable[[], None]
+                   ) -> dict[str, CalibrationResult]:
+        """Store each calibration in its sensor and use it from now on; returns them flagged stored."""
+        results = dict(results)
+        for w in results:
             check()
             self._store(w, results[w])
             results[w] = replace(results[w], stored=True)
@@ -430,10 +505,9 @@ class Procedure:
                         + (f", Theorem 1 differs by {results[w].theorem1_vs_estimate_deg:.4f}°"
                            if results[w].theorem1_vs_estimate_deg is not None else ""),
                         wheel=w, result=results[w].to_dict())
-        self._done("calibrate", t0)
         return results
 
-    def _capture_all(self, wheels: tuple[str, ...], index: int, plan: CalibrationPlan,
+    def _capture_all(self, wheels: tuple[str, ...], index: int, slots: dict[str, int], plan: CalibrationPlan,
                      check: Callable[[], None]) -> dict[str, PoseRecord]:
         attempts = {w: 0 for w in wheels}
         out: dict[str, PoseRecord] = {}
@@ -450,14 +524,19 @@ class Procedure:
             for w in pending:
                 state = states[w]
                 if state == CalibrationState.CAPTURED:
-                    out[w] = self._read_pose(w, index, attempts[w], t_start, t_end)
+                    out[w] = self._read_pose(w, index, slots[w], attempts[w], t_start, t_end)
+                    slots[w] += 1
                 elif state == CalibrationState.NOT_STATIONARY:
                     if attempts[w] >= plan.capture_attempts:
-                        raise CaptureNotStillError(
+                        error = CaptureNotStillError(
                             f"pose {index}: the sensor was not still during {attempts[w]} capture attempts (state 0x81)",
                             wheel=w, hint="make sure nothing touches the sensor or the platform during a capture",
                         )
-                    self._event(EventKind.WARNING, f"pose {index}: capture not still, repeating", wheel=w)
+                        if not self._offer_retry(error, f"the capture of pose {index} of {w}", check):
+                            raise error
+                        attempts[w] = 0
+                    else:
+                        self._event(EventKind.WARNING, f"pose {index}: capture not still, repeating", wheel=w)
                     retry.append(w)
                 elif state == CalibrationState.POSE_TABLE_FULL:
                     raise PoseTableFullError(
@@ -489,13 +568,14 @@ class Procedure:
                 time.sleep(_POLL_S)
         return states
 
-    def _read_pose(self, wheel: str, index: int, attempts: int, t0: float, t1: float) -> PoseRecord:
+    def _read_pose(self, wheel: str, index: int, slot: int, attempts: int, t0: float, t1: float) -> PoseRecord:
+        """Pose ``index`` of the procedure, in the sensor's table at ``slot`` (after redone poses: further on)."""
         link = self.m._links[wheel]
         count = int(link.read(SensorObject.CALIBRATION, CalibrationSub.POSE_COUNT, "B"))
-        if count != index + 1:
-            raise ProcedureError(f"the pose table holds {count} poses after capture {index}; {index + 1} expected",
+        if count != slot + 1:
+            raise ProcedureError(f"the pose table holds {count} poses after capture {index}; {slot + 1} expected",
                                  wheel=wheel, hint="another client may be calibrating this sensor; repeat")
-        obj = pose_index(index)
+        obj = pose_index(slot)
         e = tuple(float(link.read(obj, s, "i")) * POSE_DEG_PER_LSB for s in (PoseSub.YAW, PoseSub.PITCH, PoseSub.ROLL))
         std = float(link.read(obj, PoseSub.STD_DEV, "I")) * POSE_DEG_PER_LSB
         n = int(link.read(obj, PoseSub.SAMPLES, "H"))
