@@ -282,3 +282,38 @@ def test_the_demo_grade_is_the_same_with_and_without_the_demo_vehicle_file(capsy
         main(["demo", "--help"])
     out = " ".join(capsys.readouterr().out.split())
     assert 'IMU grade: --grade, else "navigation"' in out and "Reproducible:" in out
+
+
+@pytest.mark.slow
+def test_demo_json_shows_step_and_progress_on_a_terminals_stderr_and_only_json_on_stdout(tmp_path: Path) -> None:
+    import pty
+    import select
+
+    master_fd, slave_fd = pty.openpty()
+    proc = toecan("demo", "--json", stdout=subprocess.PIPE, stderr=slave_fd, env={"TMPDIR": str(tmp_path)})
+    os.close(slave_fd)
+    seen = b""
+    try:
+        while True:  # read the terminal until the process closes it
+            ready, _, _ = select.select([master_fd], [], [], 180)
+            if not ready:
+                break
+            try:
+                chunk = os.read(master_fd, 65536)
+            except OSError:  # EIO: the other end closed
+                break
+            if not chunk:
+                break
+            seen += chunk
+        out, _ = proc.communicate(timeout=180)
+    finally:
+        os.close(master_fd)
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 0, seen.decode(errors="replace")
+    report = json.loads(out)  # stdout: the report alone
+    assert report["demo"]["grade"] == "navigation"
+    terminal = seen.decode(errors="replace")
+    assert "step: calibrate" in terminal and "step: measure" in terminal
+    assert "holding still" in terminal and "100%" in terminal  # the fixture dwell's bar ran to the end
+    assert terminal.rstrip(" \r\n").endswith("\x1b[K")  # the status line is erased at the end

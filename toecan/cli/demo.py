@@ -37,10 +37,11 @@ IMU grade: --grade, else "navigation" (the best grade, where the demo measures
 within 0.02 deg), with or without --vehicle: a vehicle file's "imu_grade" is the
 sensor unit's for `toecan sim` and is not used here.
 
-Reproducible: the same --seed, --grade and vehicle give the same simulated
-truth, sensor units (misalignment, scale factors, biases) and noise on every
-run; only thread timing may move which sample a capture or reading starts at,
-so the measured values can differ in their last digits.
+Reproducible: the same --seed, --grade and vehicle give the same truth, the
+same sensor units (misalignment, scale factors, biases) and the same noise
+sequence on every run. When the simulated technician acts and which samples a
+capture or reading averages follow the wall clock (thread timing), so the
+measured values can differ slightly between runs.
 
 Progress: on a terminal the step and its progress are shown on stderr (with
 --json nothing but the report goes to stdout).

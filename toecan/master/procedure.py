@@ -695,11 +695,18 @@ class Procedure:
             self.runout_done.discard(w)
         dwell = self.m.config.fixture_dwell_s
         if dwell > 0:
-            self._progress(f"holding still {dwell:g} s for the gyro drift estimate")
-            end = time.monotonic() + dwell
+            text = f"holding still {dwell:g} s for the gyro drift estimate"
+            self._progress(text)
+            start = time.monotonic()
+            end = start + dwell
+            shown = start
             while time.monotonic() < end:
                 check()
                 time.sleep(min(0.05, max(end - time.monotonic(), 0.0)))
+                now = time.monotonic()
+                if now - shown >= 0.25:  # a progress bar's updates: events only, the operator heard it once
+                    shown = now
+                    self._event(EventKind.PROGRESS, text, step=self.step, fraction=min((now - start) / dwell, 1.0))
         drift = self.m._engine.call(lambda: {w: self.m._engine.tracks[w].estimator.drift.estimate() for w in wheels})
         result = ZeroResult(
             wheels=wheels,
