@@ -53,6 +53,17 @@ def test_the_same_seed_gives_the_same_unit_truth_and_noise_whatever_the_chunks(g
     assert np.abs(ra.accel_g - rb.accel_g).max() < 1e-12
 
 
+@pytest.mark.parametrize("grade", ["navigation", "industrial", "consumer"])
+def test_acting_a_fraction_of_a_sample_period_later_changes_nothing(grade: str) -> None:
+    """A node acts between its ticks: 0.4 sample periods after a sample is that sample's time, for truth and noise."""
+    a, ra = job(grade, 3, chunk_s=0.04, jitter_s=0.0)
+    b, rb = job(grade, 3, chunk_s=0.07, jitter_s=0.004)
+    assert np.array_equal(ra.t_s, rb.t_s) and np.array_equal(ra.stationary_truth, rb.stationary_truth)
+    assert np.abs(ra.euler_deg - rb.euler_deg).max() < 1e-9
+    assert np.abs(ra.accel_g - rb.accel_g).max() < 1e-12
+    assert np.allclose(a.error_rotvec_deg, b.error_rotvec_deg, rtol=0, atol=1e-12)
+
+
 # the physical effect of acting 1.37 samples later: the gyro bias is integrated in the old orientation that much
 # longer at each of the six actions (b·Δt·|ΔR|); the turn-on bias 1σ of each grade bounds it
 @pytest.mark.parametrize(("grade", "bound_deg"), [("navigation", 2e-5), ("industrial", 1e-3), ("consumer", 3e-3)])

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import os
 import signal
 import threading
@@ -110,7 +111,11 @@ def _check(args: argparse.Namespace) -> dict[str, Any]:
     if args.seed < 0:
         raise UsageError(f"--seed must be >= 0, got {args.seed}")
     check_number(args.duration, "--duration", minimum=0, unit=" seconds")
-    check_number(args.rate_hz, "--rate-hz", minimum=0, strict_minimum=True, maximum=MAX_RATE_HZ, unit=" Hz")
+    if args.rate_hz is not None:
+        if not (math.isfinite(args.rate_hz) and args.rate_hz > 0):
+            raise UsageError(f"--rate-hz must be a positive number of Hz, got {args.rate_hz}")
+        if args.rate_hz > MAX_RATE_HZ:
+            raise UsageError(f"--rate-hz must be at most {MAX_RATE_HZ:g} Hz, got {args.rate_hz:g}")
     check_number(args.misalignment_deg, "--misalignment-deg", minimum=0, maximum=MAX_MISALIGNMENT_DEG, unit="°")
     if args.bitrate is not None and args.bitrate <= 0:
         raise UsageError(f"--bitrate must be a positive number of bit/s, got {args.bitrate}")

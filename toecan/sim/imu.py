@@ -626,7 +626,11 @@ class SimulatedSensor:
 
     def _schedule(self, kind: str, duration_s: float, path, new: Place, travel: Array, what: str) -> None:
         prev = self._segments[-1]
-        t0 = max(self.time_s, prev.t_end_s)
+        # On the sample grid, at the last sample time reached (the path's u = 0 is the pose that sample shows):
+        # a node acts between its ticks, at any fraction of a sample period after a sample, and that fraction
+        # must not change the truth or the noise. Never before the error state's time or the previous motion.
+        t_grid = math.floor(self.time_s * self.rate_hz + 1e-9) / self.rate_hz
+        t0 = max(t_grid, self._t_state, prev.t_end_s)
         R_start, R_end = self._place.pose(), new.pose()
         seg = MotionSegment(
             kind, t0, float(duration_s), path, R_start, R_end, np.asarray(travel, dtype=float), place_after=new
