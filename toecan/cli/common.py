@@ -9,6 +9,7 @@ any work starts), 130 interrupted (Ctrl-C or SIGTERM). A usage check raises
 
 from __future__ import annotations
 
+import _thread
 import contextlib
 import logging
 import math
@@ -38,6 +39,7 @@ __all__ = [
     "silence_stdout",
     "quiet_libraries",
     "StatusLine",
+    "PipeGuard",
 ]
 
 EXIT_OK = 0
@@ -238,3 +240,34 @@ class StatusLine:
                 except (BrokenPipeError, ValueError, OSError):
                     self.enabled = False
                 self._shown = False
+
+
+class PipeGuard:
+    """Prints for a command whose stdout may be a pipe closed early (``toecan demo | head -1``).
+
+    The first EPIPE points stdout at /dev/null, sets ``closed`` and
+    interrupts the main thread (``KeyboardInterrupt``), so the work stops
+    and its ``finally`` blocks clean up; the command then exits 0 quietly
+    when ``closed``. Safe from any thread (event callbacks print too).
+    """
+
+    def __init__(self) -> None:
+        self.closed = False
+        self._lock = threading.Lock()
+
+    def print(self, line: str, stream: IO[str] | None = None) -> None:
+        if self.closed:
+            return
+        out = stream if stream is not None else sys.stdout
+        try:
+            with self._lock:
+                print(line, file=out, flush=True)
+        except BrokenPipeError:
+            if out is not sys.stdout:
+                return
+            with self._lock:
+                first = not self.closed
+                self.closed = True
+            if first:
+                silence_stdout()
+                _thread.interrupt_main()

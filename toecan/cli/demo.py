@@ -2,10 +2,8 @@
 
 from __future__ import annotations
 
-import _thread
 import argparse
 import json
-import threading
 from pathlib import Path
 from typing import Any
 
@@ -16,12 +14,12 @@ from toecan.cli.common import (
     EXIT_STATUS_HELP,
     EXIT_USAGE,
     Interrupted,
+    PipeGuard,
     StatusLine,
     UsageError,
     check_number,
     check_output_file,
     fail,
-    silence_stdout,
     stop_on_signals,
 )
 
@@ -124,18 +122,11 @@ def run(args: argparse.Namespace) -> int:
         return _fail(str(exc))
 
     status = StatusLine()
-    pipe_closed = threading.Event()
+    out = PipeGuard()  # `toecan demo | head -1`: stop the work, exit quietly
 
     def say(line: str) -> None:
-        if pipe_closed.is_set():
-            return
         status.clear()
-        try:
-            print(line, flush=True)
-        except BrokenPipeError:  # `toecan demo | head -1`: stop the work, exit quietly
-            pipe_closed.set()
-            silence_stdout()
-            _thread.interrupt_main()
+        out.print(line)
 
     def show(text: str, fraction: float | None) -> None:
         status.show(text, fraction)
@@ -148,14 +139,14 @@ def run(args: argparse.Namespace) -> int:
                               status=show if status.enabled else None)
     except (KeyboardInterrupt, Interrupted):
         status.clear()
-        if pipe_closed.is_set():
+        if out.closed:
             return EXIT_OK
         return _fail("interrupted", EXIT_INTERRUPTED)
     except MasterError as exc:
         status.clear()
         return _fail(f"the procedure failed: {exc}", EXIT_FAILURE)
     status.clear()
-    if pipe_closed.is_set():
+    if out.closed:
         return EXIT_OK
     report_kw: dict[str, Any] = {"units": args.units}
     if args.units == "mm":

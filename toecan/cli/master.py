@@ -28,7 +28,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -39,6 +38,7 @@ from toecan.cli.common import (
     EXIT_STATUS_HELP,
     EXIT_USAGE,
     Interrupted,
+    PipeGuard,
     StatusLine,
     UsageError,
     check_interface,
@@ -189,15 +189,13 @@ def run(args: argparse.Namespace) -> int:
     except MasterError as exc:
         return _fail(str(exc))
 
-    out_lock = threading.Lock()
+    out = PipeGuard()  # `toecan master … | head`: stop the work, exit quietly
 
     def emit_json(obj: dict[str, Any]) -> None:
-        with out_lock:
-            print(json.dumps(obj, ensure_ascii=False, allow_nan=False), flush=True)
+        out.print(json.dumps(obj, ensure_ascii=False, allow_nan=False))
 
     def say(line: str) -> None:
-        with out_lock:
-            print(line, flush=True)
+        out.print(line)
 
     jsonl = args.json and args.live
     log = sys.stderr if args.json else sys.stdout
@@ -221,9 +219,8 @@ def run(args: argparse.Namespace) -> int:
             pass  # the terminal operator prints the progress text itself
         else:
             who = f"{ev.wheel} " if ev.wheel else ""
-            with out_lock:
-                status_line.clear()
-                print(f"[{ev.kind.value}] {who}{ev.message}", file=log, flush=True)
+            status_line.clear()
+            out.print(f"[{ev.kind.value}] {who}{ev.message}", log)
 
     signals = stop_on_signals()
     signals.__enter__()
@@ -320,7 +317,7 @@ def run(args: argparse.Namespace) -> int:
         except MasterError as exc:
             status = _fail(f"the procedure failed: {exc}", EXIT_FAILURE)
         except (KeyboardInterrupt, Interrupted):
-            status = _fail("interrupted", EXIT_INTERRUPTED)
+            status = 0 if out.closed else _fail("interrupted", EXIT_INTERRUPTED)
         except OSError as exc:
             status = _fail(str(exc), EXIT_FAILURE)
         finally:
