@@ -317,3 +317,29 @@ def test_demo_json_shows_step_and_progress_on_a_terminals_stderr_and_only_json_o
     assert "step: calibrate" in terminal and "step: measure" in terminal
     assert "holding still" in terminal and "100%" in terminal  # the fixture dwell's bar ran to the end
     assert terminal.rstrip(" \r\n").endswith("\x1b[K")  # the status line is erased at the end
+
+
+GUARD = """
+import sys, threading, time
+from toecan.cli.common import PipeGuard
+out = PipeGuard()
+def chatter():
+    for i in range(10000):
+        out.print(f"line {i}")  # from another thread, as the procedure's event callbacks print
+        time.sleep(0.001)
+try:
+    threading.Thread(target=chatter, daemon=True).start()
+    time.sleep(60)
+    print("not stopped", file=sys.stderr)
+except KeyboardInterrupt:
+    print("stopped" if out.closed else "interrupted otherwise", file=sys.stderr)
+"""
+
+
+def test_pipe_guard_stops_the_main_thread_once_when_stdout_closes() -> None:
+    proc = subprocess.Popen([sys.executable, "-c", GUARD], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert proc.stdout is not None
+    assert proc.stdout.readline().startswith("line ")
+    proc.stdout.close()
+    _, err = proc.communicate(timeout=60)
+    assert err.strip() == "stopped" and proc.returncode == 0, err

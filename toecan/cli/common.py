@@ -246,7 +246,7 @@ class PipeGuard:
     """Prints for a command whose stdout may be a pipe closed early (``toecan demo | head -1``).
 
     The first EPIPE points stdout at /dev/null, sets ``closed`` and
-    interrupts the main thread (``KeyboardInterrupt``), so the work stops
+    interrupts the main thread (SIGINT: ``KeyboardInterrupt``), so the work stops
     and its ``finally`` blocks clean up; the command then exits 0 quietly
     when ``closed``. Safe from any thread (event callbacks print too).
     """
@@ -270,4 +270,13 @@ class PipeGuard:
                 self.closed = True
             if first:
                 silence_stdout()
-                _thread.interrupt_main()
+                _interrupt_main()
+
+
+def _interrupt_main() -> None:
+    """KeyboardInterrupt in the main thread, waking it from a blocking wait (a real SIGINT where there is one)."""
+    main = threading.main_thread()
+    if hasattr(signal, "pthread_kill") and main.ident is not None and main.is_alive():
+        signal.pthread_kill(main.ident, signal.SIGINT)
+    else:
+        _thread.interrupt_main()
