@@ -50,7 +50,10 @@ def bad_vehicle_files(tmp_path: Path) -> dict[str, tuple[Path, str]]:
     grade_list.write_text(json.dumps({"toe_deg": GOOD_WHEELS, "camber_deg": GOOD_WHEELS, "imu_grade": ["x"]}))
     name_obj = tmp_path / "name-obj.json"
     name_obj.write_text(json.dumps({"toe_deg": GOOD_WHEELS, "camber_deg": GOOD_WHEELS, "name": {"a": 1}}))
+    deep = tmp_path / "deep.json"
+    deep.write_text("[" * 100_000)
     return {
+        "deep": (deep, "JSON nested too deeply"),
         "binary": (rand, "not a UTF-8 text file"),
         "utf-16": (utf16, "not a UTF-8 text file"),
         "directory": (folder, "is a directory"),
@@ -59,13 +62,23 @@ def bad_vehicle_files(tmp_path: Path) -> dict[str, tuple[Path, str]]:
     }
 
 
-@pytest.mark.parametrize("case", ["binary", "utf-16", "directory", "imu_grade list", "name object"])
+@pytest.mark.parametrize("case", ["binary", "utf-16", "directory", "imu_grade list", "name object", "deep"])
 @pytest.mark.parametrize("command", ["demo", "sim"])
 def test_a_bad_vehicle_file_is_one_line_and_exit_2(command: str, case: str, tmp_path: Path) -> None:
     path, message = bad_vehicle_files(tmp_path)[case]
     extra = ["-i", "virtual", "-c", "test-cli-errors"] if command == "sim" else []
     rc, out, err = run_cli([command, *extra, "--vehicle", str(path)])
     assert rc == EXIT_USAGE and message in err and "Traceback" not in err
+    assert err.count("\n") == 1 and err.startswith(f"toecan {command}: error: ") and out == ""
+
+
+@pytest.mark.parametrize("case", ["binary", "deep", "directory"])
+@pytest.mark.parametrize("command", ["demo", "master"])
+def test_a_bad_spec_file_is_one_line_and_exit_2(command: str, case: str, tmp_path: Path) -> None:
+    path, _ = bad_vehicle_files(tmp_path)[case]
+    extra = ["-i", "virtual", "-c", "test-cli-errors"] if command == "master" else []
+    rc, out, err = run_cli([command, *extra, "--spec", str(path)])
+    assert rc == EXIT_USAGE and str(path) in err and "Traceback" not in err
     assert err.count("\n") == 1 and err.startswith(f"toecan {command}: error: ") and out == ""
 
 

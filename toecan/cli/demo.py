@@ -101,8 +101,12 @@ def _check(args: argparse.Namespace) -> tuple[Any, Any]:
     check_output_file(args.html, "--html")
     try:
         spec = VehicleSpec.load(args.spec)
-    except (SpecError, OSError, UnicodeDecodeError) as exc:
+    except (SpecError, OSError) as exc:
         raise UsageError(str(exc)) from None
+    except UnicodeDecodeError as exc:
+        raise UsageError(f"{args.spec}: not a UTF-8 text file ({exc.reason} at byte {exc.start})") from None
+    except RecursionError:
+        raise UsageError(f"{args.spec}: JSON nested too deeply to be a specification") from None
     vehicle = None
     if args.vehicle is not None:
         try:

@@ -124,8 +124,12 @@ def _check(args: argparse.Namespace) -> tuple[dict[str, int] | None, Any]:
     if args.spec:
         try:
             spec = VehicleSpec.load(args.spec)
-        except (SpecError, OSError, UnicodeDecodeError) as exc:
+        except (SpecError, OSError) as exc:
             raise UsageError(str(exc)) from None
+        except UnicodeDecodeError as exc:
+            raise UsageError(f"{args.spec}: not a UTF-8 text file ({exc.reason} at byte {exc.start})") from None
+        except RecursionError:
+            raise UsageError(f"{args.spec}: JSON nested too deeply to be a specification") from None
     return node_ids, spec
 
 

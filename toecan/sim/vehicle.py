@@ -105,6 +105,8 @@ class Vehicle:
                                        "a vehicle file is JSON in UTF-8") from None
             except json.JSONDecodeError as exc:
                 raise VehicleFileError(f"{where}: not valid JSON ({exc})") from None
+            except RecursionError:
+                raise VehicleFileError(f"{where}: JSON nested too deeply to be a vehicle file") from None
             except OSError as exc:
                 raise VehicleFileError(f"cannot read vehicle file {where}: {exc.strerror or exc}") from None
         if not isinstance(data, Mapping):
