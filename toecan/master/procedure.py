@@ -4,7 +4,11 @@ Each step runs in the caller's thread, talks SDO to one node at a time
 (through the master's per-node locks), hands instructions to the operator
 and waits on the live-reading stream for the sensors to settle. A step that
 fails raises a ``ProcedureError`` subclass whose message tells the
-technician what to do, and stores nothing. A wheel lost (or rebooted) during
+technician what to do, and stores nothing. A recoverable slip (a turn too
+small, a sensor moved or a platform not level, a capture not still after its
+attempts, not at rest in time) is first offered to the operator for a redo
+of that pose, that sensor's calibration or that wait (``offer_retry``, see
+``toecan.master.operator``); a redo keeps what is done. A wheel lost (or rebooted) during
 a step ends it with ``NodeLostError``.
 
 Steps and what they need:
