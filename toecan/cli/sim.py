@@ -53,7 +53,10 @@ units (misalignment, scale factors), turn-on biases and noise sequence on every
 run. When the technician's actions happen is up to the master and the bus, so
 measured values still differ slightly between runs.
 
-""" + EXIT_STATUS_HELP
+""" + EXIT_STATUS_HELP + """\
+  (toecan sim runs until SIGINT/SIGTERM or --duration: that is its normal end,
+  so it exits 0 after the clean shutdown that follows either)
+"""
 
 #: Highest IMU output rate accepted: ten times the grades' 100 Hz (the node reads every sample into memory).
 MAX_RATE_HZ = 1000.0
