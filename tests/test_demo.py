@@ -49,6 +49,7 @@ def test_the_demo_measures_the_vehicle_within_0_02_deg_and_reports_json_and_text
     for step in ("calibrate", "zero", "mount", "runout", "measure"):
         assert f"step: {step}" in text and f"{step} done" in text
     assert "technician: Turn sensor(s) FL, FR, RL, RR on the platform by +90°" in text
+    assert "holding still 5 s for the gyro drift estimate" in text  # the progress it knows is not hidden
     assert LIVE_HEADER in lines and live
     # the text ends with measured against truth and the verdict
     summary = text_summary(result, colour=False)

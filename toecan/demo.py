@@ -219,9 +219,11 @@ def run_demo(
         elif ev.kind is EventKind.PROGRESS:
             fraction = ev.data.get("fraction")
             show(ev.message, None if fraction is None else float(fraction))
-        if ev.kind in (EventKind.STEP_STARTED, EventKind.STEP_DONE, EventKind.STEP_FAILED, EventKind.PROMPT,
-                       EventKind.CALIBRATION_STORED, EventKind.NODE_CONFIGURED, EventKind.NODE_LOST,
-                       EventKind.NODE_RETURNED, EventKind.WARNING, EventKind.EMCY):
+        first_progress = ev.kind is EventKind.PROGRESS and ev.data.get("fraction") is None  # not the bar's updates
+        if first_progress or ev.kind in (
+                EventKind.STEP_STARTED, EventKind.STEP_DONE, EventKind.STEP_FAILED, EventKind.PROMPT,
+                EventKind.CALIBRATION_STORED, EventKind.NODE_CONFIGURED, EventKind.NODE_LOST,
+                EventKind.NODE_RETURNED, EventKind.WARNING, EventKind.EMCY):
             who = f"{ev.wheel} " if ev.wheel else ""
             prefix = {EventKind.PROMPT: "technician: ", EventKind.STEP_STARTED: "step: "}.get(ev.kind, "")
             say(f"{clock()} {prefix}{who}{ev.message}")
