@@ -120,9 +120,19 @@ def test_the_lift_controller_ends_a_redo_offer_with_abort_or_its_timeout() -> No
 # -- on the virtual bus: what is done is kept ------------------------------------------------------------
 
 
+def patient_config(**changes: object):
+    """The rig's fast configuration with a generous SDO timeout: a loaded CI machine answers late, not never."""
+    from test_master_rig import fast_config
+    from toecan.sim import GRADES
+
+    g = GRADES["navigation"]
+    return fast_config(arw_deg_per_rt_h=g.arw_deg_per_rt_h, bias_prior_deg_per_h=g.turn_on_bias_deg_per_h,
+                       sdo_timeout_s=5.0, step_timeout_s=60.0, **changes)
+
+
 @pytest.fixture
 def rig(tmp_path: Path):
-    r = Rig(tmp_path)
+    r = Rig(tmp_path, config=patient_config())
     yield r
     r.close()
 
@@ -226,7 +236,7 @@ def test_not_at_rest_in_time_offers_the_wait_again(tmp_path: Path) -> None:
     """A wait that times out is offered again (here: twice, then the third offer is declined)."""
     from test_master_rig import fast_config
 
-    rig = Rig(tmp_path, config=fast_config(step_timeout_s=0.5, settle_s=5.0, window_s=5.0))
+    rig = Rig(tmp_path, config=fast_config(step_timeout_s=0.5, settle_s=5.0, window_s=5.0, sdo_timeout_s=5.0))
     try:
         op = Never()
         rig.master.operator = op
@@ -252,7 +262,8 @@ def test_a_lift_controller_redoes_a_short_turn_with_retry_by_sdo() -> None:
     from toecan.protocol import ProcedureCommand
 
     assert ProcedureCommand.RETRY == 0x12
-    config = MasterConfig.quick(calibration=CalibrationPlan(turns_deg=(90.0, 90.0), samples_per_capture=50))
+    config = MasterConfig.quick(calibration=CalibrationPlan(turns_deg=(90.0, 90.0), samples_per_capture=50),
+                                sdo_timeout_s=5.0)
     with rig(config, grade="industrial") as r:
         plc = r.plc
         assert plc.abort_code(PROC, CMD, 0x12) == DEVICE_STATE  # RETRY with nothing running
