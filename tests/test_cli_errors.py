@@ -257,18 +257,38 @@ def test_sigterm_to_the_demo_removes_its_temporary_directory(tmp_path: Path) -> 
 
 # -- library noise, grades in --help ----------------------------------------------------------------------
 
-NOISE = ("from toecan.cli import main; import logging, sys; main(sys.argv[1:]); "
-         "logging.getLogger('canopen.sdo.client').error('Transfer aborted by client with code 0x05040000'); "
-         "logging.getLogger('can.bus').warning('UdpMulticastBus was not properly shut down')")
+NOISE = """
+import logging, sys
+import toecan.demo
+from toecan.cli import main
+from toecan.master import NodeNotFoundError
+
+def noisy_run_demo(**kw):  # what canopen and python-can log before toecan's one-line error
+    logging.getLogger("canopen.sdo.client").error("Transfer aborted by client with code 0x05040000")
+    logging.getLogger("can.bus").warning("UdpMulticastBus was not properly shut down")
+    raise NodeNotFoundError("no answer from FL (node 1)")
+
+toecan.demo.run_demo = noisy_run_demo
+sys.exit(main(sys.argv[1:]))
+"""
 
 
 @pytest.mark.parametrize("verbose", [False, True])
 def test_library_log_lines_only_with_v(verbose: bool) -> None:
-    argv = [*(["-v"] if verbose else []), "demo", "--seed", "-1"]
+    argv = [*(["-v"] if verbose else []), "demo", "--live", "0"]
     done = subprocess.run([sys.executable, "-c", NOISE, *argv], capture_output=True, text=True, timeout=60)
-    assert "toecan demo: error: --seed must be >= 0" in done.stderr
+    assert done.returncode == EXIT_FAILURE
+    assert "toecan demo: error: the procedure failed: no answer from FL (node 1)" in done.stderr
     for line in ("Transfer aborted by client", "was not properly shut down"):
         assert (line in done.stderr) is verbose, done.stderr
+
+
+def test_main_puts_the_library_log_levels_back() -> None:
+    import logging
+
+    before = {n: logging.getLogger(n).level for n in ("can", "canopen")}
+    run_cli(["demo", "--seed", "-1"])
+    assert {n: logging.getLogger(n).level for n in ("can", "canopen")} == before
 
 
 def test_sim_help_states_the_grade_default_that_applies(capsys: pytest.CaptureFixture[str]) -> None:

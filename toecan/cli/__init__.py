@@ -16,7 +16,7 @@ import sys
 from typing import Sequence
 
 from toecan import __version__
-from toecan.cli.common import EXIT_INTERRUPTED, EXIT_USAGE, Interrupted, quiet_libraries, silence_stdout
+from toecan.cli.common import EXIT_INTERRUPTED, EXIT_USAGE, Interrupted, quiet_libraries, restore_libraries, silence_stdout
 
 # Subcommand modules under toecan.cli, in the order ``toecan --help`` lists them.
 SUBCOMMANDS = ("demo", "sim", "master", "dump")
@@ -51,7 +51,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     level = (logging.WARNING, logging.INFO, logging.DEBUG)[min(args.verbose, 2)]
     logging.basicConfig(level=level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-    quiet_libraries(args.verbose)
+    library_levels = quiet_libraries(args.verbose)
     if not getattr(args, "func", None):
         parser.print_help(sys.stderr)
         return EXIT_USAGE
@@ -63,3 +63,5 @@ def main(argv: Sequence[str] | None = None) -> int:
         # `toecan dump … | head` closes the pipe early; that is not an error.
         silence_stdout()
         return 0
+    finally:
+        restore_libraries(library_levels)

@@ -38,6 +38,7 @@ __all__ = [
     "stop_on_signals",
     "silence_stdout",
     "quiet_libraries",
+    "restore_libraries",
     "StatusLine",
     "PipeGuard",
 ]
@@ -184,10 +185,22 @@ def silence_stdout() -> None:
         pass
 
 
-def quiet_libraries(verbose: int) -> None:
-    """Hide python-can's and canopen's own log lines unless ``-v``: toecan reports their failures in one line."""
+def quiet_libraries(verbose: int) -> dict[str, int]:
+    """Hide python-can's and canopen's own log lines unless ``-v``: toecan reports their failures in one line.
+
+    Returns the levels it replaced (``restore_libraries`` puts them back: ``main`` may run inside a test).
+    """
     level = logging.CRITICAL + 1 if verbose <= 0 else (logging.INFO if verbose == 1 else logging.DEBUG)
+    previous = {}
     for name in LIBRARY_LOGGERS:
+        logger = logging.getLogger(name)
+        previous[name] = logger.level
+        logger.setLevel(level)
+    return previous
+
+
+def restore_libraries(previous: dict[str, int]) -> None:
+    for name, level in previous.items():
         logging.getLogger(name).setLevel(level)
 
 
