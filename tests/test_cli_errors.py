@@ -376,3 +376,16 @@ def test_pipe_guard_stops_the_main_thread_once_when_stdout_closes() -> None:
     proc.stdout.close()
     _, err = proc.communicate(timeout=60)
     assert err.strip() == "stopped" and proc.returncode == 0, err
+
+
+@pytest.mark.parametrize(("option", "message"), [("--vehicle", "larger than 1024 KiB"), ("--spec", "not a regular file")])
+def test_an_endless_device_as_input_is_refused_not_read_forever(option: str, message: str) -> None:
+    rc, out, err = run_cli(["demo", option, "/dev/zero"])
+    assert rc == EXIT_USAGE and message in err and out == ""
+
+
+def test_a_huge_spec_file_is_refused(tmp_path: Path) -> None:
+    big = tmp_path / "big.json"
+    big.write_bytes(b" " * (2 << 20))
+    rc, _, err = run_cli(["demo", "--spec", str(big)])
+    assert rc == EXIT_USAGE and "larger than 1024 KiB" in err

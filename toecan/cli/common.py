@@ -34,6 +34,7 @@ __all__ = [
     "parse_node_ids",
     "check_number",
     "check_output_file",
+    "check_input_file",
     "check_interface",
     "stop_on_signals",
     "silence_stdout",
@@ -133,6 +134,26 @@ def check_output_file(path: Path | None, option: str) -> None:
         raise UsageError(f"{option} {path}: the file is not writable")
     if not path.exists() and not os.access(parent, os.W_OK | os.X_OK):
         raise UsageError(f"{option} {path}: the directory {parent} is not writable")
+
+
+def check_input_file(path: Path | str | None, option: str, max_bytes: int = 1 << 20) -> None:
+    """``UsageError`` for a named input that exists but cannot be a small text file (a device, a huge file).
+
+    Names that do not exist are left to the loader (a specification may be
+    a built-in name); pipes (``<(…)``) are allowed.
+    """
+    if path is None:
+        return
+    p = Path(path)
+    try:
+        if not p.exists() or p.is_dir() or p.is_fifo():
+            return
+        if not p.is_file():
+            raise UsageError(f"{option} {p}: not a regular file")
+        if p.stat().st_size > max_bytes:
+            raise UsageError(f"{option} {p}: larger than {max_bytes // 1024} KiB, not a {option.strip('-')} file")
+    except OSError as exc:
+        raise UsageError(f"{option} {p}: {exc.strerror or exc}") from None
 
 
 def check_interface(interface: str | None) -> None:

@@ -17,6 +17,7 @@ from toecan.cli.common import (
     PipeGuard,
     StatusLine,
     UsageError,
+    check_input_file,
     check_number,
     check_output_file,
     fail,
@@ -99,6 +100,7 @@ def _check(args: argparse.Namespace) -> tuple[Any, Any]:
     if args.rim_diameter_mm is not None and args.units != "mm":
         raise UsageError("--rim-diameter-mm applies only with --units mm")
     check_output_file(args.html, "--html")
+    check_input_file(args.spec, "--spec")
     try:
         spec = VehicleSpec.load(args.spec)
     except (SpecError, OSError) as exc:

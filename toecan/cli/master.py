@@ -41,6 +41,7 @@ from toecan.cli.common import (
     PipeGuard,
     StatusLine,
     UsageError,
+    check_input_file,
     check_interface,
     check_number,
     check_output_file,
@@ -122,6 +123,7 @@ def _check(args: argparse.Namespace) -> tuple[dict[str, int] | None, Any]:
     check_output_file(args.html, "--html")
     spec = None
     if args.spec:
+        check_input_file(args.spec, "--spec")
         try:
             spec = VehicleSpec.load(args.spec)
         except (SpecError, OSError) as exc:

@@ -32,6 +32,7 @@ if TYPE_CHECKING:
 __all__ = ["Vehicle", "VehicleFileError"]
 
 _KEYS = {"name", "description", "toe_deg", "camber_deg", "runout_deg", "vehicle_yaw_deg", "imu_grade"}
+_MAX_FILE_BYTES = 1 << 20
 _LIMITS = {"toe_deg": (-10.0, 10.0), "camber_deg": (-15.0, 15.0), "runout_deg": (0.0, 5.0)}
 
 
@@ -95,7 +96,11 @@ class Vehicle:
             path = Path(source)
             where = str(path)
             try:
-                data = json.loads(path.read_text(encoding="utf-8"))
+                with path.open("rb") as f:  # bounded: /dev/zero or a log given by mistake is no vehicle file
+                    raw = f.read(_MAX_FILE_BYTES + 1)
+                if len(raw) > _MAX_FILE_BYTES:
+                    raise VehicleFileError(f"{where}: larger than {_MAX_FILE_BYTES // 1024} KiB, not a vehicle file")
+                data = json.loads(raw.decode("utf-8"))
             except FileNotFoundError:
                 raise VehicleFileError(f"vehicle file {where} not found") from None
             except IsADirectoryError:
