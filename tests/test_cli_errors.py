@@ -389,3 +389,12 @@ def test_a_huge_spec_file_is_refused(tmp_path: Path) -> None:
     big.write_bytes(b" " * (2 << 20))
     rc, _, err = run_cli(["demo", "--spec", str(big)])
     assert rc == EXIT_USAGE and "larger than 1024 KiB" in err
+
+
+def test_interrupted_passes_through_except_exception() -> None:
+    """The SIGTERM handler may fire inside an event callback; the publisher's `except Exception` must not eat it."""
+    with pytest.raises(Interrupted):
+        try:
+            raise Interrupted("SIGTERM")
+        except Exception:  # what a callback dispatcher does
+            pytest.fail("swallowed")

@@ -65,8 +65,13 @@ class UsageError(ValueError):
     """A bad argument or input file: exit status 2, reported before any work starts."""
 
 
-class Interrupted(Exception):
-    """A signal (SIGTERM, SIGINT) asked the command to stop: unwind, clean up, exit 130."""
+class Interrupted(BaseException):
+    """A signal (SIGTERM, SIGINT) asked the command to stop: unwind, clean up, exit 130.
+
+    A ``BaseException`` like ``KeyboardInterrupt``: the handler runs wherever
+    the main thread is, an event callback too, whose ``except Exception``
+    must not swallow it.
+    """
 
     def __init__(self, signame: str) -> None:
         super().__init__(signame)
