@@ -233,7 +233,7 @@ def test_a_broken_world_file_starts_a_fresh_sensor(tmp_path: Path, content: str,
         ('{"toe_deg": {"FL": ' + "9" * 400 + ', "FR": 0, "RL": 0, "RR": 0}, '
          '"camber_deg": {"FL": 0, "FR": 0, "RL": 0, "RR": 0}}', "finite number"),
         ('{"toe_deg": {"FL": 0, "FR": 0, "RL": 0, "RR": 0}, "camber_deg": {"FL": 0, "FR": 0, "RL": 0, "RR": 0}, '
-         '"imu_grade": ["consumer"]}', "unknown imu_grade"),
+         '"imu_grade": ["consumer"]}', "imu_grade must be a grade name"),
     ],
 )
 def test_a_hostile_vehicle_file_is_a_clear_error(tmp_path: Path, content: str, message: str) -> None:

@@ -39,7 +39,7 @@ def _check_depth(text: str, max_depth: int) -> None:
         if m.group() in "[{":
             depth += 1
             if depth > max_depth:
-                raise JsonFileError(f"nested deeper than {max_depth} levels")
+                raise JsonFileError(f"JSON nested too deeply (nested deeper than {max_depth} levels)")
         else:
             depth -= 1
 
@@ -60,9 +60,9 @@ def read_json_file(path: str | os.PathLike[str], *, max_bytes: int = MAX_BYTES, 
     with open(path, "rb") as f:
         raw = f.read(max_bytes + 1)
     if len(raw) > max_bytes:
-        raise JsonFileError(f"larger than {max_bytes} bytes")
+        raise JsonFileError(f"larger than {max_bytes // 1024} KiB" if max_bytes % 1024 == 0 else f"larger than {max_bytes} bytes")
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
-        raise JsonFileError(f"not UTF-8 text ({exc})") from None
+        raise JsonFileError(f"not a UTF-8 text file ({exc.reason} at byte {exc.start})") from None
     return parse_json(text, max_depth=max_depth)

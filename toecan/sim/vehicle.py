@@ -33,6 +33,7 @@ if TYPE_CHECKING:
 __all__ = ["Vehicle", "VehicleFileError"]
 
 _KEYS = {"name", "description", "toe_deg", "camber_deg", "runout_deg", "vehicle_yaw_deg", "imu_grade"}
+_MAX_FILE_BYTES = 1 << 20
 _LIMITS = {"toe_deg": (-10.0, 10.0), "camber_deg": (-15.0, 15.0), "runout_deg": (0.0, 5.0)}
 
 
@@ -92,7 +93,10 @@ class Vehicle:
         if not _finite(y) or abs(y) > 45:
             raise VehicleFileError(f"{where}: vehicle_yaw_deg must be a finite number within ±45°, got {y!r:.40}")
         object.__setattr__(self, "vehicle_yaw_deg", float(y))
-        if self.imu_grade is not None and (not isinstance(self.imu_grade, str) or self.imu_grade not in GRADES):
+        if self.imu_grade is not None and not isinstance(self.imu_grade, str):
+            raise VehicleFileError(f"{where}: imu_grade must be a grade name (a string), got {self.imu_grade!r:.40}; "
+                                   f"known: {', '.join(sorted(GRADES))}")
+        if self.imu_grade is not None and self.imu_grade not in GRADES:
             raise VehicleFileError(f"{where}: unknown imu_grade {self.imu_grade!r}; known: {', '.join(sorted(GRADES))}")
 
     @classmethod
@@ -104,13 +108,15 @@ class Vehicle:
             path = Path(source)
             where = str(path)
             try:
-                data = read_json_file(path)  # bounded: any content is data, never a RecursionError
+                data = read_json_file(path, max_bytes=_MAX_FILE_BYTES)  # bounded: any content is data
             except FileNotFoundError:
                 raise VehicleFileError(f"vehicle file {where} not found") from None
+            except IsADirectoryError:
+                raise VehicleFileError(f"vehicle file {where} is a directory, not a JSON file") from None
             except OSError as exc:
-                raise VehicleFileError(f"vehicle file {where} cannot be read: {exc}") from None
+                raise VehicleFileError(f"cannot read vehicle file {where}: {exc.strerror or exc}") from None
             except JsonFileError as exc:
-                raise VehicleFileError(f"{where}: {exc}") from None
+                raise VehicleFileError(f"{where}: {exc}; a vehicle file is JSON in UTF-8") from None
         if not isinstance(data, Mapping):
             raise VehicleFileError(f"{where}: must hold a JSON object, got {type(data).__name__}")
         for key in ("toe_deg", "camber_deg"):
@@ -120,6 +126,9 @@ class Vehicle:
         if unknown:
             raise VehicleFileError(f"{where}: unknown key(s) {', '.join(unknown)}; allowed: {', '.join(sorted(_KEYS))}")
         name = data.get("name", Path(where).stem if not isinstance(source, Mapping) else "vehicle")
+        for key, value in (("name", name), ("description", data.get("description", ""))):
+            if not isinstance(value, str):
+                raise VehicleFileError(f"{where}: {key} must be a string, got {value!r}")
         return cls(
             toe_deg=_wheel_map("toe_deg", data["toe_deg"], where),
             camber_deg=_wheel_map("camber_deg", data["camber_deg"], where),
