@@ -712,6 +712,7 @@ class Procedure:
                 if now - shown >= 0.25:  # a progress bar's updates: events only, the operator heard it once
                     shown = now
                     self._event(EventKind.PROGRESS, text, step=self.step, fraction=min((now - start) / dwell, 1.0))
+            self._event(EventKind.PROGRESS, text, step=self.step, fraction=1.0)  # the bar ends full
         drift = self.m._engine.call(lambda: {w: self.m._engine.tracks[w].estimator.drift.estimate() for w in wheels})
         result = ZeroResult(
             wheels=wheels,
