@@ -23,6 +23,7 @@ from toecan.estimators import (
     _euler_rows,
     _HeadingPlane,
     _mean_rotation_of,
+    _OpenPeriod,
     _rows,
     _RunningLine,
     _wrap,
@@ -609,6 +610,56 @@ def test_running_line_equals_fit_drift_period_seeded() -> None:
         tk = 1.7e9 + k * 0.01
         exact.add(tk, 1.0 + 0.004 * (tk - 1.7e9))
     assert exact.slope == pytest.approx(0.004, rel=1e-9) and exact.residual_ss < 1e-20  # no cancellation
+
+
+def _random_walk_period(rng: np.random.Generator, n: int, q_deg_per_rt_s: float) -> tuple[np.ndarray, np.ndarray]:
+    t = 1.7e9 + np.cumsum(rng.uniform(0.009, 0.011, n))  # epoch seconds, jittered 100 Hz
+    h = 0.001 * (t - t[0]) + np.cumsum(rng.normal(0, q_deg_per_rt_s * 0.1, n)) + rng.normal(0, 0.003, n)
+    return t, h
+
+
+def test_a_long_open_period_keeps_bounded_memory_and_its_arw_estimate_stays_close_to_the_exact_one() -> None:
+    """Issue 13/14: the open period kept every sample and its ARW estimate read them all per reading.
+
+    Now it keeps at most 2·keep samples (a thinned sub-series beyond that); the line stays exact, and the
+    ARW estimate stays within a few per cent of the all-samples figure (whose own scatter is tens of %).
+    """
+    rng = np.random.default_rng(41)
+    keep, n = 1024, 40000
+    for _ in range(3):
+        t, h = _random_walk_period(rng, n, 0.05 / 60.0)
+        p = _OpenPeriod(keep)
+        for tk, hk in zip(t.tolist(), h.tolist()):
+            p.add(tk, hk)
+            assert len(p.t) < 2 * keep  # bounded at every step, not only at the end
+        assert len(p) == n and p.stride > 1 and not p.exact
+        ref = fit_drift_period(t, h)
+        assert p.line.slope == pytest.approx(ref.rate_deg_per_s, rel=1e-9)
+        assert p.arw_q() * 60.0 == pytest.approx(ref.arw_deg_per_rt_h, rel=0.05)
+        np.testing.assert_array_equal(p.samples()[0], t[::p.stride][:len(p.t)])  # an even sub-series
+
+
+def test_a_thinned_period_closes_with_the_line_of_all_its_samples() -> None:
+    rng = np.random.default_rng(42)
+    t, h = _random_walk_period(rng, 30000, 0.05 / 60.0)
+    est = DriftEstimator(None, min_duration_s=1.0, trim_s=0.0)
+    est._period = _OpenPeriod(512)  # a small store, so that 30,000 samples are thinned several times
+    for tk, hk in zip(t.tolist(), h.tolist()):
+        est.push(tk, hk, True)
+    est.push(float(t[-1]) + 1.0, 0.0, True)  # the trim moves the last sample into the open period
+    est.push(float(t[-1]) + 2.0, 0.0, False)  # motion: the period closes
+    (p,) = est.periods
+    ref = fit_drift_period(t, h)
+    assert p.n == len(t) and p.t_start_s == ref.t_start_s and p.t_end_s == ref.t_end_s
+    assert p.rate_deg_per_s == pytest.approx(ref.rate_deg_per_s, rel=1e-9)
+    assert p.rms_residual_deg == pytest.approx(ref.rms_residual_deg, rel=1e-9)
+    assert p.arw_deg_per_rt_h == pytest.approx(ref.arw_deg_per_rt_h, rel=0.1)
+    assert p.sigma_deg_per_s == pytest.approx(ref.sigma_deg_per_s, rel=0.1)
+
+
+def test_the_open_period_refuses_a_store_too_small() -> None:
+    with pytest.raises(ValueError, match="keep"):
+        _OpenPeriod(4)
 
 
 def reference_window(t: np.ndarray, Rs: np.ndarray, a: np.ndarray) -> dict:

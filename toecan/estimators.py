@@ -866,75 +866,131 @@ class _RunningLine:
         return max(self.rss, 0.0)
 
 
+#: How many samples of an open still period are kept for its ARW estimate (at most twice this many). Up to
+#: ``2 × _ARW_KEEP`` samples every sample is kept and the estimate is exactly ``fit_drift_period``'s; beyond,
+#: every other kept sample is dropped whenever the store is full (the stride doubles), so memory and the
+#: cost of an estimate stay bounded however long the wheel stands still.
+_ARW_KEEP = 4096
+
+
 class _OpenPeriod:
-    """The open still period: its samples, their running line, and running sums for the ARW estimate.
+    """The open still period: its running line, running sums, and a bounded sub-series for the ARW estimate.
 
     ``arw_q()`` is ``_estimate_arw_deg_per_rt_s`` of the samples and the
-    line's residuals without refitting or re-reading the period: the median
-    time step from two heaps (the steps only ever grow in number), the
-    one-step increments' variance from running sums (the increments of the
-    residuals are ``dh − b·dt``), the lagged increments' mean from prefix
-    sums; only their sums of squares at the lag n/8, which moves with n, are
-    three dot products over the samples.
+    line's residuals without refitting or re-reading the period. The line
+    (slope, residual sum of squares) and the one-step increments' variance
+    are running sums over every sample: exact and O(1). The lagged
+    increments' variance at the lag n/8 (which moves with n) needs the
+    samples themselves; the period keeps every ``stride``-th of them, at most
+    ``2 × keep``: every sample (``stride`` 1, the exact figure) until the
+    store first fills, then a sub-series whose stride doubles each time it
+    fills again. Overlapping increments over a lag of thousands of samples
+    are nearly identical from one start sample to the next, so dropping all
+    but every ``stride``-th start (a lag of about n/8 = ``keep``/8 strides or
+    more) changes the estimate by a small fraction of its own scatter;
+    ``benchmarks/soak.py`` measures it. The median time step comes from two
+    heaps over the kept sub-series' steps (divided by the stride), rebuilt
+    when the stride doubles.
     """
 
-    __slots__ = ("t", "h", "line", "_ph", "_pu", "_shh", "_shu", "_suu", "_lo", "_hi")
+    __slots__ = ("t", "h", "n", "stride", "keep", "line", "_shh", "_shu", "_suu", "_lo", "_hi", "_first_h",
+                 "_last_t", "_last_h")
 
-    def __init__(self) -> None:
-        self.t = array("d")
+    def __init__(self, keep: int = _ARW_KEEP) -> None:
+        if keep < 16:
+            raise ValueError(f"keep must be at least 16 samples, got {keep!r}")
+        self.keep = int(keep)
+        self.t = array("d")  # the kept sub-series: every stride-th sample since the period opened
         self.h = array("d")
+        self.n = 0  # samples added (all of them)
+        self.stride = 1
         self.line = _RunningLine()
-        self._ph = array("d", [0.0])  # prefix sums of h and of t − t0
-        self._pu = array("d", [0.0])
         self._shh = self._shu = self._suu = 0.0  # Σ dh², Σ dh·dt, Σ dt² over the one-sample increments
-        self._lo: list[float] = []  # the lower half of the time steps, negated (a max-heap) ...
+        self._lo: list[float] = []  # the lower half of the kept steps, negated (a max-heap) ...
         self._hi: list[float] = []  # ... and the upper half
+        self._first_h = self._last_t = self._last_h = 0.0
 
     def __len__(self) -> int:
-        return len(self.t)
+        return self.n
+
+    @property
+    def exact(self) -> bool:
+        """Every sample is still kept: the ARW estimate equals ``fit_drift_period``'s."""
+        return self.stride == 1
+
+    def _push_step(self, du: float) -> None:
+        lo, hi = self._lo, self._hi
+        if not lo or du <= -lo[0]:
+            heapq.heappush(lo, -du)
+        else:
+            heapq.heappush(hi, du)
+        if len(lo) > len(hi) + 1:
+            heapq.heappush(hi, -heapq.heappop(lo))
+        elif len(hi) > len(lo):
+            heapq.heappush(lo, -heapq.heappop(hi))
 
     def add(self, t_s: float, h: float) -> None:
-        if self.t:
-            du, dh = t_s - self.t[-1], h - self.h[-1]
+        if self.n:
+            du, dh = t_s - self._last_t, h - self._last_h
             self._shh += dh * dh
             self._shu += dh * du
             self._suu += du * du
-            lo, hi = self._lo, self._hi
-            if not lo or du <= -lo[0]:
-                heapq.heappush(lo, -du)
-            else:
-                heapq.heappush(hi, du)
-            if len(lo) > len(hi) + 1:
-                heapq.heappush(hi, -heapq.heappop(lo))
-            elif len(hi) > len(lo):
-                heapq.heappush(lo, -heapq.heappop(hi))
-        self.t.append(t_s)
-        self.h.append(h)
+        else:
+            self._first_h = h
+        self._last_t, self._last_h = t_s, h
         self.line.add(t_s, h)
-        self._ph.append(self._ph[-1] + h)
-        self._pu.append(self._pu[-1] + (t_s - self.line.t0))
+        if self.n % self.stride == 0:
+            if self.t:
+                self._push_step((t_s - self.t[-1]) / self.stride)
+            self.t.append(t_s)
+            self.h.append(h)
+            if len(self.t) >= 2 * self.keep:
+                self._halve()
+        self.n += 1
+
+    def _halve(self) -> None:
+        """Keep every other sample of the sub-series (the stride doubles); rebuild the step heaps."""
+        self.t = self.t[::2]
+        self.h = self.h[::2]
+        self.stride *= 2
+        steps = np.diff(np.frombuffer(self.t)) / self.stride
+        steps.sort()
+        half = (len(steps) + 1) // 2
+        self._lo = [-x for x in steps[:half].tolist()]
+        heapq.heapify(self._lo)
+        self._hi = steps[half:].tolist()
+        heapq.heapify(self._hi)
+
+    def samples(self) -> tuple[Array, Array]:
+        """The kept samples (all of them while ``exact``)."""
+        return np.frombuffer(self.t), np.frombuffer(self.h)
 
     def _median_step(self) -> float:
         lo, hi = self._lo, self._hi
         return -lo[0] if len(lo) > len(hi) else (-lo[0] + hi[0]) / 2.0
 
     def arw_q(self) -> float:
-        """q (°/√s): ``_estimate_arw_deg_per_rt_s(t, residuals of the line)``, from the running sums."""
-        n = len(self.t)
+        """q (°/√s): ``_estimate_arw_deg_per_rt_s(t, residuals of the line)``, from the running sums.
+
+        Exact while every sample is kept; from the kept sub-series after that.
+        """
+        n = self.n
         lag = _arw_lag(n)
         if n < 4 * lag:
             return 0.0
         b = self.line.slope
         m1 = n - 1
-        s1 = (self.h[-1] - self.h[0]) - b * (self.t[-1] - self.t[0])
+        s1 = (self._last_h - self._first_h) - b * (self._last_t - self.line.t0)
         v1 = (self._shh - 2.0 * b * self._shu + b * b * self._suu) / m1 - (s1 / m1) ** 2
         t, h = np.frombuffer(self.t), np.frombuffer(self.h)
-        dh, du = h[lag:] - h[:-lag], t[lag:] - t[:-lag]
-        m = n - lag
-        ph, pu = self._ph, self._pu
-        sl = (ph[n] - ph[lag] - ph[n - lag]) - b * (pu[n] - pu[lag] - pu[n - lag])
+        k = max(int(round(lag / self.stride)), 1)  # the lag in kept samples
+        if len(t) <= k + 1:
+            return 0.0
+        dh, du = h[k:] - h[:-k], t[k:] - t[:-k]
+        m = len(dh)
+        sl = float(dh.sum()) - b * float(du.sum())
         vl = (float(dh @ dh) - 2.0 * b * float(dh @ du) + b * b * float(du @ du)) / m - (sl / m) ** 2
-        return _arw_from_variances(n, lag, self._median_step(), v1, vl)
+        return _arw_from_variances(n, k * self.stride, self._median_step(), v1, vl)
 
 
 def _period_from_line(line: _RunningLine, q_deg_per_rt_s: float) -> DriftPeriod:
@@ -978,8 +1034,11 @@ class DriftEstimator:
     is a running line with running sums (``_OpenPeriod``, O(1) per sample)
     that give ``fit_drift_period``'s slope, σ and ARW estimate. Only an ARW
     estimated from the samples (``arw_deg_per_rt_h=None``) reads the open
-    period's samples again, for three dot products at the lag n/8 (which
-    moves with n) when an estimate is asked for after new samples. Answers
+    period's kept samples again, for three dot products at the lag n/8
+    (which moves with n) when an estimate is asked for after new samples;
+    the period keeps at most ``2 × _ARW_KEEP`` samples (every one up to
+    there, an evenly thinned sub-series beyond), so neither memory nor the
+    cost of an estimate grows with the time the wheel stands still. Answers
     are cached until the next change.
     """
 
@@ -1039,8 +1098,14 @@ class DriftEstimator:
 
     def close(self) -> None:
         """End the open period (dropping its last ``trim_s``) and keep it if long enough."""
-        if len(self._period):
-            self.add_period(np.frombuffer(self._period.t), np.frombuffer(self._period.h))
+        period = self._period
+        if len(period):
+            if period.exact:  # every sample kept: the batch fit, as for a period given whole
+                self.add_period(*period.samples())
+            else:  # the same figures from the running sums and the kept sub-series
+                p = self._open_period()
+                if p is not None:
+                    self.periods.append(p)
             self._version += 1
         self._period = _OpenPeriod()
         self._pending.clear()
