@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import struct
+
 import can
 import pytest
 
-from toecan.master.ingest import Ingest, SampleSet
+from toecan.master.ingest import Ingest, Sample, SampleSet
 from toecan.protocol import sensor_codecs
 
 IDS = {"FL": 1, "FR": 2, "RL": 3, "RR": 4}
@@ -215,3 +217,82 @@ def test_a_reanchored_wheel_starts_counting_afresh() -> None:
     both(ing, 1, counter=1)
     assert ing.stats().wheels["FL"].lost_frames == 0
     assert [s.epoch for s in sink.sets] == [1, 2]
+
+
+# ------------------------------------------------------------------ the contract's limits (issue 14)
+def raw_euler(node: int, yaw: int, pitch: int, roll: int, status: int, counter: int) -> can.Message:
+    """TPDO1 from raw INTEGER16 counts (what a broken sensor may send; the codec would refuse to encode it)."""
+    return can.Message(arbitration_id=0x180 + node, data=struct.pack("<hhhBB", yaw, pitch, roll, status, counter),
+                       is_extended_id=False)
+
+
+def raw_accel(node: int, x: int, y: int, z: int, status: int, counter: int) -> can.Message:
+    return can.Message(arbitration_id=0x280 + node, data=struct.pack("<hhhBB", x, y, z, status, counter),
+                       is_extended_id=False)
+
+
+def one_sample(*frames: can.Message) -> Sample:
+    ing, sink = make(wheels=("FR",))
+    ing.on_message_received(sync(1.0))
+    for f in frames:
+        ing.on_message_received(f)
+    (s,) = sink.sets
+    sample = s.samples["FR"]
+    assert ing.stats().wheels["FR"].invalid == (1 if sample.problem else 0)
+    return sample
+
+
+G = 2048  # 1 g in counts (16/32768 g per LSB)
+
+
+@pytest.mark.parametrize("euler, accel, status, kind, detail", [
+    ((-32768, 0x7FFF, -32768), (0, 0, G), 0x03, "value not available", "TPDO1 Yaw"),  # the issue's stream
+    ((0, 0x7FFF, 0), (0, 0, G), 0x03, "value out of range", "Pitch 32767 counts outside the EDS limits -16384..16384"),
+    ((0, 16385, 0), (0, 0, G), 0x03, "value out of range", "Pitch 16385"),  # one count beyond 90°
+    ((0, -16385, 0), (0, 0, G), 0x03, "value out of range", "Pitch -16385"),
+    ((0, 0, -32768), (0, 0, G), 0x03, "value not available", "TPDO1 Roll"),
+    ((0, 0, 0), (0, -32768, G), 0x03, "value not available", "TPDO2 AccelY"),
+    ((0, 0, 0), (0, 0, G), 0x03 | 0x08, "IMU fault", "status 0x0B"),
+    ((0, 0, 0), (0, 0, G), 0x03 | 0x10, "saturated", "status 0x13"),
+    ((0, 0, 0), (0, 0, G), 0x03 | 0x80, "bad status", "reserved bits"),
+])
+def test_a_value_outside_the_contract_or_a_bad_status_marks_the_sample(
+        euler: tuple[int, int, int], accel: tuple[int, int, int], status: int, kind: str, detail: str) -> None:
+    s = one_sample(raw_euler(2, *euler, status, 9), raw_accel(2, *accel, status, 9))
+    got_kind, _, got_detail = s.problem.partition(": ")
+    assert got_kind == kind and detail.replace("-", "−") in got_detail.replace("-", "−"), s.problem
+    assert s.counter == 9 and s.epoch == 1  # still handed on (epochs and counters stay right), marked
+
+
+def test_limits_hold_exactly_at_the_eds_bounds() -> None:
+    s = one_sample(raw_euler(2, -32767, 16384, 32767, 0x03, 1), raw_accel(2, -32767, 32767, G, 0x03, 1))
+    assert s.problem == "" and s.euler_deg[1] == 90.0
+    s = one_sample(raw_euler(2, 0, -16384, 0, 0x07, 1), raw_accel(2, 0, 0, G, 0x07, 1))
+    assert s.problem == "" and s.euler_deg[1] == -90.0
+
+
+def test_tpdo1_and_tpdo2_of_one_sample_must_say_the_same_status() -> None:
+    s = one_sample(raw_euler(2, 0, 0, 0, 0x03, 4), raw_accel(2, 0, 0, G, 0x01, 4))
+    assert s.problem.startswith("bad status: ") and "differ" in s.problem
+
+
+def test_a_second_producer_with_the_same_counter_marks_the_next_sample() -> None:
+    ing, sink = make(wheels=("FR",))
+    ing.on_message_received(sync(1.0))
+    ing.on_message_received(raw_euler(2, 100, 0, 0, 0x03, 5))
+    ing.on_message_received(raw_accel(2, 0, 0, G, 0x03, 5))
+    ing.on_message_received(raw_euler(2, -200, 0, 0, 0x03, 5))  # the fake, after the real one
+    ing.on_message_received(raw_euler(2, 100, 0, 0, 0x03, 5))  # a plain repeat: a duplicate, no conflict
+    ing.on_message_received(sync(1.01))
+    ing.on_message_received(raw_euler(2, 100, 0, 0, 0x03, 6))
+    ing.on_message_received(raw_euler(2, 300, 0, 0, 0x03, 6))  # the fake while the real one waits for TPDO2
+    ing.on_message_received(raw_accel(2, 0, 0, G, 0x03, 6))
+    ing.on_message_received(sync(1.02))
+    ing.on_message_received(raw_euler(2, 100, 0, 0, 0x03, 7))
+    ing.on_message_received(raw_accel(2, 0, 0, G, 0x03, 7))
+    first, second, third = (s.samples["FR"] for s in sink.sets)
+    assert first.problem == ""  # the conflict came after it was handed on ...
+    assert second.problem.startswith("conflicting frames: ")  # ... so the next one carries it, as does its own
+    assert third.problem == ""
+    c = ing.stats().wheels["FR"]
+    assert c.conflicts == 2 and c.duplicates == 1 and c.invalid == 1

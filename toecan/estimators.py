@@ -58,6 +58,7 @@ __all__ = [
     "DriftEstimator",
     "RunoutCompensator",
     "WheelEstimator",
+    "rotation_step_deg",
 ]
 
 Array = NDArray[np.float64]
@@ -145,6 +146,18 @@ def _euler_rows(yaw_deg: float, pitch_deg: float, roll_deg: float) -> Rot9:
         sp * ct, cp * cf + sp * st * sf, -cp * sf + sp * st * cf,
         -st, ct * sf, ct * cf,
     )
+
+
+def rotation_step_deg(euler_a_deg: Sequence[float], euler_b_deg: Sequence[float]) -> float:
+    """The rotation angle (deg, 0..180) between two Euler sets of eq. (1): how far the sensor turned.
+
+    Taken on the rotations, not per angle, so the ±180° seam and the
+    yaw/roll coupling near pitch ±90° do not look like motion.
+    """
+    a = _euler_rows(*euler_a_deg)
+    b = _euler_rows(*euler_b_deg)
+    trace = math.fsum(x * y for x, y in zip(a, b))  # trace(Aᵀ·B)
+    return math.degrees(math.acos(max(-1.0, min(1.0, (trace - 1.0) / 2.0))))
 
 
 def _rows(R: Array) -> Rot9:

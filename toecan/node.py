@@ -276,11 +276,21 @@ def _abort(code: SdoAbortCode) -> SdoAbortedError:
 
 
 def _euler_counts(euler_deg: Sequence[float]) -> tuple[int, int, int]:
-    """INTEGER16 counts of an Euler set: yaw/roll wrap (+180° → −32768), pitch within ±16384."""
-    yaw, pitch, roll = (round(float(x) / EULER_DEG_PER_LSB) for x in euler_deg)  # plain floats: per tick, cheap
+    """INTEGER16 counts of an Euler set: yaw/roll wrap, pitch within ±16384.
+
+    −32768 (0x8000) is "not available" on the bus, which the master refuses:
+    ±180° goes out as ±32767 (the nearer of the two, half a count to one
+    count off), never as −32768.
+    """
+    e = [float(x) for x in euler_deg]  # plain floats: per tick, cheap
+    yaw, pitch, roll = (round(x / EULER_DEG_PER_LSB) for x in e)
     yaw = yaw - 65536 if yaw >= 32768 else yaw
     roll = roll - 65536 if roll >= 32768 else roll
-    yaw, roll = max(-32768, min(32767, yaw)), max(-32768, min(32767, roll))
+    if yaw <= -32768:
+        yaw = 32767 if e[0] > 0 else -32767
+    if roll <= -32768:
+        roll = 32767 if e[2] > 0 else -32767
+    yaw, roll = min(32767, yaw), min(32767, roll)
     return yaw, max(-16384, min(16384, pitch)), roll
 
 

@@ -112,6 +112,10 @@ class MasterConfig:
       how long a step waits for a sensor to settle; ``reanchor_sigma_deg``
       added (in quadrature) to a wheel's heading after it came back from a
       reboot.
+    Input checks (toecan.master.ingest, readings): ``max_rate_deg_per_s``
+      the fastest a sensor's orientation can change between two samples
+      (faster than any hand or wheel turns it, and than a MEMS gyro's range):
+      a bigger step is an impossible jump, the sample is refused.
     """
 
     node_ids: Mapping[str, int] = field(default_factory=lambda: dict(DEFAULT_NODE_IDS))
@@ -139,6 +143,7 @@ class MasterConfig:
     fixture_dwell_s: float = 10.0
     step_timeout_s: float = 60.0
     reanchor_sigma_deg: float = 0.02
+    max_rate_deg_per_s: float = 1000.0
 
     def __post_init__(self) -> None:
         ids = dict(self.node_ids)
@@ -163,7 +168,7 @@ class MasterConfig:
         _int("sdo_attempts", self.sdo_attempts, 1, 10)
         for name in ("boot_timeout_s", "window_s", "settle_s", "spread_limit_deg", "trend_limit_deg",
                      "min_drift_period_s", "reading_interval_s", "max_residual_deg", "min_turn_deg",
-                     "max_platform_tilt_deg", "step_timeout_s"):
+                     "max_platform_tilt_deg", "step_timeout_s", "max_rate_deg_per_s"):
             _positive(name, getattr(self, name))
         _positive("fixture_dwell_s", self.fixture_dwell_s, allow_zero=True)
         _positive("reanchor_sigma_deg", self.reanchor_sigma_deg, allow_zero=True)

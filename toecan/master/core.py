@@ -139,6 +139,7 @@ class AlignmentMaster:
         # wheel → the link's configured_mono whose "configured" notice was queued to the readings engine
         self._handed: dict[str, float] = {}
         self._handed_cond = threading.Condition()
+        self._nmt_seen: dict[str, int] = {}  # wheel → the NMT state of its last heartbeat (told to the readings)
 
     @classmethod
     def open(
@@ -424,6 +425,9 @@ class AlignmentMaster:
     # -- internal wiring ----------------------------------------------------------------------
 
     def _on_heartbeat(self, wheel: str, state: int, t_s: float) -> None:
+        if self._nmt_seen.get(wheel) != state:  # Notifier thread: only enqueue
+            self._nmt_seen[wheel] = state
+            self._engine.notify(wheel, "nmt", state=state)
         if self._supervisor is not None:
             self._supervisor.on_heartbeat(wheel, state, t_s)
 
@@ -479,6 +483,9 @@ class AlignmentMaster:
             self._emit(EventKind.WARNING, str(data.get("message", "")), wheel=wheel)
 
     def _engine_event(self, kind: str, wheel: str, **data: Any) -> None:
+        if kind == "input-invalid":
+            self._emit(EventKind.INPUT_INVALID, f"bad input ({data.get('reason')}): {data.get('detail')}: "
+                       "readings invalid", wheel=wheel, **data)
         if kind == "reanchored":
             self._emit(EventKind.REANCHORED,
                        "re-anchored: heading continues from its last valid value (assumes the wheel did not move)",

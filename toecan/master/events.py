@@ -34,6 +34,7 @@ class EventKind(str, enum.Enum):
     PROGRESS = "progress"  # free-text progress within a step
     CALIBRATION_STORED = "calibration-stored"  # 0x2200 written and stored with 0x1010
     REANCHORED = "re-anchored"  # a returned wheel's heading continues from its last valid value
+    INPUT_INVALID = "input-invalid"  # a wheel's sample refused (data: reason, detail, count): readings invalid
     WARNING = "warning"
 
 

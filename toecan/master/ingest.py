@@ -26,6 +26,17 @@ consumer must only enqueue it) as soon as every active wheel has delivered,
 or ``reorder_epochs`` SYNCs later with the wheels that did (so a sample may
 be up to ``reorder_epochs − 1`` epochs late).
 
+Checked, per half sample, against the contract (``toecan.protocol``, the
+EDS): every value within the LowLimit/HighLimit of its object (pitch within
+±16384 counts, i.e. ±90°), no value "not available" (INTEGER16 −32768,
+0x8000: a sensor sends ±180° as 32767, never as −32768), no status bit that
+says IMU fault or saturated, no reserved status bit set, the status of
+TPDO1 and TPDO2 of one sample alike, and no second frame with the same
+counter but other contents (two producers on one COB-ID). A sample that
+fails is still handed on, with ``Sample.problem`` saying what is wrong
+(``WheelCounters.invalid`` counts them): the readings make that wheel
+invalid at once and keep the sample out of every estimator.
+
 Counted, never raised: lost frames (counter gaps, a TPDO1 without its TPDO2
 or the reverse), malformed frames (wrong length on a known id, remote
 frames), unknown ids (not part of the v1 contract for the configured
@@ -51,9 +62,15 @@ from toecan.protocol import (
     COB_SYNC,
     COB_TIME,
     MASTER_NODE_ID,
+    NOT_AVAILABLE,
     FunctionCode,
+    PdoCodec,
     PdoLengthError,
+    SensorObject,
+    StatusFlag,
     sensor_codecs,
+    sensor_od,
+    tpdo_mapping,
 )
 
 __all__ = ["Sample", "SampleSet", "WheelCounters", "IngestStats", "Ingest"]
@@ -74,6 +91,7 @@ class Sample:
     accel_g: tuple[float, float, float]
     status: int
     counter: int
+    problem: str = ""  # why the sample must not be used, "what: detail" ("" when it passed every check)
 
 
 @dataclass(frozen=True)
@@ -100,6 +118,8 @@ class WheelCounters:
     reanchors: int = 0
     heartbeats: int = 0
     emcy: int = 0
+    invalid: int = 0  # samples handed on with a problem (a value out of its limits, a fault bit, ...)
+    conflicts: int = 0  # frames with a counter already seen but other contents (a second producer)
 
 
 @dataclass(frozen=True)
@@ -152,17 +172,81 @@ class IngestStats:
 class _Half:
     """A TPDO1 or TPDO2 waiting for its partner with the same counter."""
 
-    __slots__ = ("counter", "values", "status")
+    __slots__ = ("counter", "values", "status", "problem", "data")
 
-    def __init__(self, counter: int, values: tuple[float, float, float], status: int) -> None:
+    def __init__(self, counter: int, values: tuple[float, float, float], status: int, problem: str = "",
+                 data: bytes = b"") -> None:
         self.counter = counter
         self.values = values
         self.status = status
+        self.problem = problem
+        self.data = data
+
+
+#: The status bits the contract defines (the others are reserved, 0).
+_KNOWN_STATUS = int(StatusFlag.STATIONARY | StatusFlag.CALIBRATION_VALID | StatusFlag.CAPTURE_BUSY
+                    | StatusFlag.IMU_FAULT | StatusFlag.SATURATED)
+
+
+class _PdoCheck:
+    """The contract's limits of one sensor TPDO: its three values (decoded units) and its status byte.
+
+    Derived from the EDS (``toecan.protocol.sensor_od``): LowLimit/HighLimit
+    of each mapped INTEGER16 object times its scale; −32768 (0x8000) is "not
+    available" for each of them.
+    """
+
+    __slots__ = ("names", "low", "high", "na", "status_byte", "what")
+
+    def __init__(self, node_id: int, n: int, codec: PdoCodec) -> None:
+        od = sensor_od(node_id)
+        mapping = tpdo_mapping(od, n)
+        self.what = f"TPDO{n}"
+        names, low, high, na = [], [], [], []
+        offset = 0
+        self.status_byte = -1
+        for k, (index, sub, bits) in enumerate(mapping):
+            if index == SensorObject.STATUS:
+                self.status_byte = offset // 8
+            offset += bits
+            if k >= 3:
+                continue
+            var = od[index][sub]
+            scale = codec.scales[k]
+            lo = var.min if var.min is not None else -32768
+            hi = var.max if var.max is not None else 32767
+            names.append(codec.names[k])
+            low.append(lo * scale)
+            high.append(hi * scale)
+            na.append(NOT_AVAILABLE * scale)
+        if len(names) != 3 or self.status_byte < 0:
+            raise ValueError(f"node {node_id} TPDO{n}: three values and a status byte expected in the mapping")
+        self.names, self.low, self.high, self.na = tuple(names), tuple(low), tuple(high), tuple(na)
+
+    def problem(self, v: tuple[float, ...], data: bytes | bytearray) -> str:
+        """"" when the frame's values and status pass; otherwise what is wrong (cheap: Notifier thread)."""
+        for k in range(3):
+            x = v[k]
+            if x == self.na[k]:
+                return f"value not available: {self.what} {self.names[k]} −32768 (0x8000)"
+            if not self.low[k] <= x <= self.high[k]:
+                scale = self.na[k] / NOT_AVAILABLE
+                return (f"value out of range: {self.what} {self.names[k]} {round(x / scale)} counts outside "
+                        "the EDS limits "
+                        f"{round(self.low[k] / scale)}..{round(self.high[k] / scale)}")
+        status = data[self.status_byte]
+        if status & StatusFlag.IMU_FAULT:
+            return f"IMU fault: {self.what} status 0x{status:02X}"
+        if status & StatusFlag.SATURATED:
+            return f"saturated: {self.what} status 0x{status:02X}"
+        if status & ~_KNOWN_STATUS:
+            return f"bad status: {self.what} status 0x{status:02X} has reserved bits set"
+        return ""
 
 
 class _WheelState:
     __slots__ = ("wheel", "node_id", "euler", "accel", "lone", "anchored", "last_counter", "last_epoch", "counters",
-                 "active")
+                 "active", "done", "conflict")
 
     def __init__(self, wheel: str, node_id: int) -> None:
         self.wheel = wheel
@@ -175,6 +259,8 @@ class _WheelState:
         self.last_epoch = 0
         self.counters = WheelCounters()
         self.active = False
+        self.done: tuple[int, bytes, bytes] | None = None  # counter and frames of the last complete sample
+        self.conflict = ""  # a conflict seen since the last sample: the next one carries it
 
 
 class Ingest(can.Listener):
@@ -215,8 +301,8 @@ class Ingest(can.Listener):
             ws = _WheelState(wheel, nid)
             self._wheels[wheel] = ws
             c1, c2 = sensor_codecs(nid)
-            self._dispatch[c1.frame_id] = (_TPDO1, ws, c1)
-            self._dispatch[c2.frame_id] = (_TPDO2, ws, c2)
+            self._dispatch[c1.frame_id] = (_TPDO1, ws, (c1, _PdoCheck(nid, 1, c1)))
+            self._dispatch[c2.frame_id] = (_TPDO2, ws, (c2, _PdoCheck(nid, 2, c2)))
             self._dispatch[FunctionCode.HEARTBEAT + nid] = (_HB, ws, None)
             self._dispatch[FunctionCode.EMCY + nid] = (_EMCY, ws, None)
             for fc in (FunctionCode.SDO_TX, FunctionCode.SDO_RX):
@@ -252,6 +338,7 @@ class Ingest(can.Listener):
             if not active:
                 ws.anchored = False
                 ws.euler = ws.accel = None
+                ws.done, ws.conflict = None, ""
 
     def reanchor(self, wheel: str) -> None:
         """Forget the wheel's counter history (after a reboot its counter restarts)."""
@@ -259,6 +346,7 @@ class Ingest(can.Listener):
             ws = self._wheels[wheel]
             ws.anchored = False
             ws.euler = ws.accel = None
+            ws.done, ws.conflict = None, ""
 
     @property
     def epoch(self) -> int:
@@ -335,16 +423,18 @@ class Ingest(can.Listener):
             return
         data = msg.data
         if kind == _TPDO1 or kind == _TPDO2:
+            decoder, check = codec  # type: ignore[misc]
             try:
-                v = codec.decode(data)  # type: ignore[attr-defined]
+                v = decoder.decode(data)
             except PdoLengthError:
                 with self._lock:
                     self._count(self._malformed, can_id)
                     ws.counters.malformed += 1  # type: ignore[union-attr]
                 return
             status = v[3] | (v[4] << 1) | (v[5] << 2) | (v[6] << 3) | (v[7] << 4)
+            half = _Half(v[8], (v[0], v[1], v[2]), status, check.problem(v, data), bytes(data))
             with self._lock:
-                self._pdo(ws, kind, _Half(v[8], (v[0], v[1], v[2]), status))  # type: ignore[arg-type]
+                self._pdo(ws, kind, half)  # type: ignore[arg-type]
         elif kind == _SYNC:
             if self.mode == "observed":
                 t = msg.timestamp or time.time()
@@ -381,9 +471,20 @@ class Ingest(can.Listener):
         else:
             c.tpdo2 += 1
             mine, other = ws.accel, ws.euler
+        done = ws.done
+        if done is not None and done[0] == half.counter and ws.euler is None and ws.accel is None:
+            # the counter of the sample just completed: a repeat, or a second producer on this COB-ID
+            if half.data != done[1 if kind == _TPDO1 else 2]:
+                self._conflict(ws, kind, half)
+            else:
+                c.duplicates += 1
+            return
         if mine is not None:
             if mine.counter == half.counter:
-                c.duplicates += 1
+                if mine.data != half.data:
+                    self._conflict(ws, kind, half)
+                else:
+                    c.duplicates += 1
                 return
             ws.lone += 1  # the pending half's partner never came
         if other is not None and other.counter == half.counter:
@@ -400,8 +501,21 @@ class Ingest(can.Listener):
         else:
             ws.accel = half
 
+    def _conflict(self, ws: _WheelState, kind: int, half: _Half) -> None:
+        ws.counters.conflicts += 1
+        ws.conflict = (f"conflicting frames: two different TPDO{1 if kind == _TPDO1 else 2} frames with counter "
+                       f"{half.counter} "
+                       "(a second producer on its COB-ID?)")
+        log.debug("%s: %s", ws.wheel, ws.conflict)
+
     def _sample(self, ws: _WheelState, euler: _Half, accel: _Half) -> None:
         counter = euler.counter
+        ws.done = (counter, euler.data, accel.data)
+        problem = euler.problem or accel.problem or ws.conflict
+        ws.conflict = ""
+        if not problem and euler.status != accel.status:
+            problem = (f"bad status: TPDO1 status 0x{euler.status:02X} and TPDO2 status 0x{accel.status:02X} "
+                       "of one sample differ")
         cur = self._epoch
         c = ws.counters
         lone, ws.lone = ws.lone, 0
@@ -429,8 +543,10 @@ class Ingest(can.Listener):
             c.late += 1
             return
         c.samples += 1
+        if problem:
+            c.invalid += 1
         t = self._epoch_t.get(e, time.time())
-        sample = Sample(ws.wheel, e, t, euler.values, accel.values, euler.status | accel.status, counter)
+        sample = Sample(ws.wheel, e, t, euler.values, accel.values, euler.status | accel.status, counter, problem)
         bucket = self._open.setdefault(e, {})
         bucket[ws.wheel] = sample
         if all(w.wheel in bucket for w in self._wheels.values() if w.active):

@@ -15,10 +15,26 @@ when a wheel changes state): ``toecan.alignment.compute_alignment`` of the
 four wheel readings, so every value carries its validity and 1σ.
 
 A wheel's reading is valid only when all of these hold: heartbeat alive,
-samples fresh (none missing for ``stale_after_s``), no IMU fault flag,
-calibrated, referenced (zeroed in the fixture), still, and still for a
-whole window (so the averaging window holds no motion). Otherwise it is
-invalid and its values NaN in the result: never a stale value as current.
+NMT state OPERATIONAL, samples fresh (none missing for ``stale_after_s``),
+no bad input for a whole window (below), the sensor's status says its
+calibration is valid, calibrated, referenced (zeroed in the fixture),
+still, and still for a whole window (so the averaging window holds no
+motion). Otherwise it is invalid and its values NaN in the result: never a
+stale value as current.
+
+Bad input. A sample the ingest flagged (``Sample.problem``: a value outside
+the EDS limits or "not available", IMU fault or saturated, a reserved
+status bit, two producers on one COB-ID), or one whose orientation moved
+from the last accepted sample faster than ``max_rate_deg_per_s`` (an
+impossible jump), never reaches an estimator. The wheel is invalid at once,
+with the problem as its reason, and stays so until a whole window of good
+samples has come since the last bad one; each bad sample is counted
+(``WheelLive.rejected``), and the first of an episode (per kind) is
+reported as an ``input-invalid`` event. A jump that persists (the next
+samples agree with the jumped-to value, not with the one before: "jump
+held") means the sensor's G0 moved under the master: the estimators start
+afresh on the new values and a zeroed wheel's reference is lost (zero
+again).
 
 Reboot of a referenced wheel (its gyro restarted: the heading reference is
 gone). Assumption, documented and flagged: the wheel did not move while its
@@ -42,7 +58,7 @@ import time
 from collections import deque
 from collections.abc import Callable, Mapping
 from concurrent.futures import Future
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any, TypeVar
 
@@ -50,8 +66,8 @@ import numpy as np
 
 from toecan.alignment import WHEELS, AlignmentResult, WheelReading, compute_alignment
 from toecan.calibration import SensorFrame
-from toecan.estimators import AveragingWindow, EstimatorError, StationarityDetector, WheelEstimator
-from toecan.protocol import StatusFlag
+from toecan.estimators import AveragingWindow, EstimatorError, StationarityDetector, WheelEstimator, rotation_step_deg
+from toecan.protocol import NmtState, StatusFlag
 
 from .config import MasterConfig
 from .ingest import Sample, SampleSet
@@ -95,6 +111,7 @@ class WheelLive:
     drift_deg_per_s: float
     drift_sigma_deg_per_s: float
     samples: int
+    rejected: Mapping[str, int] = field(default_factory=lambda: MappingProxyType({}))  # bad samples refused, per kind
 
 
 @dataclass(frozen=True)
@@ -131,6 +148,16 @@ class WheelTrack:
         self.referenced = False
         self.position = 0
         self.samples = 0
+        # bad input (see the module docstring)
+        self.nmt_state: int | None = None  # the latest heartbeat's state (None: not told yet)
+        self.sensor_calibrated = True  # the last accepted sample's status bit 1
+        self.rejected: dict[str, int] = {}  # bad samples per kind
+        self.problem = ""  # the kind of the latest bad sample ("" none since the wheel was started)
+        self.good_since_problem = 0  # accepted samples since then
+        self._reported: set[str] = set()  # kinds reported in the current episode
+        self.events: list[tuple[str, str]] = []  # (kind, detail) to report, taken by the engine
+        self._prev: tuple[float, tuple[float, float, float]] | None = None  # the last accepted sample
+        self._jumped: tuple[float, tuple[float, float, float]] | None = None  # the last sample refused as a jump
         self.discard_until_epoch = -1
         self.last_t: float | None = None
         self.last_arrival: float | None = None
@@ -195,6 +222,7 @@ class WheelTrack:
         self.reanchored = False
         self._offset_h = self._offset_c = self._offset_sigma = self._offset_sigma_c = 0.0
         self.position = 0
+        self._prev = self._jumped = None  # a new G0 (ZERO, reboot): the next sample starts the jump check
 
     def rebooted(self, epoch: int) -> None:
         """The gyro restarted: keep what re-anchoring needs, start a fresh estimator."""
@@ -233,6 +261,16 @@ class WheelTrack:
         self.last_arrival = time.monotonic()
         self.samples += 1
         self.fault = bool(s.status & StatusFlag.IMU_FAULT)
+        problem = s.problem or self._jump(t, s.euler_deg)
+        if problem:
+            self._refuse(problem)
+            return None
+        self._prev = (t, s.euler_deg)
+        self._jumped = None
+        self.good_since_problem += 1
+        if self.good_since_problem >= self.config.window_samples:
+            self._reported.clear()  # a whole window clean: the episode is over
+        self.sensor_calibrated = bool(s.status & StatusFlag.CALIBRATION_VALID)
         self.history.append((t, s.euler_deg, s.accel_g))
         try:
             if self.estimator is not None:
@@ -244,6 +282,52 @@ class WheelTrack:
             return None
         self._begun = True
         return due
+
+    def _jump(self, t: float, euler_deg: tuple[float, float, float]) -> str:
+        """"" or why this sample cannot follow the last accepted one (faster than ``max_rate_deg_per_s``).
+
+        A sample that agrees with the one refused just before (not with the
+        last accepted one) means the jump held, however much time has passed
+        meanwhile: the allowance, which grows with the time since the last
+        accepted sample, must not let a jumped stream back in.
+        """
+        prev = self._prev
+        if prev is None:
+            return ""
+        jumped = self._jumped
+        if jumped is not None and self._reachable(jumped, t, euler_deg):
+            # the jumped-to orientation holds: the sensor's output moved under the master for good
+            step = rotation_step_deg(prev[1], euler_deg)
+            self._prev = None
+            self.restart(self.discard_until_epoch)
+            if self.referenced:
+                self.reference_lost = True
+                self.needs_anchor = False
+            return (f"jump held: the orientation stays {step:.2f}° from where it was {t - prev[0]:.3f} s "
+                    "before" + ("; the heading reference is lost: zero again" if self.referenced else ""))
+        if self._reachable(prev, t, euler_deg):
+            return ""
+        self._jumped = (t, euler_deg)
+        step = rotation_step_deg(prev[1], euler_deg)
+        return (f"impossible jump: {step:.2f}° in {t - prev[0]:.3f} s "
+                f"(more than {self.config.max_rate_deg_per_s:g}°/s)")
+
+    def _reachable(self, since: tuple[float, tuple[float, float, float]], t: float,
+                   euler_deg: tuple[float, float, float]) -> bool:
+        """Could the sensor have turned from ``since`` to ``euler_deg`` by ``t`` at ``max_rate_deg_per_s``?"""
+        c = self.config
+        dt = max(t - since[0], 1.0 / c.sample_rate_hz)
+        return rotation_step_deg(since[1], euler_deg) <= c.max_rate_deg_per_s * dt
+
+    def _refuse(self, problem: str) -> None:
+        """A bad sample: counted, kept out of the estimators; the wheel is invalid for a window."""
+        kind, _, detail = problem.partition(": ")
+        self.rejected[kind] = self.rejected.get(kind, 0) + 1
+        self.problem = kind
+        self.good_since_problem = 0
+        if kind not in self._reported:
+            self._reported.add(kind)
+            self.events.append((kind, detail or kind))
 
     def push_end(self) -> None:
         """Second half of ``push``, after the check: drift, motion since the last valid reading, re-anchoring."""
@@ -340,10 +424,19 @@ class WheelTrack:
             reasons.append("rebooting")
         if self.alive and not self.fresh(now_mono):
             reasons.append("no samples")
-        if self.fault:
+        if self.nmt_state is not None and self.nmt_state != NmtState.OPERATIONAL:
+            try:
+                reasons.append(f"NMT {NmtState(self.nmt_state).label}")
+            except ValueError:
+                reasons.append(f"NMT state 0x{self.nmt_state:02X} unknown")
+        if self.problem and self.good_since_problem < self.config.window_samples:
+            reasons.append(self.problem)
+        if self.fault and self.problem != "IMU fault":
             reasons.append("IMU fault")
         if self.frame is None:
             reasons.append("not calibrated")
+        elif not self.sensor_calibrated:
+            reasons.append("sensor says calibration not valid")
         if self.reference_lost:
             reasons.append("reference lost: zero again")
         elif self.needs_anchor:
@@ -394,6 +487,7 @@ class WheelTrack:
             drift_deg_per_s=rate,
             drift_sigma_deg_per_s=rate_sigma,
             samples=self.samples,
+            rejected=MappingProxyType(dict(self.rejected)),
         )
 
 
@@ -425,6 +519,7 @@ class ReadingsEngine:
         #: SYNC → live reading latencies (s, wall clock) of the last 10,000 readings published after a new set
         self.publish_latency_s: deque[float] = deque(maxlen=10000)
         self._fresh_set = False
+        self._fresh_bad: set[str] | None = None  # wheels with new bad input: publish at once
 
     # -- any thread ------------------------------------------------------------
 
@@ -537,7 +632,9 @@ class ReadingsEngine:
             self._notify(item[1], item[2], item[3])
         now = time.monotonic() if now_mono is None else now_mono
         if isinstance(item, SampleSet):
-            if now - self._last_set_pub_mono >= self.config.reading_interval_s:
+            if now - self._last_set_pub_mono >= self.config.reading_interval_s or self._fresh_bad:
+                # a wheel that turned invalid is said at once, not one interval later
+                self._fresh_bad = None
                 self._last_set_pub_mono = now
                 self._publish(now)
         elif item is not None or now - self._last_pub_mono >= self._idle_s:
@@ -561,6 +658,16 @@ class ReadingsEngine:
             track.push_end()
             if was_anchoring and track.reanchored and self._on_event is not None:
                 self._on_event("reanchored", wheel, offset_deg=track._offset_h)
+            if track.events:
+                events, track.events = track.events, []
+                if self._fresh_bad is None:
+                    self._fresh_bad = set()
+                self._fresh_bad.add(wheel)
+                for kind, detail in events:
+                    log.warning("%s: bad input (%s): %s: readings invalid", wheel, kind, detail)
+                    if self._on_event is not None:
+                        self._on_event("input-invalid", wheel, reason=kind, detail=detail,
+                                       count=track.rejected.get(kind, 0))
 
     def _notify(self, wheel: str, what: str, data: Mapping[str, Any]) -> None:
         track = self.tracks[wheel]
@@ -585,6 +692,8 @@ class ReadingsEngine:
         elif what == "alive":
             track.alive = True
             track.suspended = False
+        elif what == "nmt":
+            track.nmt_state = int(data["state"])
 
     def _publish(self, now_mono: float) -> None:
         self._last_pub_mono = now_mono
