@@ -59,6 +59,9 @@ __all__ = [
     "RunoutCompensator",
     "WheelEstimator",
     "rotation_step_deg",
+    "rotation_between_deg",
+    "euler_rows",
+    "Rot9",
 ]
 
 Array = NDArray[np.float64]
@@ -154,10 +157,19 @@ def rotation_step_deg(euler_a_deg: Sequence[float], euler_b_deg: Sequence[float]
     Taken on the rotations, not per angle, so the ±180° seam and the
     yaw/roll coupling near pitch ±90° do not look like motion.
     """
-    a = _euler_rows(*euler_a_deg)
-    b = _euler_rows(*euler_b_deg)
-    trace = math.fsum(x * y for x, y in zip(a, b))  # trace(Aᵀ·B)
+    return rotation_between_deg(_euler_rows(*euler_a_deg), _euler_rows(*euler_b_deg))
+
+
+def rotation_between_deg(a: Rot9, b: Rot9) -> float:
+    """``rotation_step_deg`` of two rotations given as ``euler_rows`` (row-major 9-tuples)."""
+    a0, a1, a2, a3, a4, a5, a6, a7, a8 = a
+    b0, b1, b2, b3, b4, b5, b6, b7, b8 = b
+    trace = a0 * b0 + a1 * b1 + a2 * b2 + a3 * b3 + a4 * b4 + a5 * b5 + a6 * b6 + a7 * b7 + a8 * b8  # tr(AᵀB)
     return math.degrees(math.acos(max(-1.0, min(1.0, (trace - 1.0) / 2.0))))
+
+
+#: Eq. (1) as a row-major 9-tuple (the scalar twin of ``geometry.euler_to_matrix``), for ``rotation_between_deg``.
+euler_rows = _euler_rows
 
 
 def _rows(R: Array) -> Rot9:

@@ -183,9 +183,11 @@ class _Half:
         self.data = data
 
 
-#: The status bits the contract defines (the others are reserved, 0).
+#: The status bits the contract defines (the others are reserved, 0); plain ints (IntFlag's ``&`` is slow).
 _KNOWN_STATUS = int(StatusFlag.STATIONARY | StatusFlag.CALIBRATION_VALID | StatusFlag.CAPTURE_BUSY
                     | StatusFlag.IMU_FAULT | StatusFlag.SATURATED)
+_IMU_FAULT = int(StatusFlag.IMU_FAULT)
+_SATURATED = int(StatusFlag.SATURATED)
 
 
 class _PdoCheck:
@@ -235,9 +237,9 @@ class _PdoCheck:
                         "the EDS limits "
                         f"{round(self.low[k] / scale)}..{round(self.high[k] / scale)}")
         status = data[self.status_byte]
-        if status & StatusFlag.IMU_FAULT:
+        if status & _IMU_FAULT:
             return f"IMU fault: {self.what} status 0x{status:02X}"
-        if status & StatusFlag.SATURATED:
+        if status & _SATURATED:
             return f"saturated: {self.what} status 0x{status:02X}"
         if status & ~_KNOWN_STATUS:
             return f"bad status: {self.what} status 0x{status:02X} has reserved bits set"

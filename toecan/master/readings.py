@@ -66,7 +66,15 @@ import numpy as np
 
 from toecan.alignment import WHEELS, AlignmentResult, WheelReading, compute_alignment
 from toecan.calibration import SensorFrame
-from toecan.estimators import AveragingWindow, EstimatorError, StationarityDetector, WheelEstimator, rotation_step_deg
+from toecan.estimators import (
+    AveragingWindow,
+    EstimatorError,
+    Rot9,
+    StationarityDetector,
+    WheelEstimator,
+    euler_rows,
+    rotation_between_deg,
+)
 from toecan.protocol import NmtState, StatusFlag
 
 from .config import MasterConfig
@@ -82,6 +90,9 @@ T = TypeVar("T")
 _HISTORY_S = 30.0
 #: Frame timestamps this close to the wall clock are taken to be on it (``ReadingsEngine.wait_for(fresh=True)``).
 _SAME_CLOCK_S = 5.0
+#: Status bits as plain ints (IntFlag's ``&`` costs microseconds per sample).
+_IMU_FAULT = int(StatusFlag.IMU_FAULT)
+_CALIBRATION_VALID = int(StatusFlag.CALIBRATION_VALID)
 
 
 @dataclass(frozen=True)
@@ -156,8 +167,8 @@ class WheelTrack:
         self.good_since_problem = 0  # accepted samples since then
         self._reported: set[str] = set()  # kinds reported in the current episode
         self.events: list[tuple[str, str]] = []  # (kind, detail) to report, taken by the engine
-        self._prev: tuple[float, tuple[float, float, float]] | None = None  # the last accepted sample
-        self._jumped: tuple[float, tuple[float, float, float]] | None = None  # the last sample refused as a jump
+        self._prev: tuple[float, Rot9] | None = None  # the last accepted sample: time, eq. (1) rows
+        self._jumped: tuple[float, Rot9] | None = None  # the last sample refused as a jump
         self.discard_until_epoch = -1
         self.last_t: float | None = None
         self.last_arrival: float | None = None
@@ -260,17 +271,18 @@ class WheelTrack:
         self.last_t = t
         self.last_arrival = time.monotonic()
         self.samples += 1
-        self.fault = bool(s.status & StatusFlag.IMU_FAULT)
-        problem = s.problem or self._jump(t, s.euler_deg)
+        self.fault = bool(s.status & _IMU_FAULT)
+        rows = euler_rows(*s.euler_deg)
+        problem = s.problem or self._jump(t, rows)
         if problem:
             self._refuse(problem)
             return None
-        self._prev = (t, s.euler_deg)
+        self._prev = (t, rows)
         self._jumped = None
         self.good_since_problem += 1
         if self.good_since_problem >= self.config.window_samples:
             self._reported.clear()  # a whole window clean: the episode is over
-        self.sensor_calibrated = bool(s.status & StatusFlag.CALIBRATION_VALID)
+        self.sensor_calibrated = bool(s.status & _CALIBRATION_VALID)
         self.history.append((t, s.euler_deg, s.accel_g))
         try:
             if self.estimator is not None:
@@ -283,7 +295,7 @@ class WheelTrack:
         self._begun = True
         return due
 
-    def _jump(self, t: float, euler_deg: tuple[float, float, float]) -> str:
+    def _jump(self, t: float, rows: Rot9) -> str:
         """"" or why this sample cannot follow the last accepted one (faster than ``max_rate_deg_per_s``).
 
         A sample that agrees with the one refused just before (not with the
@@ -295,9 +307,9 @@ class WheelTrack:
         if prev is None:
             return ""
         jumped = self._jumped
-        if jumped is not None and self._reachable(jumped, t, euler_deg):
+        if jumped is not None and self._reachable(jumped, t, rows):
             # the jumped-to orientation holds: the sensor's output moved under the master for good
-            step = rotation_step_deg(prev[1], euler_deg)
+            step = rotation_between_deg(prev[1], rows)
             self._prev = None
             self.restart(self.discard_until_epoch)
             if self.referenced:
@@ -305,19 +317,18 @@ class WheelTrack:
                 self.needs_anchor = False
             return (f"jump held: the orientation stays {step:.2f}° from where it was {t - prev[0]:.3f} s "
                     "before" + ("; the heading reference is lost: zero again" if self.referenced else ""))
-        if self._reachable(prev, t, euler_deg):
+        if self._reachable(prev, t, rows):
             return ""
-        self._jumped = (t, euler_deg)
-        step = rotation_step_deg(prev[1], euler_deg)
+        self._jumped = (t, rows)
+        step = rotation_between_deg(prev[1], rows)
         return (f"impossible jump: {step:.2f}° in {t - prev[0]:.3f} s "
                 f"(more than {self.config.max_rate_deg_per_s:g}°/s)")
 
-    def _reachable(self, since: tuple[float, tuple[float, float, float]], t: float,
-                   euler_deg: tuple[float, float, float]) -> bool:
-        """Could the sensor have turned from ``since`` to ``euler_deg`` by ``t`` at ``max_rate_deg_per_s``?"""
+    def _reachable(self, since: tuple[float, Rot9], t: float, rows: Rot9) -> bool:
+        """Could the sensor have turned from ``since`` to ``rows`` by ``t`` at ``max_rate_deg_per_s``?"""
         c = self.config
         dt = max(t - since[0], 1.0 / c.sample_rate_hz)
-        return rotation_step_deg(since[1], euler_deg) <= c.max_rate_deg_per_s * dt
+        return rotation_between_deg(since[1], rows) <= c.max_rate_deg_per_s * dt
 
     def _refuse(self, problem: str) -> None:
         """A bad sample: counted, kept out of the estimators; the wheel is invalid for a window."""
