@@ -11,6 +11,14 @@ Theorem 1 on 2 s averages, ``estimate_z_axis`` on the same three poses, and
 counter-clockwise 90° turns (to +90, +180, +270 and back to 0/360), 2 s
 (200 samples at 100 Hz) averaged at each of the five poses.
 
+Part 3, long still periods: the open drift period keeps a bounded, evenly
+thinned sub-series for its ARW estimate (at most 2 × 4096 samples, every
+sample below that). For headings standing still 10 and 60 min (drift,
+ARW random walk, white noise) per grade, the ARW estimate and the drift
+rate's σ from the kept sub-series against ``fit_drift_period`` over all
+samples (what the master computed before), and the all-samples estimate's
+own scatter about the true ARW beside it.
+
 Part 2, end-to-end toe: per trial a vehicle with random toe and camber and
 four sensors, each calibrated by the recommended procedure, zeroed in the
 fixture (10 s still there; the reference is its last 2 s), carried to its
@@ -276,6 +284,63 @@ def print_toe(rows: list[ToeRow]) -> None:
               f"| {cover:.3f} | {ok} |")
 
 
+# ------------------------------------------------------------------------ long still periods
+
+
+@dataclass
+class LongRow:
+    grade: str
+    minutes: float
+    kept: int
+    q_rel: np.ndarray  # ARW from the kept sub-series / from all samples − 1
+    sigma_rel: np.ndarray  # drift-rate σ, likewise
+    rate_diff: np.ndarray  # drift rate, kept − all (°/s): the line is exact
+    q_scatter: np.ndarray  # ARW from all samples / true − 1
+
+
+def long_rows(trials: int, seed: int, grades: list[str], minutes: list[float]) -> list[LongRow]:
+    from toecan.estimators import DriftEstimator, _OpenPeriod, fit_drift_period
+
+    rows = []
+    for g in grades:
+        grade = GRADES[g]
+        q = grade.arw_deg_per_rt_h / 60.0
+        white = math.hypot(grade.euler_noise_deg, (180.0 / 32768.0) / math.sqrt(12.0))  # noise and the bus LSB
+        for m in minutes:
+            n = int(m * 60 * RATE_HZ)
+            q_rel, s_rel, r_diff, scatter, kept = [], [], [], [], 0
+            for ss in np.random.SeedSequence([seed, 4, _grade_key(g), int(m)]).spawn(trials):
+                rng = np.random.default_rng(ss)
+                t = 1.7e9 + np.arange(n) / RATE_HZ + rng.normal(0.0, 1e-4, n)  # SYNC jitter
+                bias = rng.normal(0.0, grade.turn_on_bias_deg_per_h / 3600.0)
+                h = bias * (t - t[0]) + np.cumsum(rng.normal(0.0, q / math.sqrt(RATE_HZ), n)) + rng.normal(0.0, white, n)
+                est = DriftEstimator(None, min_duration_s=1.0, trim_s=0.0)
+                period: _OpenPeriod = est._period
+                for tk, hk in zip(t.tolist(), h.tolist()):
+                    period.add(tk, hk)
+                est._version += 1
+                got = est._open_period()
+                ref = fit_drift_period(t, h)
+                assert got is not None
+                kept = len(period.t)
+                q_rel.append(got.arw_deg_per_rt_h / ref.arw_deg_per_rt_h - 1.0 if ref.arw_deg_per_rt_h else 0.0)
+                s_rel.append(got.sigma_deg_per_s / ref.sigma_deg_per_s - 1.0)
+                r_diff.append(got.rate_deg_per_s - ref.rate_deg_per_s)
+                scatter.append(ref.arw_deg_per_rt_h / grade.arw_deg_per_rt_h - 1.0)
+            rows.append(LongRow(g, m, kept, np.array(q_rel), np.array(s_rel), np.array(r_diff), np.array(scatter)))
+    return rows
+
+
+def print_long(rows: list[LongRow]) -> None:
+    print("| grade | still min | samples | kept | ARW kept vs all p50 | p95 | rate σ kept vs all p95 "
+          "| rate kept − all max °/s | ARW all vs true p50 | p95 |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r.grade} | {r.minutes:g} | {int(r.minutes * 60 * RATE_HZ)} | {r.kept} | {pct(r.q_rel, 50):.2%} "
+              f"| {pct(r.q_rel, 95):.2%} | {pct(r.sigma_rel, 95):.2%} | {np.max(np.abs(r.rate_diff)):.1e} "
+              f"| {pct(r.q_scatter, 50):.0%} | {pct(r.q_scatter, 95):.0%} |")
+
+
 # ------------------------------------------------------------------------ main
 
 
@@ -327,7 +392,20 @@ def main(argv: list[str] | None = None) -> int:
     n_blocks = toe_trials * len(transfers) * 4
     print("Wheels without a reading (a still block judged not still): "
           + ", ".join(f"{g} {rejected.get(g, 0)}/{n_blocks}" for g in toe_grades))
-    print(f"({time.perf_counter() - t1:.0f} s)")
+    t2 = time.perf_counter()
+    print(f"({t2 - t1:.0f} s)")
+    print()
+    print("## long still periods: the ARW estimate from the open period's kept samples (bounded memory)")
+    print()
+    long_trials = 8 if args.quick else max(toe_trials // 10, 20)
+    minutes = [10.0, 60.0]
+    print(f"{long_trials} trials per row: a heading standing still (turn-on bias, the grade's ARW random walk, "
+          "its Euler noise and the bus LSB as white noise, 0.1 ms SYNC jitter) at 100 Hz; the open period keeps at "
+          "most 2 × 4096 of its samples. 'kept vs all': the estimate from the kept sub-series against "
+          "fit_drift_period over every sample (the figures before); 'all vs true': that estimate's own scatter.")
+    print()
+    print_long(long_rows(long_trials, args.seed, toe_grades, minutes))
+    print(f"({time.perf_counter() - t2:.0f} s)")
     return 0
 
 

@@ -455,3 +455,52 @@ def test_a_jump_that_stays_is_never_published_valid(bench: Bench) -> None:
     assert_never_wrong(w, good, "reference lost: zero again")
     assert events_for(bench, "impossible jump") and events_for(bench, "jump held")
     assert not bench.master.reading().wheels["FR"].valid  # until FR is zeroed again
+
+
+# ------------------------------------------------------------------ SDO answers are data too
+class AnsweringLink:
+    """A NodeLink whose SDO answers come from a table (the network path is not under test)."""
+
+    def __new__(cls, answers: dict[tuple[int, int], bytes]) -> Any:
+        from toecan.master.network import NodeLink
+
+        class _Link(NodeLink):
+            def _transfer(self, index: int, subindex: int, data: bytes | None) -> bytes:
+                return answers[(index, subindex)]
+
+        return _Link("FR", 2, canopen.Network(), MasterConfig())
+
+
+def calibration_answers(k: tuple[float, float, float], sigma: float, flag: int) -> dict[tuple[int, int], bytes]:
+    frame = sensor_frame((0.0, 0.0, 1.0))
+    values = [*k, *frame.i, sigma]
+    out = {(0x2200, s): struct.pack("<f", v) for s, v in enumerate(values, start=1)}
+    out[(0x2200, 8)] = bytes([flag])
+    return out
+
+
+def test_an_sdo_answer_outside_the_eds_limits_is_refused_with_its_object_named() -> None:
+    from toecan.master.errors import SdoError
+
+    link = AnsweringLink({(0x2100, 3): bytes([9]), (0x2100, 4): struct.pack("<H", 5),
+                          (0x2200, 7): struct.pack("<f", math.nan)})
+    with pytest.raises(SdoError, match=r"0x2100 sub3 of node 2 answered 9: outside the EDS limits 0\.\.8"):
+        link.read(0x2100, 3, "B")  # the pose count: at most 8 poses
+    with pytest.raises(SdoError, match="outside the EDS limits 10..6000"):
+        link.read(0x2100, 4, "H")
+    with pytest.raises(SdoError, match="not a finite number"):
+        link.read(0x2200, 7, "f")
+    assert link.read(0x2100, 3, "B", check_limits=False) == 9  # where the caller sets it right
+
+
+@pytest.mark.parametrize("k, sigma, flag, valid", [
+    ((0.0, 0.0, 1.0), 0.001, 1, True),
+    ((0.0, 0.0, 1.0), math.nan, 1, False),  # a NaN uncertainty was taken as 0 (better than it is)
+    ((0.0, 0.0, 1.0), -0.5, 1, False),
+    ((0.0, 0.0, 1.0), 0.001, 7, False),  # "valid" is 1, nothing else
+    ((0.0, math.inf, 1.0), 0.001, 1, False),
+])
+def test_a_stored_calibration_that_breaks_the_eds_is_no_calibration(
+        k: tuple[float, float, float], sigma: float, flag: int, valid: bool) -> None:
+    link = AnsweringLink(calibration_answers(k, sigma, flag))
+    assert link.read_calibration(check_alive=False).valid is valid

@@ -33,6 +33,12 @@ SDO transfers to one node are serialised by that node's lock (canopen's SDO
 client is not safe for concurrent use); different nodes proceed in
 parallel. Aborts become ``SdoError`` with the CiA 301 text; timeouts are
 retried ``sdo_attempts`` times. No SDO is ever made on the Notifier thread.
+
+An SDO answer is data like any frame: a value outside the LowLimit/HighLimit
+of its object in the sensor's EDS, or a REAL32 that is not a finite number,
+is refused with an ``SdoError`` that names it (never used). A stored
+calibration (0x2200) that fails so, or whose valid flag is neither 0 nor 1,
+counts as no calibration: the wheel stays "not calibrated", invalid.
 """
 
 from __future__ import annotations
@@ -220,8 +226,14 @@ class NodeLink:
             raise NodeLostError(f"node {self.node_id} is lost (no heartbeat)", wheel=self.wheel,
                                 hint="check the sensor's power and cable")
 
-    def read(self, index: int, subindex: int, fmt: str, *, check_alive: bool = True) -> int | float:
-        """Read one value by SDO; ``fmt`` is a struct code (B H I b h i f)."""
+    def read(self, index: int, subindex: int, fmt: str, *, check_alive: bool = True,
+             check_limits: bool = True) -> int | float:
+        """Read one value by SDO; ``fmt`` is a struct code (B H I b h i f).
+
+        ``check_limits``: refuse a value outside its object's EDS limits or
+        a non-finite float (``SdoError``); off only where the caller puts a
+        wrong value right (the communication parameters it configures).
+        """
         if check_alive:
             self._fail_if_gone()
         data = self._transfer(index, subindex, None)
@@ -231,7 +243,28 @@ class NodeLink:
                 f"0x{index:04X} sub{subindex} returned {len(data)} bytes, {size} expected",
                 wheel=self.wheel, index=index, subindex=subindex,
             )
-        return struct.unpack_from("<" + fmt, data)[0]
+        value: int | float = struct.unpack_from("<" + fmt, data)[0]
+        if check_limits:
+            problem = self.value_problem(index, subindex, value)
+            if problem:
+                raise SdoError(f"0x{index:04X} sub{subindex} of node {self.node_id} answered {value!r}: {problem}",
+                               wheel=self.wheel, index=index, subindex=subindex,
+                               hint="the sensor's answer breaks its EDS: check its firmware")
+        return value
+
+    def value_problem(self, index: int, subindex: int, value: int | float) -> str:
+        """"" or why ``value`` cannot be an answer for that object (its EDS limits, a finite number)."""
+        if isinstance(value, float) and not math.isfinite(value):
+            return "not a finite number"
+        try:
+            obj = self.node.object_dictionary[index]
+            var = obj if isinstance(obj, canopen.objectdictionary.ODVariable) else obj[subindex]
+        except KeyError:
+            return ""
+        lo, hi = var.min, var.max
+        if (lo is not None and value < lo) or (hi is not None and value > hi):
+            return f"outside the EDS limits {lo}..{hi}"
+        return ""
 
     def write(self, index: int, subindex: int, fmt: str, value: int | float, *, check_alive: bool = True) -> None:
         if check_alive:
@@ -301,10 +334,10 @@ class NodeLink:
         for n in (1, 2):
             comm = StdObject.TPDO1_COMM + n - 1
             want = FunctionCode.TPDO1 + 0x100 * (n - 1) + self.node_id
-            cob = int(self.read(comm, 1, "I", **kw))
+            cob = int(self.read(comm, 1, "I", check_limits=False, **kw))
             if cob & 0x80000000 or (cob & 0x7FF) != want:
                 self.write(comm, 1, "I", want | (cob & 0x40000000), **kw)
-            if int(self.read(comm, 2, "B", **kw)) != 1:
+            if int(self.read(comm, 2, "B", check_limits=False, **kw)) != 1:  # whatever it was: set right
                 self.write(comm, 2, "B", 1, **kw)
         self.write(SensorObject.CALIBRATION, CalibrationSub.SAMPLES_PER_CAPTURE, "H", samples_per_capture, **kw)
         limit = int(round(stationarity_limit_deg / STATIONARITY_DEG_PER_LSB))
@@ -312,9 +345,16 @@ class NodeLink:
         return self.read_calibration(check_alive=False)
 
     def read_calibration(self, check_alive: bool = True) -> StoredCalibration:
-        v = [float(self.read(SensorObject.CAL_RESULT, s, "f", check_alive=check_alive)) for s in range(1, 8)]
-        valid = bool(self.read(SensorObject.CAL_RESULT, CalResultSub.VALID, "B", check_alive=check_alive))
+        kw = {"check_alive": check_alive, "check_limits": False}  # judged here: a bad one is no calibration
+        v = [float(self.read(SensorObject.CAL_RESULT, s, "f", **kw)) for s in range(1, 8)]
+        flag = int(self.read(SensorObject.CAL_RESULT, CalResultSub.VALID, "B", **kw))
+        valid = flag == 1
         cal = StoredCalibration(k=(v[0], v[1], v[2]), x_axis=(v[3], v[4], v[5]), sigma_deg=v[6], valid=valid)
+        problems = [f"sub{s} {x!r} {p}" for s, x in enumerate([*v, flag], start=1)
+                    if (p := self.value_problem(SensorObject.CAL_RESULT, s, x))]
+        if problems and (valid or flag > 1):
+            log.warning("%s: stored calibration unusable (%s): ignored", self.wheel, "; ".join(problems))
+            return StoredCalibration(cal.k, cal.x_axis, cal.sigma_deg, False)
         if valid:
             k = np.array(cal.k)
             if not (np.all(np.isfinite(k)) and abs(float(np.linalg.norm(k)) - 1.0) < 1e-3):
