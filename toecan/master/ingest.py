@@ -175,7 +175,7 @@ class _Half:
     __slots__ = ("counter", "values", "status", "problem", "data")
 
     def __init__(self, counter: int, values: tuple[float, float, float], status: int, problem: str = "",
-                 data: bytes = b"") -> None:
+                 data: tuple[float | int, ...] = ()) -> None:
         self.counter = counter
         self.values = values
         self.status = status
@@ -198,7 +198,7 @@ class _PdoCheck:
     available" for each of them.
     """
 
-    __slots__ = ("names", "low", "high", "na", "status_byte", "what")
+    __slots__ = ("names", "low", "high", "na", "status_byte", "what", "passes")
 
     def __init__(self, node_id: int, n: int, codec: PdoCodec) -> None:
         od = sensor_od(node_id)
@@ -224,9 +224,20 @@ class _PdoCheck:
         if len(names) != 3 or self.status_byte < 0:
             raise ValueError(f"node {node_id} TPDO{n}: three values and a status byte expected in the mapping")
         self.names, self.low, self.high, self.na = tuple(names), tuple(low), tuple(high), tuple(na)
+        (l0, l1, l2), (h0, h1, h2), (n0, n1, n2) = self.low, self.high, self.na
+        sb, bad = self.status_byte, ~_KNOWN_STATUS | _IMU_FAULT | _SATURATED
+
+        def passes(v: tuple[float, ...], data: bytes | bytearray) -> bool:  # the common case, in one expression
+            x0, x1, x2 = v[0], v[1], v[2]
+            return (l0 <= x0 <= h0 and l1 <= x1 <= h1 and l2 <= x2 <= h2 and x0 != n0 and x1 != n1 and x2 != n2
+                    and not data[sb] & bad)
+
+        self.passes = passes
 
     def problem(self, v: tuple[float, ...], data: bytes | bytearray) -> str:
         """"" when the frame's values and status pass; otherwise what is wrong (cheap: Notifier thread)."""
+        if self.passes(v, data):
+            return ""
         for k in range(3):
             x = v[k]
             if x == self.na[k]:
@@ -261,7 +272,7 @@ class _WheelState:
         self.last_epoch = 0
         self.counters = WheelCounters()
         self.active = False
-        self.done: tuple[int, bytes, bytes] | None = None  # counter and frames of the last complete sample
+        self.done: tuple[int, tuple, tuple] | None = None  # counter and decoded frames of the last complete sample
         self.conflict = ""  # a conflict seen since the last sample: the next one carries it
 
 
@@ -434,7 +445,7 @@ class Ingest(can.Listener):
                     ws.counters.malformed += 1  # type: ignore[union-attr]
                 return
             status = v[3] | (v[4] << 1) | (v[5] << 2) | (v[6] << 3) | (v[7] << 4)
-            half = _Half(v[8], (v[0], v[1], v[2]), status, check.problem(v, data), bytes(data))
+            half = _Half(v[8], (v[0], v[1], v[2]), status, check.problem(v, data), v)
             with self._lock:
                 self._pdo(ws, kind, half)  # type: ignore[arg-type]
         elif kind == _SYNC:
