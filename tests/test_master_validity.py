@@ -504,3 +504,16 @@ def test_a_stored_calibration_that_breaks_the_eds_is_no_calibration(
         k: tuple[float, float, float], sigma: float, flag: int, valid: bool) -> None:
     link = AnsweringLink(calibration_answers(k, sigma, flag))
     assert link.read_calibration(check_alive=False).valid is valid
+
+
+def test_a_sensor_never_sends_not_available_for_a_real_angle() -> None:
+    """−32768 now means "not available" (the master refuses it): ±180° goes out as ±32767, one count off at most."""
+    from toecan.node import _euler_counts
+
+    lsb = 180.0 / 32768.0
+    for x in (-180.0, -179.999, -179.9973, 179.9973, 179.999, 180.0, *np.linspace(-180.0, 180.0, 2001).tolist()):
+        yaw, _, roll = _euler_counts((x, 0.0, x))
+        assert -32767 <= yaw <= 32767 and yaw == roll
+        assert abs(((yaw * lsb - x) + 180.0) % 360.0 - 180.0) <= lsb + 1e-9  # on the circle: at most one count
+    assert _euler_counts((180.0, 0.0, -180.0)) == (32767, 0, -32767)
+    assert _euler_counts((0.0, 90.0, 0.0))[1] == 16384  # pitch reaches its EDS limit, no further
