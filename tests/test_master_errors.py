@@ -21,6 +21,7 @@ from toecan.master import (
     ProcedureAborted,
     SdoError,
     SensorMovedError,
+    SettleTimeoutError,
     SimOperator,
     StepOrderError,
     TurnTooSmallError,
@@ -126,13 +127,16 @@ def test_an_sdo_abort_reaches_the_caller_with_its_text(rig: Rig) -> None:
     assert err.value.abort_code == 0x08000022 and err.value.index == 0x2200
     with pytest.raises(SdoError, match=r"0x06020000 object does not exist"):
         m.sdo_read("FL", 0x6000, 0, "B")
-    # an IMU fault makes the sensor refuse the capture: the calibration step ends with that abort
+    # an IMU fault: the master refuses the flagged samples (issue 14), so FL never counts as at rest and the
+    # calibration step fails naming the fault (it used to reach the sensor, which refused the capture)
     m.sdo_write("FL", SimObject.ACTION, SimActionSub.ACTION, "B", SimAction.INJECT_FAULT)
     rig.wait_event("emcy", "FL")
-    with pytest.raises(SdoError, match=r"FL: writing 0x2100 sub1 aborted by node 1: 0x08000022"):
+    with pytest.raises(SettleTimeoutError, match=r"FL: IMU fault"):
         m.calibrate("FL")
-    assert failed(rig).data["code"] == "sdo"
+    assert failed(rig).data["code"] == "not-still"
     assert next(e for e in rig.events if e.kind.value == "emcy").data["code"] == 0x5000
+    assert any(e.kind.value == "input-invalid" and e.wheel == "FL" and e.data["reason"] == "IMU fault"
+               for e in rig.events)
 
 
 def test_a_wheel_lost_during_a_step(rig: Rig) -> None:
