@@ -15,7 +15,9 @@ machine allows: the engine is stepped directly with simulated time. Only
 the master's part is timed (``time.process_time``); generating and encoding
 the samples is not.
 
-Printed: per ``--every`` simulated minutes the CPU per reading (the sample
+First, one ``DriftEstimator`` alone fed a still heading for an hour: its
+cost per estimate and its memory (tracemalloc) after 1, 10, 30 and 60 min,
+the figures issue 13 quotes. Then, per ``--every`` simulated minutes the CPU per reading (the sample
 sets in between included) and per sample set, the RSS, Python's traced
 memory with ``--tracemalloc``, and how many samples the open drift periods
 keep. At the start (after the first minute) and at the end, ``--latency-s``
@@ -24,7 +26,7 @@ epochs paced at the SYNC rate: the SYNC-to-reading latency (from marking
 the SYNC to the reading of its set on the stream) p50/p99/max.
 
     .venv/bin/python benchmarks/soak.py [--hours 1] [--hz 100] [--grade industrial] [--arw datasheet|estimated]
-        [--every 10] [--latency-s 10] [--tracemalloc]
+        [--every 10] [--latency-s 10] [--tracemalloc] [--estimator-only]
 
 Figures, not a test: nothing here passes or fails.
 """
@@ -219,6 +221,45 @@ class Soak:
         return statistics.median(lat), p99, lat[-1], n, cpu / max(n, 1) * 1000.0
 
 
+def estimator_alone(hz: float, minutes: list[float], seed: int) -> None:
+    """One ``DriftEstimator`` (ARW estimated) fed a still heading: its cost per estimate and its memory.
+
+    What issue 13 measured (0.03 ms and 0.4 MB after 1 min still, 1.9 ms and 23 MB after 60 min).
+    """
+    from toecan.estimators import DriftEstimator
+
+    rng = np.random.default_rng(seed)
+    est = DriftEstimator(None, min_duration_s=3.0)
+    print("| still min | cost per estimate ms | estimator memory MB (tracemalloc) | kept samples |")
+    print("|---|---|---|---|")
+    tracing = tracemalloc.is_tracing()
+    if not tracing:
+        tracemalloc.start()
+    base = tracemalloc.get_traced_memory()[0]
+    t, h, n_done = 1.7e9, 0.0, 0
+    for m in minutes:
+        n = int(m * 60 * hz) - n_done
+        steps = rng.normal(0.0, 0.09 / 60.0 / math.sqrt(hz), n).tolist()
+        noise = rng.normal(0.0, 0.003, n).tolist()
+        for k in range(n):
+            t += 1.0 / hz
+            h += steps[k]
+            est.push(t, h + noise[k], True)
+        n_done += n
+        del steps, noise  # the input is not the estimator's memory
+        mem = (tracemalloc.get_traced_memory()[0] - base) / 2**20
+        reps, c0 = 0, time.process_time()
+        while reps < 20 or time.process_time() - c0 < 0.2:
+            est._version += 1  # a new sample since: the estimate is computed afresh, as for every reading
+            est.estimate()
+            reps += 1
+        cost = (time.process_time() - c0) / reps * 1000.0
+        kept = len(getattr(est._period, "t", ()))
+        print(f"| {m:g} | {cost:.3f} | {mem:.1f} | {kept} |", flush=True)
+    if not tracing:
+        tracemalloc.stop()
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--hours", type=float, default=1.0, help="simulated standing time (default 1 h)")
@@ -230,6 +271,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--latency-s", type=float, default=10.0, help="real-time latency phase at start and end (s)")
     ap.add_argument("--tracemalloc", action="store_true", help="also trace Python's allocations (slower)")
     ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument("--estimator-only", action="store_true", help="only the drift estimator alone (a few seconds)")
     args = ap.parse_args(argv)
     if args.hours <= 0 or args.every <= 0 or args.hz <= 0:
         ap.error("--hours, --every and --hz must be positive")
@@ -239,6 +281,14 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{args.hours:g} h simulated at {args.hz:g} Hz SYNC, grade {args.grade}, ARW {args.arw}; "
           f"numpy {np.__version__}, Python {sys.version.split()[0]}, pid {os.getpid()}")
     print()
+    print("## one drift estimator alone (ARW estimated from the samples)")
+    print()
+    estimator_alone(args.hz, [1.0, 10.0, 30.0, 60.0], args.seed)
+    print()
+    print("## the master's path: four wheels")
+    print()
+    if args.estimator_only:
+        return 0
     if args.tracemalloc:
         tracemalloc.start()
     soak = Soak(args.hz, args.grade, args.arw, args.seed)
