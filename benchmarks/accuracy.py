@@ -12,7 +12,7 @@ counter-clockwise 90° turns (to +90, +180, +270 and back to 0/360), 2 s
 (200 samples at 100 Hz) averaged at each of the five poses.
 
 Part 3, long still periods: the open drift period keeps a bounded, evenly
-thinned sub-series for its ARW estimate (at most 2 × 4096 samples, every
+thinned sub-series for its ARW estimate (at most 2 × 16384 samples, every
 sample below that). For headings standing still 10 and 60 min (drift,
 ARW random walk, white noise) per grade, the ARW estimate and the drift
 rate's σ from the kept sub-series against ``fit_drift_period`` over all
@@ -296,6 +296,7 @@ class LongRow:
     sigma_rel: np.ndarray  # drift-rate σ, likewise
     rate_diff: np.ndarray  # drift rate, kept − all (°/s): the line is exact
     q_scatter: np.ndarray  # ARW from all samples / true − 1
+    q_kept_scatter: np.ndarray  # ARW from the kept sub-series / true − 1
 
 
 def long_rows(trials: int, seed: int, grades: list[str], minutes: list[float]) -> list[LongRow]:
@@ -308,7 +309,7 @@ def long_rows(trials: int, seed: int, grades: list[str], minutes: list[float]) -
         white = math.hypot(grade.euler_noise_deg, (180.0 / 32768.0) / math.sqrt(12.0))  # noise and the bus LSB
         for m in minutes:
             n = int(m * 60 * RATE_HZ)
-            q_rel, s_rel, r_diff, scatter, kept = [], [], [], [], 0
+            q_rel, s_rel, r_diff, scatter, kscatter, kept = [], [], [], [], [], 0
             for ss in np.random.SeedSequence([seed, 4, _grade_key(g), int(m)]).spawn(trials):
                 rng = np.random.default_rng(ss)
                 t = 1.7e9 + np.arange(n) / RATE_HZ + rng.normal(0.0, 1e-4, n)  # SYNC jitter
@@ -327,18 +328,21 @@ def long_rows(trials: int, seed: int, grades: list[str], minutes: list[float]) -
                 s_rel.append(got.sigma_deg_per_s / ref.sigma_deg_per_s - 1.0)
                 r_diff.append(got.rate_deg_per_s - ref.rate_deg_per_s)
                 scatter.append(ref.arw_deg_per_rt_h / grade.arw_deg_per_rt_h - 1.0)
-            rows.append(LongRow(g, m, kept, np.array(q_rel), np.array(s_rel), np.array(r_diff), np.array(scatter)))
+                kscatter.append(got.arw_deg_per_rt_h / grade.arw_deg_per_rt_h - 1.0)
+            rows.append(LongRow(g, m, kept, np.array(q_rel), np.array(s_rel), np.array(r_diff), np.array(scatter),
+                                np.array(kscatter)))
     return rows
 
 
 def print_long(rows: list[LongRow]) -> None:
     print("| grade | still min | samples | kept | ARW kept vs all p50 | p95 | rate σ kept vs all p95 "
-          "| rate kept − all max °/s | ARW all vs true p50 | p95 |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+          "| rate kept − all max °/s | ARW all vs true p50 | p95 | ARW kept vs true p50 | p95 |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r.grade} | {r.minutes:g} | {int(r.minutes * 60 * RATE_HZ)} | {r.kept} | {pct(r.q_rel, 50):.2%} "
               f"| {pct(r.q_rel, 95):.2%} | {pct(r.sigma_rel, 95):.2%} | {np.max(np.abs(r.rate_diff)):.1e} "
-              f"| {pct(r.q_scatter, 50):.0%} | {pct(r.q_scatter, 95):.0%} |")
+              f"| {pct(r.q_scatter, 50):.0%} | {pct(r.q_scatter, 95):.0%} "
+              f"| {pct(r.q_kept_scatter, 50):.0%} | {pct(r.q_kept_scatter, 95):.0%} |")
 
 
 # ------------------------------------------------------------------------ main
@@ -401,8 +405,8 @@ def main(argv: list[str] | None = None) -> int:
     minutes = [10.0, 60.0]
     print(f"{long_trials} trials per row: a heading standing still (turn-on bias, the grade's ARW random walk, "
           "its Euler noise and the bus LSB as white noise, 0.1 ms SYNC jitter) at 100 Hz; the open period keeps at "
-          "most 2 × 4096 of its samples. 'kept vs all': the estimate from the kept sub-series against "
-          "fit_drift_period over every sample (the figures before); 'all vs true': that estimate's own scatter.")
+          "most 2 × 16384 of its samples. 'kept vs all': the estimate from the kept sub-series against "
+          "fit_drift_period over every sample (the figures before); 'vs true': each estimate's scatter about the true ARW.")
     print()
     print_long(long_rows(long_trials, args.seed, toe_grades, minutes))
     print(f"({time.perf_counter() - t2:.0f} s)")

@@ -895,7 +895,7 @@ class _RunningLine:
 #: ``2 × _ARW_KEEP`` samples every sample is kept and the estimate is exactly ``fit_drift_period``'s; beyond,
 #: every other kept sample is dropped whenever the store is full (the stride doubles), so memory and the
 #: cost of an estimate stay bounded however long the wheel stands still.
-_ARW_KEEP = 4096
+_ARW_KEEP = 16384
 
 
 class _OpenPeriod:
