@@ -1014,7 +1014,10 @@ class _OpenPeriod:
         dh, du = h[k:] - h[:-k], t[k:] - t[:-k]
         m = len(dh)
         sl = float(dh.sum()) - b * float(du.sum())
-        vl = (float(dh @ dh) - 2.0 * b * float(dh @ du) + b * b * float(du @ du)) / m - (sl / m) ** 2
+        # einsum, not ``@``: a long 1-D ``@`` goes to a multithreaded BLAS, whose threads spin on a loaded machine
+        # (measured: 33 ms for a 30,000-sample dot product under load, 18 µs single-threaded)
+        dd, dt_, tt = (float(np.einsum("i,i->", x, y)) for x, y in ((dh, dh), (dh, du), (du, du)))
+        vl = (dd - 2.0 * b * dt_ + b * b * tt) / m - (sl / m) ** 2
         return _arw_from_variances(n, k * self.stride, self._median_step(), v1, vl)
 
 
