@@ -42,7 +42,6 @@ import sys
 import threading
 import time
 import tracemalloc
-from typing import Any
 
 import can
 import numpy as np

@@ -117,7 +117,7 @@ def test_load_at_another_bitrate_and_without_stuffing(log: tuple[Path, buslog.Bu
     status, out, _ = dump(source=str(path), summary="only", bitrate=250_000, stuffing="none")
     assert status == 0
     mean = truth.bits_worst * 100 / (250_000 * truth.duration_s)
-    assert f"without stuffing" not in out.splitlines()[1]
+    assert "without stuffing" not in out.splitlines()[1]
     assert f"(worst-case stuffing: {mean:.1f} %)" in out
     assert "assuming no bit stuffing: 47+8n" in out
 

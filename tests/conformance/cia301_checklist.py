@@ -100,8 +100,9 @@ def _sync(dut: Dut) -> None:
 def nmt_boot(dut: Dut) -> None:
     mark = dut.reset_node()
     states = _hb_states(dut, mark)
-    assert states[0] == b"\x00", states
-    first = next(s for s in states[1:] if s != b"\x00")
+    boot = states.index(b"\x00")
+    assert boot <= 1, states  # at most one heartbeat already on its way when the reset came
+    first = next(s for s in states[boot + 1:] if s != b"\x00")
     assert first == bytes([HB_PRE_OPERATIONAL]), states
     if dut.kind == "master":
         dut.wait_state(HB_OPERATIONAL, "the master device's OPERATIONAL after its boot")

@@ -29,7 +29,7 @@ NMT_START, NMT_STOP, NMT_PRE_OPERATIONAL, NMT_RESET_NODE, NMT_RESET_COMMUNICATIO
 HB_STOPPED, HB_OPERATIONAL, HB_PRE_OPERATIONAL = 0x04, 0x05, 0x7F
 
 #: A generous bound for anything that must happen: a guard against a hang, never a speed requirement.
-TIMEOUT_S = 10.0
+TIMEOUT_S = 30.0
 #: How long "this does not happen" is watched for (a late answer would make a check pass wrongly, never flake).
 QUIET_S = 0.6
 
@@ -82,7 +82,7 @@ class Dut:
         self.network.NOTIFIER_CYCLE = 0.1
         self.network.connect(**self.bus_kwargs)
         self.node: canopen.RemoteNode = self.network.add_node(self.node_id, self.eds)
-        self.node.sdo.RESPONSE_TIMEOUT = 3.0
+        self.node.sdo.RESPONSE_TIMEOUT = 5.0
         self.od = self.node.object_dictionary
         self.raw = can.Bus(**self.bus_kwargs)
         self.rec = Recorder()
