@@ -129,6 +129,7 @@ class AlignmentMaster:
             on_epoch=lambda epoch, t: self.syncs.publish((epoch, t)),
             mode=sync_mode,
         )
+        self._ingest.on_bus_lost = self._on_bus_lost
         self._links: dict[str, NodeLink] = {}
         self._supervisor: NodeSupervisor | None = None
         self._sync: SyncProducer | None = None
@@ -411,6 +412,12 @@ class AlignmentMaster:
     def _on_sample_set(self, s: SampleSet) -> None:
         self._engine.submit(s)
         self.sample_sets.publish(s)
+
+    def _on_bus_lost(self, exc: Exception) -> None:
+        """The receive path found the bus gone (Notifier thread, once): the event; no frame can come, so the
+        heartbeat supervision loses every wheel (its readings invalid) as a dead bus does."""
+        self._emit(EventKind.BUS_LOST, f"the CAN bus is gone ({exc}): no frames, every reading invalid",
+                   error=f"{type(exc).__name__}: {exc}")
 
     def on_event(self, callback: Callable[[MasterEvent], None]) -> Callable[[], None]:
         return self.events.add_callback(callback)

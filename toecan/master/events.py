@@ -35,6 +35,7 @@ class EventKind(str, enum.Enum):
     CALIBRATION_STORED = "calibration-stored"  # 0x2200 written and stored with 0x1010
     REANCHORED = "re-anchored"  # a returned wheel's heading continues from its last valid value
     WARNING = "warning"
+    BUS_LOST = "bus-lost"  # the receive path found the bus gone (closed, interface down): data: error
 
 
 @dataclass(frozen=True)

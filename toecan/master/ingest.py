@@ -37,7 +37,9 @@ second SYNC producer).
 
 from __future__ import annotations
 
+import errno
 import logging
+import math
 import threading
 import time
 from collections.abc import Callable, Mapping
@@ -304,9 +306,68 @@ class Ingest(can.Listener):
             self.errors += 1
             log.exception("ingest: frame 0x%X dropped after an error", msg.arbitration_id)
 
+    #: What ``on_error`` knows about a failing receive path (class defaults; set per instance when it fails).
+    bus_lost: Exception | None = None
+    """The error that showed the bus is gone (None while it works); see ``on_error``."""
+    on_bus_lost: Callable[[Exception], None] | None = None
+    """Called once (Notifier thread) when the bus is found gone: the master's "bus lost" event."""
+    BUS_LOST_BACKOFF_S = 0.25  # while the bus is gone, each failed receive waits this long (bounded CPU)
+    ERROR_LOG_INTERVAL_S = 1.0  # other receive errors: at most one log line per interval
+    _LOST_AFTER_ERRORS = 20  # this many errors in a row with no frame between: the bus is gone
+    _errors_in_row = 0
+    _frames_at_error = -1
+    _error_logged_t = -math.inf
+    _errors_unlogged = 0
+
     def on_error(self, exc: Exception) -> None:
+        """python-can's receive loop failed with ``exc`` (Notifier thread); it calls again at once while it fails.
+
+        A bus closed or shut down under the master (or an interface gone) fails every receive at once:
+        ~60 000 calls in 3 s. That is reported once: one ERROR line, ``bus_lost`` set, ``on_bus_lost(exc)``
+        called once; then each call waits ``BUS_LOST_BACKOFF_S`` (the receive thread has nothing else
+        to do) and logs nothing. Frames arriving again clear it. Any other error is counted and logged
+        at most once per ``ERROR_LOG_INTERVAL_S``. Never raises: the receive loop keeps running until the
+        master stops it.
+        """
         self.errors += 1
-        log.error("ingest: bus error %s", exc)
+        now = time.monotonic()
+        if self.frames != self._frames_at_error:  # frames came since the last error
+            if self.bus_lost is not None:
+                log.warning("ingest: frames arrive again after the bus was lost (%s)", self.bus_lost)
+                self.bus_lost = None
+            self._errors_in_row = 0
+        self._frames_at_error = self.frames
+        self._errors_in_row += 1
+        if self.bus_lost is not None:
+            time.sleep(self.BUS_LOST_BACKOFF_S)
+            return
+        if self._bus_gone(exc) or self._errors_in_row >= self._LOST_AFTER_ERRORS:
+            self.bus_lost = exc
+            log.error("ingest: the bus is gone (%s: %s): no frames can be received; the readings are invalid "
+                      "from now on", type(exc).__name__, exc)
+            callback = self.on_bus_lost
+            if callback is not None:
+                try:
+                    callback(exc)
+                except Exception:
+                    log.exception("ingest: the bus-lost handler failed")
+            return
+        if now - self._error_logged_t >= self.ERROR_LOG_INTERVAL_S:
+            more = f" ({self._errors_unlogged} more since the last report)" if self._errors_unlogged else ""
+            log.error("ingest: bus error %s%s", exc, more)
+            self._error_logged_t, self._errors_unlogged = now, 0
+        else:
+            self._errors_unlogged += 1
+
+    @staticmethod
+    def _bus_gone(exc: Exception) -> bool:
+        """An error that no retry can cure: the bus object is closed, its socket gone, the interface down."""
+        text = str(exc).lower()
+        if isinstance(exc, can.CanOperationError) and ("closed" in text or "shut down" in text):
+            return True
+        if isinstance(exc, OSError) and exc.errno in (errno.EBADF, errno.ENODEV, errno.ENXIO, errno.ENETDOWN):
+            return True
+        return isinstance(exc, ValueError) and ("closed" in text or "file descriptor" in text)
 
     def stop(self) -> None:
         pass
