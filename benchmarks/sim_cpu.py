@@ -1,4 +1,4 @@
-"""CPU a ``toecan sim`` process takes for its simulated wheel sensors, idle and answering SYNC.
+"""CPU a ``toecan sim`` process takes for its simulated wheel sensors, and its SDO round trip under a busy CPU.
 
 Runs ``toecan sim`` (four sensors by default) as a child process on
 python-can's ``udp_multicast`` interface (it crosses processes without
@@ -10,7 +10,14 @@ TPDOs it sent (proof that it answered every SYNC). The multicast group is
 a private one (``--group``), so parallel tests on the default group do not
 disturb it.
 
+Then, SYNC still running, ``--busy`` processes spin (``while True: pass``,
+what issue 14's ``while :; do :; done`` did) and this process reads 0x1000
+by SDO from the sensors in turn for ``--sdo-seconds``: it prints the SDO
+round trips' median, p99 and maximum (a request that gets no answer within
+``--sdo-timeout`` counts as that long, and is counted).
+
     .venv/bin/python benchmarks/sim_cpu.py [--seconds 20] [--sync-hz 100] [--rate-hz 100] [--wheels FL,FR,RL,RR]
+                                           [--busy 1] [--sdo-seconds 20]
 
 Figures, not a test: nothing here passes or fails.
 """
@@ -26,6 +33,8 @@ import threading
 import time
 
 import can
+import canopen
+import numpy as np
 
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 
@@ -37,6 +46,35 @@ def cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / CLK_TCK
 
 
+def own_cost_us(n_syncs: int = 3000, rate_hz: float = 100.0, sync_hz: float = 100.0) -> float:
+    """The simulator's own CPU per SYNC and sensor (µs): one simulated node in OPERATIONAL on a fake clock,
+    each SYNC reading the samples due (an IMU model sample, eq. (1)), updating the node and encoding its two
+    TPDOs; sending is a no-op, so the bus interface's cost is not in it (it is in the figure above)."""
+    from toecan.simnode import SimulatedSensorNode
+
+    network = canopen.Network(can.Bus(interface="virtual", channel=f"sim-cpu-own-{os.getpid()}"))
+    node = SimulatedSensorNode(1, "FL", rate_hz=rate_hz, sample_thread=False)
+    network.add_node(node)
+    network.connect()
+    network.send_message = lambda *a, **k: None  # type: ignore[method-assign]
+    clock = [0.0]
+    node.source_time_s = lambda: clock[0]  # type: ignore[method-assign]
+    try:
+        node.start()
+        node._on_nmt(0, bytearray([1, 0]), 0.0)  # OPERATIONAL
+        best = float("inf")
+        for _ in range(3):
+            c0 = time.process_time()
+            for _ in range(n_syncs):
+                clock[0] += 1.0 / sync_hz
+                node._on_sync(0x80, bytearray(), 0.0)
+            best = min(best, (time.process_time() - c0) / n_syncs)
+        return 1e6 * best
+    finally:
+        node.stop()
+        network.disconnect()
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=20.0, help="measurement window (s)")
@@ -45,6 +83,9 @@ def main() -> int:
     ap.add_argument("--rate-hz", type=float, default=None, help="IMU rate passed to toecan sim (default the grade's)")
     ap.add_argument("--wheels", default="FL,FR,RL,RR")
     ap.add_argument("--group", default="239.74.163.91", help="udp_multicast group of this run")
+    ap.add_argument("--busy", type=int, default=1, help="busy processes during the SDO measurement")
+    ap.add_argument("--sdo-seconds", type=float, default=20.0, help="SDO measurement window (s); 0: none")
+    ap.add_argument("--sdo-timeout", type=float, default=2.0, help="SDO response timeout (s)")
     args = ap.parse_args()
 
     argv = [sys.executable, "-m", "toecan", "sim", "-i", "udp_multicast", "-c", args.group, "--wheels", args.wheels]
@@ -59,31 +100,56 @@ def main() -> int:
     drain = threading.Thread(target=lambda: [None for _ in child.stdout], daemon=True)  # type: ignore[union-attr]
     drain.start()
     counts = {"tpdo": 0}
-    bus = can.Bus(interface="udp_multicast", channel=args.group)
-    task = None
-    try:
-        def count(msg: can.Message) -> None:
-            if 0x181 <= msg.arbitration_id <= 0x2FF:
-                counts["tpdo"] += 1
+    n_wheels = len(args.wheels.split(","))
+    node_ids = list(range(1, n_wheels + 1))  # toecan sim's default ids FL=1 FR=2 RL=3 RR=4
+    network = canopen.Network(can.Bus(interface="udp_multicast", channel=args.group))
+    busy: list[subprocess.Popen[bytes]] = []
+    rtts: list[float] = []
+    timeouts = 0
+    failures: dict[str, int] = {}
 
-        notifier = can.Notifier(bus, [count])
+    def count(msg: can.Message) -> None:
+        if 0x181 <= msg.arbitration_id <= 0x2FF:
+            counts["tpdo"] += 1
+
+    network.listeners.append(count)  # type: ignore[arg-type]
+    network.connect()
+    try:
         if args.sync_hz > 0:
-            bus.send(can.Message(arbitration_id=0x000, data=b"\x01\x00", is_extended_id=False))  # NMT start all
-            task = bus.send_periodic(can.Message(arbitration_id=0x080, data=b"", is_extended_id=False),
-                                     1.0 / args.sync_hz)
+            network.send_message(0x000, b"\x01\x00")  # NMT start all
+            network.sync.start(1.0 / args.sync_hz)
         time.sleep(args.warmup)
         c0, n0, t0 = cpu_s(child.pid), counts["tpdo"], time.monotonic()
         time.sleep(args.seconds)
         c1, n1, t1 = cpu_s(child.pid), counts["tpdo"], time.monotonic()
-        if task is not None:
-            task.stop()
-        notifier.stop()
+        if args.sdo_seconds > 0:
+            remotes = [network.add_node(canopen.RemoteNode(i, canopen.ObjectDictionary())) for i in node_ids]
+            for r in remotes:
+                r.sdo.RESPONSE_TIMEOUT = args.sdo_timeout
+                r.sdo.MAX_RETRIES = 1  # one attempt (canopen: 0 retries forever)
+            busy = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(args.busy)]
+            time.sleep(1.0)
+            end = time.monotonic() + args.sdo_seconds
+            while time.monotonic() < end:
+                for r in remotes:
+                    a = time.monotonic()
+                    try:
+                        r.sdo.upload(0x1000, 0)
+                    except canopen.SdoCommunicationError as exc:
+                        timeouts += 1
+                        failures[str(exc)] = failures.get(str(exc), 0) + 1
+                    rtts.append(time.monotonic() - a)
+                    time.sleep(0.02)
+        if args.sync_hz > 0:
+            network.sync.stop()
     finally:
-        bus.shutdown()
+        for b in busy:
+            b.kill()
+            b.wait()
+        network.disconnect()
         child.send_signal(signal.SIGTERM)
         child.wait(timeout=30)
     wall = t1 - t0
-    n_wheels = len(args.wheels.split(","))
     syncs = args.sync_hz * wall
     print(f"toecan sim --wheels {args.wheels} --rate-hz {args.rate_hz or 'default'}, SYNC {args.sync_hz:g} Hz, "
           f"{wall:.1f} s window")
@@ -92,6 +158,15 @@ def main() -> int:
     if syncs:
         print(f"  TPDOs received {n1 - n0} of {2 * n_wheels * syncs:.0f} expected "
               f"({(n1 - n0) / (2 * n_wheels * syncs):.1%}; udp_multicast may drop some)")
+    own = own_cost_us(rate_hz=args.rate_hz or 100.0, sync_hz=args.sync_hz or 100.0)
+    print(f"  the simulator's own cost (sample, eq. (1), node update, two TPDOs encoded; no bus): {own:.0f} µs "
+          f"per SYNC and sensor = {own * (args.sync_hz or 100.0) / 1e3:.1f} ms per second per sensor at "
+          f"{args.sync_hz or 100.0:g} Hz SYNC")
+    if rtts:
+        ms = 1e3 * np.array(rtts)
+        print(f"  SDO round trip with {args.busy} busy process(es) beside it, {len(ms)} uploads of 0x1000: "
+              f"median {np.median(ms):.1f} ms, p99 {np.percentile(ms, 99):.1f} ms, max {ms.max():.1f} ms, "
+              f"{timeouts} failed {failures or ''}")
     return 0
 
 

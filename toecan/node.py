@@ -304,6 +304,11 @@ class _Window:
 
 
 _EULER_INDEX, _ACCEL_INDEX, _COUNTER_INDEX = int(SensorObject.EULER), int(SensorObject.ACCEL), int(SensorObject.COUNTER)
+_STATUS_INDEX = int(SensorObject.STATUS)
+# the status bits as plain ints: IntFlag arithmetic costs microseconds per operation, at the SYNC rate
+_ST_STATIONARY, _ST_CAL_VALID, _ST_CAPTURE_BUSY, _ST_IMU_FAULT, _ST_SATURATED = (
+    int(StatusFlag.STATIONARY), int(StatusFlag.CALIBRATION_VALID), int(StatusFlag.CAPTURE_BUSY),
+    int(StatusFlag.IMU_FAULT), int(StatusFlag.SATURATED))
 
 #: Objects whose SDO access reads the due samples first on a node without a sample thread.
 _SAMPLED_OBJECTS = frozenset(
@@ -338,6 +343,15 @@ def _accel_counts(accel_g: Sequence[float]) -> tuple[tuple[int, int, int], bool]
     clipped = any(v >= 32767 or v <= -32768 for v in c)
     x, y, z = (max(-32768, min(32767, v)) for v in c)
     return (x, y, z), clipped
+
+
+def _within(euler: Array, ref: Array, limit_deg: float) -> bool:
+    """``all(_spread_deg(euler, ref) <= limit_deg)``, in three array operations unless an angle's raw spread
+    reaches 180° (only then can the ±180° seam matter: below it the wrap changes no difference)."""
+    widest = float((euler.max(axis=0) - euler.min(axis=0)).max())
+    if widest < 180.0:
+        return widest <= limit_deg
+    return bool(np.all(_spread_deg(euler, ref) <= limit_deg))
 
 
 def _spread_deg(euler: Array, ref: Array | None = None) -> Array:
@@ -651,8 +665,9 @@ class WheelSensorNode(LocalNode):
                 if not due:
                     return
                 self._counter = (self._counter + 1) & 0xFF
+                status: list[int] = []  # computed once per SYNC, when a TPDO maps it
                 for pdo in due:
-                    frames.append((pdo.cob_id, self._tpdo_payload(pdo)))
+                    frames.append((pdo.cob_id, self._tpdo_payload(pdo, status)))
             self._send(frames)
         except Exception:
             log.exception("%s: SYNC handling failed", self.name)
@@ -747,10 +762,11 @@ class WheelSensorNode(LocalNode):
                 return pose.samples
         return None
 
-    def _tpdo_payload(self, pdo: _Tpdo) -> bytes:
+    def _tpdo_payload(self, pdo: _Tpdo, status: list[int]) -> bytes:
         """The bytes of a TPDO: every mapped value packed by one struct (this runs at the SYNC rate).
 
-        The live objects come straight from the process image (what ``_read_value`` would return).
+        The live objects come straight from the process image (what ``_read_value`` would return);
+        ``status`` caches the status byte for the SYNC's other TPDO.
         """
         values: list[Any] = []
         hooks = self._read_hooks
@@ -764,6 +780,10 @@ class WheelSensorNode(LocalNode):
                 values.append(self._accel[sub - 1])
             elif index == _COUNTER_INDEX:
                 values.append(self._counter)
+            elif index == _STATUS_INDEX:
+                if not status:
+                    status.append(self._status())
+                values.append(status[0])
             else:
                 values.append(self._pdo_value(v))
         if pdo.pack is not None:
@@ -1066,15 +1086,15 @@ class WheelSensorNode(LocalNode):
     def _status(self) -> int:
         s = 0
         if self._stationary:
-            s |= StatusFlag.STATIONARY
+            s |= _ST_STATIONARY
         if int(self._param(SensorObject.CAL_RESULT, CalResultSub.VALID)) == 1:
-            s |= StatusFlag.CALIBRATION_VALID
+            s |= _ST_CAL_VALID
         if self._capture is not None:
-            s |= StatusFlag.CAPTURE_BUSY
+            s |= _ST_CAPTURE_BUSY
         if "imu" in self._conditions:
-            s |= StatusFlag.IMU_FAULT
+            s |= _ST_IMU_FAULT
         if self._saturated:
-            s |= StatusFlag.SATURATED
+            s |= _ST_SATURATED
         return s
 
     @property
@@ -1191,8 +1211,9 @@ class WheelSensorNode(LocalNode):
     def _ingest(self, t: Array, euler: Array, accel: Array, fault: NDArray[np.bool_], frames: list[tuple[int, bytes]]) -> None:
         if t.shape[0] == 0:
             return
-        if not (np.isfinite(euler).all() and np.isfinite(accel).all()):
-            good = np.isfinite(euler).all(axis=1) & np.isfinite(accel).all(axis=1)
+        # one sum finds a NaN or ±inf anywhere (or huge values whose sum overflows: then look row by row)
+        if not math.isfinite(float(euler.sum()) + float(accel.sum())) and not (
+                good := np.isfinite(euler).all(axis=1) & np.isfinite(accel).all(axis=1)).all():
             self._raise_condition("imu", EmcyCode.IMU_FAULT, 0, ImuFaultReason.SOURCE_ERROR, frames)
             if self._capture is not None:
                 self._finish_capture("unusable samples")
@@ -1211,7 +1232,7 @@ class WheelSensorNode(LocalNode):
         self._window.extend(out)
         self._raw_window.extend(euler)
         limit = int(self._param(SensorObject.CALIBRATION, CalibrationSub.STATIONARITY_LIMIT)) * STATIONARITY_DEG_PER_LSB
-        self._stationary = self._window.full and bool(np.all(_spread_deg(self._window.array(), out[-1]) <= limit))
+        self._stationary = self._window.full and _within(self._window.array(), out[-1], limit)
         if clipped_any and not self._saturated:
             self._saturated = True
             self._raise_condition("saturation", EmcyCode.SATURATED, ErrorRegister.MANUFACTURER, 0, frames)
