@@ -27,7 +27,7 @@ from toecan import testing
 from toecan.geometry import mean_euler
 from toecan.node import WheelSensorNode
 from toecan.protocol import EULER_DEG_PER_LSB, data_path
-from toecan.simnode import SimulatedSensors
+from toecan.simnode import SimulatedSensorNode, SimulatedSensors
 from toecan.testing.bus import BusConfig, FrameWatcher
 
 SENSOR_EDS = str(data_path("eds/toe_sensor.eds"))
@@ -257,33 +257,36 @@ def test_tpdos_follow_a_turn_however_rarely_the_runner_ticks(bus_config: BusConf
 
 
 # ------------------------------------------------------------------- SYNC off the Notifier thread
-def test_syncs_are_answered_by_the_tick_thread_never_by_the_notifier(bus_config: BusConfig) -> None:
-    """The Notifier thread only queues a SYNC: reading the simulator for it is the tick thread's job, so an
-    SDO request never waits behind SYNC work (issue 14: "no valid SDO answer from node 3" under load)."""
-    with bus_config.open() as bus, FrameWatcher(bus_config, [0x181, 0x182]) as watch:
-        sims = SimulatedSensors(bus, wheels="FL,FR", grade="paper", tick_hz=0.2).start()
-        client = canopen.Network(bus_config.open())
-        readers: list[str] = []
+def test_a_late_sync_is_queued_for_the_tick_thread_and_answered_in_order(bus_config: BusConfig) -> None:
+    """A SYNC handled late (the Notifier thread behind its receive queue), or behind queued ones, is only
+    queued: the Notifier goes on to the next frame (an SDO request, say) at once, and the owner's thread
+    answers the queued SYNCs in order. A SYNC on time with nothing queued is answered at once (issue 14:
+    "no valid SDO answer from node 3" under load, when the Notifier answered every SYNC itself)."""
+    with bus_config.open() as bus, FrameWatcher(bus_config, [0x181]) as watch:
+        network = canopen.Network(bus)
+        network.NOTIFIER_CYCLE = 0.1
+        node = SimulatedSensorNode(1, "FL", grade="paper", sample_thread=False)
+        network.add_node(node)
+        network.connect()
+        wakes: list[int] = []
+        node.defer_syncs(lambda: wakes.append(1))
         try:
-            for node in sims.nodes.values():
-                real = node.sim_source.read_until
-
-                def spy(t_s: float, real: Any = real) -> Any:
-                    readers.append(threading.current_thread().name)
-                    return real(t_s)
-
-                node.sim_source.read_until = spy  # type: ignore[method-assign]
-            client.NOTIFIER_CYCLE = 0.1
-            client.connect()
-            client.nmt.send_command(1)
-            wait_until(lambda: all(n.nmt_state == 5 for n in sims.nodes.values()), "OPERATIONAL")
-            for i in range(20):
-                client.sync.transmit()
-                wait_until(lambda: len(watch.frames(0x181)) > i and len(watch.frames(0x182)) > i, "TPDO1s")
-            assert readers and set(readers) == {"toecan-sim-tick"}, sorted(set(readers))
+            node.start()
+            node._on_nmt(0, bytearray([1, 0]), time.time())  # OPERATIONAL
+            wait_until(lambda: node.nmt_state == 5, "OPERATIONAL")
+            wait_until(lambda: (node.tick(), node._have_sample)[1], "a sample")
+            node._on_sync(0x80, bytearray(), time.time() - 1.0)  # a second late
+            node._on_sync(0x80, bytearray(), time.time())  # on time, but behind a queued one
+            assert len(wakes) == 2 and watch.frames(0x181) == []  # nothing answered on this thread
+            assert node.answer_syncs() == 2
+            node._on_sync(0x80, bytearray(), time.time())  # on time, nothing queued: at once
+            wait_until(lambda: len(watch.frames(0x181)) == 3, "three TPDO1s")
+            assert len(wakes) == 2 and node.answer_syncs() == 0
+            counters = [m.data[7] for m in watch.frames(0x181)]  # 0x2003, the last byte of TPDO1
+            assert counters == [1, 2, 3]
         finally:
-            client.disconnect()
-            sims.stop()
+            node.stop()
+            network.disconnect()
 
 
 def test_an_sdo_request_sees_the_syncs_before_it(bus_config: BusConfig) -> None:

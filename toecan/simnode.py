@@ -89,6 +89,10 @@ DEFAULT_TICK_HZ = 25.0
 _TRANSFERS = (SimAction.PLACE_ON_PLATFORM, SimAction.PLACE_IN_FIXTURE, SimAction.MOUNT)
 
 
+#: A SYNC handled this long after its frame's timestamp (s) shows the Notifier thread behind: it is queued
+#: for the tick thread instead of answered at once (an interface whose timestamps are not on the wall
+#: clock's epoch has every SYNC answered by the tick thread: correct, a thread switch dearer).
+SYNC_LATE_S = 0.02
 #: How far ahead of the node's clock ``SimSource`` reads the simulator (s).
 LOOKAHEAD_S = 0.25
 _EMPTY = SampleBlock.empty()  # shared, so read-only
@@ -258,18 +262,22 @@ class SimulatedSensorNode(WheelSensorNode):
         Why: a SYNC reads the simulator (the TPDOs carry the latest sample), which costs far more than
         any SDO answer. On the Notifier thread, four sensors at 100 Hz SYNC on a busy machine (or beside a
         master in the same process, sharing the GIL) left the Notifier behind its receive queue, and SDO
-        requests waited seconds behind SYNCs (the master gave up: "no valid SDO answer"). Queued, they
-        are answered in order by the tick thread; SDO and NMT requests answer the SYNCs queued before
-        them first, so every client sees the same order of events as before.
+        requests waited seconds behind SYNCs (the master gave up: "no valid SDO answer"). A SYNC that
+        arrives late (``SYNC_LATE_S`` after its timestamp: the Notifier is behind) or while others are
+        queued is queued, and the tick thread answers them in order, those queued behind each other with
+        one simulator read, so the Notifier catches up with its queue at once; a SYNC on time is
+        answered at once (a thread switch per SYNC costs more than answering it). SDO and NMT requests
+        answer the SYNCs queued before them first, so every client sees the same order of events.
         """
         self._sync_wake = wake
 
     def _on_sync(self, can_id: int, data: bytearray, timestamp: float) -> None:
         wake = self._sync_wake
-        if wake is None:
-            super()._on_sync(can_id, data, timestamp)
+        lag = time.time() - timestamp  # python-can stamps frames on the wall clock's epoch
+        if wake is None or (not self._syncs and 0.0 <= lag < SYNC_LATE_S):
+            super()._on_sync(can_id, data, timestamp)  # on time and nothing queued: at once, no thread switch
             return
-        self._syncs.append(timestamp)
+        self._syncs.append(timestamp)  # late (the Notifier is behind) or behind queued ones: the tick thread's
         wake()
 
     def answer_syncs(self) -> int:
