@@ -36,6 +36,7 @@ class EventKind(str, enum.Enum):
     REANCHORED = "re-anchored"  # a returned wheel's heading continues from its last valid value
     INPUT_INVALID = "input-invalid"  # a wheel's sample refused (data: reason, detail, count): readings invalid
     WARNING = "warning"
+    BUS_LOST = "bus-lost"  # the receive path found the bus gone (closed, interface down): data: error
 
 
 @dataclass(frozen=True)
