@@ -35,6 +35,10 @@ def fast_config(**changes: Any) -> MasterConfig:
         fixture_dwell_s=2.5,
         step_timeout_s=20.0,
         boot_timeout_s=10.0,
+        # A loaded 2-core CI machine stalls whole processes for up to ~1 s: 10 heartbeat periods before a wheel
+        # counts as lost, so that only a real loss (a stopped or killed sensor) is one. Tests of the 3-period
+        # product default build their own MasterConfig.
+        lost_after_periods=10.0,
     )
     base.update(changes)
     return MasterConfig(**base)

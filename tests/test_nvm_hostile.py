@@ -81,7 +81,7 @@ def test_a_deeply_nested_current_file_falls_back_to_the_backup_and_saving_still_
     [
         (NESTED, "nested deeper than"),
         ("[" * 20 + "x" * (2 << 20), "larger than"),
-        (b"\xff\xfe\x00garbage", "not UTF-8"),
+        (b"\xff\xfe\x00garbage", "not a UTF-8 text file"),
         (signed_state(1, {"2200sub1": 10**400}), "not a finite number"),  # math.isfinite: OverflowError
         (signed_state(1, {"2200sub1": 1.0}, generation=True), "lacks its generation"),  # type: ignore[arg-type]
         ("{" * 40 + "}" * 40, "nested deeper than"),
