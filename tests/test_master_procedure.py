@@ -87,7 +87,7 @@ def test_the_whole_procedure_end_to_end(rig: Rig) -> None:
 
 def test_a_wheel_lost_and_back_mid_measurement(tmp_path: Path) -> None:
     # 50 Hz SYNC: the procedure also works at the lower rates UML needs
-    rig = Rig(tmp_path, config=fast_config(sync_hz=50.0, heartbeat_ms=100))
+    rig = Rig(tmp_path, config=fast_config(sync_hz=50.0, heartbeat_ms=100, lost_after_periods=3.0))  # timed below
     try:
         m = rig.master
         first = m.run_procedure()

@@ -310,7 +310,7 @@ class Staller:
 def test_the_master_loses_no_wheel_when_its_notifier_thread_stalls(tmp_path: Path) -> None:
     """0.8 s of a blocked Notifier thread at a 100 ms heartbeat (lost after 0.3 s): no wheel lost, and a
     sensor really killed afterwards is still lost."""
-    rig = Rig(tmp_path, config=fast_config(sync_hz=25.0, heartbeat_ms=100))
+    rig = Rig(tmp_path, config=fast_config(sync_hz=25.0, heartbeat_ms=100, lost_after_periods=3.0))  # timed below
     try:
         m = rig.master
         staller = Staller(0.8)
@@ -336,7 +336,7 @@ def test_the_master_loses_no_wheel_when_its_notifier_thread_stalls(tmp_path: Pat
 def test_the_master_loses_every_wheel_when_the_bus_goes_silent(tmp_path: Path) -> None:
     """Marked epochs on a plain virtual bus: the master does not see its own SYNC, so when every sensor is
     gone no frame arrives at all, and the wall-clock fallback loses the wheels."""
-    rig = Rig(tmp_path, config=fast_config(sync_hz=25.0, heartbeat_ms=100), observed=False)
+    rig = Rig(tmp_path, config=fast_config(sync_hz=25.0, heartbeat_ms=100, lost_after_periods=3.0), observed=False)
     try:
         assert rig.master.sync_mode == "marked"
         n = len(rig.events)
