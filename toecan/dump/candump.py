@@ -11,7 +11,7 @@ Two forms exist:
 
 A frame is a :class:`Frame`; timestamps stay text (``"1436509052.249713"``,
 seconds with six decimals, as candump prints them) so a log is reproduced
-byte for byte and a number is parsed only where one is needed (:func:`ts_seconds`).
+byte for byte and a number is parsed only where one is needed (:func:`ts_micros`).
 """
 
 from __future__ import annotations
@@ -39,7 +39,6 @@ __all__ = [
     "format_log",
     "format_view",
     "view_timestamp",
-    "ts_seconds",
     "ts_micros",
     "micros_to_ts",
 ]
@@ -409,10 +408,6 @@ def ts_micros(ts: str) -> int:
 
 def micros_to_ts(us: int) -> str:
     return f"{us // 1_000_000}.{us % 1_000_000:06d}"
-
-
-def ts_seconds(ts: str) -> float:
-    return float(ts)
 
 
 def view_timestamp(mode: str, us: int, ref_us: int | None) -> str:
