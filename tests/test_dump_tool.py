@@ -18,6 +18,7 @@ import pytest
 from toecan import protocol
 from toecan.dump import buslog
 from toecan.dump.candump import parse_log_line
+from toecan.dump.cursor import Cursor
 from toecan.dump.sources import TextSource
 from toecan.dump.tool import Dump, DumpError, DumpOptions, run_dump
 
@@ -445,7 +446,7 @@ def test_the_block_path_prints_what_the_line_path_prints(tmp_path: Path, monkeyp
     monkeypatch.setattr(blockscan.BlockScanner, "scan", lambda self, b: scans.append(1) or real_scan(self, b))
     fast = dump(source=str(path), **mode)
     assert scans  # the vectorised path ran
-    monkeypatch.setattr(Dump, "_scan_block", lambda self, b: self._lines(b.decode("utf-8", "surrogateescape")))
+    monkeypatch.setattr(Cursor, "_scan_block", lambda self, b: self._lines(b.decode("utf-8", "surrogateescape")))
     slow = dump(source=str(path), **mode)
     assert fast == slow
     assert fast[0] == 0 and "line " in fast[2]
