@@ -20,7 +20,14 @@ import zlib
 from typing import Any, TextIO
 
 from toecan.dump.candump import MAX_LINE, LineError, is_log_form, log_fields, parse_line
-from toecan.dump.sources import Damaged, LogReaderSource, LongLine, MessageSource, SourceError, TextSource
+from toecan.dump.sources import (
+    Damaged,
+    LogReaderSource,
+    LongLine,
+    MessageSource,
+    SourceError,
+    TextSource,
+)
 from toecan.dump.summary import Summary
 from toecan.dump.writers import Writer
 

@@ -22,10 +22,22 @@ wants it.
 from __future__ import annotations
 
 import json
-from typing import TYPE_CHECKING, Any, Callable, Optional, TextIO
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any, TextIO
 
-from toecan.dump.candump import BRS, ERROR, ESI, EXTENDED, FD, REMOTE, Frame, format_log, format_view, ts_micros, \
-    view_timestamp
+from toecan.dump.candump import (
+    BRS,
+    ERROR,
+    ESI,
+    EXTENDED,
+    FD,
+    REMOTE,
+    Frame,
+    format_log,
+    format_view,
+    ts_micros,
+    view_timestamp,
+)
 from toecan.dump.filters import FilterSet
 from toecan.dump.summary import Summary
 
@@ -33,9 +45,9 @@ if TYPE_CHECKING:  # imported when a run interprets frames: cantools costs ~0.15
     from toecan.dump.interpret import Meaning
     from toecan.dump.tool import DumpOptions
 
-__all__ = ["Writer", "ViewWriter", "LogWriter", "JsonWriter", "SummaryWriter", "make_writer", "Render"]
+__all__ = ["JsonWriter", "LogWriter", "Render", "SummaryWriter", "ViewWriter", "Writer", "make_writer"]
 
-Render = Callable[[tuple, Optional[str]], Optional[str]]
+Render = Callable[[tuple, str | None], str | None]
 MeaningOf = Callable[[int, int], "Meaning"]
 
 MAX_WIDTH = 16  # the interface column pads to the longest name up to this (Linux: IFNAMSIZ 16);
@@ -151,7 +163,7 @@ class ViewWriter(Writer):
     def _render_view(self, frame: tuple) -> str:
         """The default view of any frame (remote, error, CAN FD, 29-bit, ASCII, a new id or
         interface); it also fills the fast path's slot for the next frame of this id."""
-        ts, channel, can_id, flags, data, dlc = frame
+        ts, channel, can_id, flags, data, _dlc = frame
         if self._width < len(channel) <= MAX_WIDTH:
             self._width = len(channel)  # candump pads interface names to the longest seen
             self._slots.clear()
@@ -196,7 +208,7 @@ class LogWriter(Writer):
 
         def render_log(frame: tuple, raw: str | None) -> str | None:
             nonlocal warned
-            ts, channel, can_id, flags, data, dlc = frame
+            ts, _channel, can_id, flags, data, _dlc = frame
             if filters is not None and not filters(can_id, flags):
                 return None
             if add is not None:
@@ -261,7 +273,7 @@ class SummaryWriter(Writer):
         meaning = self.meaning
 
         def render_summary_only(frame: tuple, raw: str | None) -> str | None:
-            ts, channel, can_id, flags, data, dlc = frame
+            ts, _channel, can_id, flags, data, _dlc = frame
             if filters is not None and not filters(can_id, flags):
                 return None
             add(ts, len(data), flags)
