@@ -398,3 +398,43 @@ def test_interrupted_passes_through_except_exception() -> None:
             raise Interrupted("SIGTERM")
         except Exception:  # what a callback dispatcher does
             pytest.fail("swallowed")
+
+
+# -- a subcommand whose module fails to import ------------------------------------------------------------
+
+
+def test_a_subcommand_that_fails_to_import_is_listed_and_says_why_when_used(
+        monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.setitem(sys.modules, "toecan.cli.dump", None)  # importing it now raises ImportError
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    listing = " ".join(capsys.readouterr().out.split())
+    assert "dump (unavailable: its module failed to import: ModuleNotFoundError" in listing
+    for argv in (["dump"], ["dump", "-L", "--json", "x.log"], ["dump", "--help"]):
+        assert main(argv) == EXIT_FAILURE
+        lines = capsys.readouterr().err.splitlines()
+        assert len(lines) == 1 and lines[0].startswith("toecan dump: error: this subcommand is unavailable: "
+                                                       "importing toecan.cli.dump failed: ModuleNotFoundError"), lines
+    assert main(["demo", "--seed", "-1"]) == EXIT_USAGE  # the others still work
+    assert "--seed must be >= 0" in capsys.readouterr().err
+
+
+def test_a_broken_subcommand_module_is_reported_in_a_subprocess_too() -> None:
+    """Any import error (here a dependency that raises on import), not only a missing module."""
+    code = ("import sys, types, importlib.abc\n"
+            "class Broken(importlib.abc.MetaPathFinder):\n"
+            "    def find_spec(self, name, path, target=None):\n"
+            "        if name == 'toecan.cli.sim':\n"
+            "            raise RuntimeError('a broken install')\n"
+            "sys.meta_path.insert(0, Broken())\n"
+            "from toecan.cli import main\n"
+            "sys.exit(main(sys.argv[1:]))\n")
+    done = subprocess.run([sys.executable, "-c", code, "sim", "-i", "virtual"], capture_output=True, text=True,
+                          timeout=60)
+    assert done.returncode == EXIT_FAILURE
+    assert done.stderr.strip() == ("toecan sim: error: this subcommand is unavailable: importing toecan.cli.sim "
+                                   "failed: RuntimeError: a broken install"), done.stderr
+    helped = subprocess.run([sys.executable, "-c", code, "--help"], capture_output=True, text=True, timeout=60)
+    listing = " ".join(helped.stdout.split())
+    assert helped.returncode == 0 and "sim (unavailable: its module failed to import: RuntimeError: a broken install)" \
+        in listing, helped.stdout

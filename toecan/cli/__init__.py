@@ -4,7 +4,9 @@ Each subcommand module defines ``register(subparsers)``, which adds its parser
 and sets ``func`` to a callable ``(args) -> int`` (the exit status, by the one
 rule of ``toecan.cli.common``: 0 ok, 1 runtime failure, 2 usage, 130 interrupted).
 Without ``-v`` python-can's and canopen's own log lines are hidden: toecan
-reports what failed in one line.
+reports what failed in one line. A subcommand whose module fails to import
+(a missing dependency, a broken install) stays listed in ``--help`` as
+unavailable, and using it says why in one line (exit 1); the others work.
 """
 
 from __future__ import annotations
@@ -13,10 +15,19 @@ import argparse
 import importlib
 import logging
 import sys
-from typing import Sequence
+from typing import Any, Sequence
 
 from toecan import __version__
-from toecan.cli.common import EXIT_INTERRUPTED, EXIT_USAGE, Interrupted, quiet_libraries, restore_libraries, silence_stdout
+from toecan.cli.common import (
+    EXIT_FAILURE,
+    EXIT_INTERRUPTED,
+    EXIT_USAGE,
+    Interrupted,
+    fail,
+    quiet_libraries,
+    restore_libraries,
+    silence_stdout,
+)
 
 # Subcommand modules under toecan.cli, in the order ``toecan --help`` lists them.
 SUBCOMMANDS = ("demo", "sim", "master", "dump")
@@ -35,9 +46,8 @@ def build_parser() -> argparse.ArgumentParser:
     for name in SUBCOMMANDS:
         try:
             module = importlib.import_module(f"toecan.cli.{name}")
-        except ModuleNotFoundError as exc:
-            if exc.name != f"toecan.cli.{name}":
-                raise
+        except Exception as exc:  # a broken subcommand must not take the others (or --help) with it
+            _register_unavailable(sub, name, exc)
             continue
         module.register(sub)
         # -v also after the subcommand (`toecan demo -v`); SUPPRESS keeps a -v given before it
@@ -46,9 +56,19 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _register_unavailable(sub: Any, name: str, exc: Exception) -> None:
+    """List a subcommand whose module failed to import; using it prints why in one line and exits 1."""
+    why = f"{type(exc).__name__}: {exc}"
+    p = sub.add_parser(name, help=f"(unavailable: its module failed to import: {why})", add_help=False)
+    p.set_defaults(unavailable=True, func=lambda args: fail(name, f"this subcommand is unavailable: importing toecan.cli.{name} "
+                                                f"failed: {why}", EXIT_FAILURE))
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args, extra = parser.parse_known_args(argv)
+    if extra and not getattr(args, "unavailable", False):  # what parse_args does; an unavailable one takes any
+        parser.error(f"unrecognized arguments: {' '.join(extra)}")
     level = (logging.WARNING, logging.INFO, logging.DEBUG)[min(args.verbose, 2)]
     logging.basicConfig(level=level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     library_levels = quiet_libraries(args.verbose)

@@ -10,6 +10,7 @@ any work starts), 130 interrupted (Ctrl-C or SIGTERM). A usage check raises
 from __future__ import annotations
 
 import _thread
+import argparse
 import contextlib
 import logging
 import math
@@ -36,6 +37,10 @@ __all__ = [
     "check_output_file",
     "check_input_file",
     "check_interface",
+    "load_spec",
+    "positive_int",
+    "add_bus_arguments",
+    "bus_kwargs_from_args",
     "stop_on_signals",
     "silence_stdout",
     "quiet_libraries",
@@ -161,14 +166,95 @@ def check_input_file(path: Path | str | None, option: str, max_bytes: int = 1 <<
         raise UsageError(f"{option} {p}: {exc.strerror or exc}") from None
 
 
-def check_interface(interface: str | None) -> None:
+def check_interface(interface: str | None, what: str = "python-can interface") -> None:
     """``UsageError`` for an interface name python-can does not know (a bus that then fails to open is status 1)."""
     if interface is None:
         return
     from can.interfaces import BACKENDS, VALID_INTERFACES
 
     if interface not in VALID_INTERFACES and interface not in BACKENDS:
-        raise UsageError(f"unknown python-can interface {interface!r}; known: {', '.join(sorted(VALID_INTERFACES))}")
+        raise UsageError(f"unknown {what} {interface!r}; known: {', '.join(sorted(VALID_INTERFACES))}")
+
+
+def load_spec(name: str | Path, option: str = "--spec") -> Any:
+    """The ``toecan.spec.VehicleSpec`` of a name or file; ``UsageError`` in one line for anything unusable."""
+    from toecan.spec import SpecError, VehicleSpec
+
+    check_input_file(name, option)
+    try:
+        return VehicleSpec.load(name)
+    except (SpecError, OSError) as exc:
+        raise UsageError(str(exc)) from None
+    except UnicodeDecodeError as exc:
+        raise UsageError(f"{name}: not a UTF-8 text file ({exc.reason} at byte {exc.start})") from None
+    except RecursionError:
+        raise UsageError(f"{name}: JSON nested too deeply to be a specification") from None
+
+
+def positive_int(text: str) -> int:
+    """argparse ``type``: an integer >= 1 (``0x`` prefixes allowed)."""
+    try:
+        value = int(text, 0)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {text!r}")
+    return value
+
+
+def add_bus_arguments(parser: argparse.ArgumentParser, *, fd: bool = False, channel_help: str | None = None,
+                      bitrate_help: str | None = None) -> None:
+    """The bus options of every subcommand, spelt once as python-can's tools spell them.
+
+    ``-c/--channel``, ``-i/--interface``, ``-b/--bitrate``, ``--bus-kwargs``
+    (with ``fd`` also ``--fd``, ``--data-bitrate``); the dests are
+    python-can's (``can.cli.add_bus_arguments``). Written out rather than
+    imported: ``can.cli`` imports python-can, which would cost every
+    ``toecan`` command, ``--help`` included, its import time. An unknown
+    interface is checked after parsing (``check_interface``), so the message
+    is toecan's one line and not argparse's list of choices.
+    """
+    g = parser.add_argument_group("CAN bus (python-can's options; default: python-can's configuration, "
+                                  "~/.canrc, CAN_INTERFACE, CAN_CHANNEL)")
+    g.add_argument("-c", "--channel", metavar="CHANNEL",
+                   help=channel_help or "python-can channel, e.g. vcan0, can0, a virtual channel name, a multicast group")
+    g.add_argument("-i", "--interface", metavar="INTERFACE",
+                   help="python-can interface, e.g. socketcan, virtual, udp_multicast, pcan")
+    g.add_argument("-b", "--bitrate", type=positive_int, metavar="BIT/S",
+                   help=bitrate_help or "bit rate in bit/s where the interface needs one")
+    if fd:
+        g.add_argument("--fd", action="store_true", default=None, help="open the bus for CAN FD")
+        g.add_argument("--data-bitrate", type=positive_int, metavar="BIT/S", help="CAN FD data phase bit rate")
+    g.add_argument("--bus-kwargs", nargs="+", metavar="KEY=VALUE", default=[],
+                   help="more keywords for can.Bus, e.g. receive_own_messages=True (as python-can's tools)")
+
+
+def bus_kwargs_from_args(args: argparse.Namespace, *, bitrate: bool = True) -> dict[str, Any]:
+    """The further ``can.Bus`` keywords of ``add_bus_arguments``' options (not interface and channel).
+
+    Built as ``can.cli.create_bus_from_namespace`` builds them: ``--bus-kwargs``
+    values go through python-can's ``cast_from_string``. ``bitrate=False``
+    leaves the bit rate out (``toecan dump`` passes it on its own). A bad
+    ``KEY=VALUE`` is a ``UsageError``; python-can is imported only for
+    ``--bus-kwargs``.
+    """
+    config: dict[str, Any] = {}
+    if bitrate and getattr(args, "bitrate", None):
+        config["bitrate"] = args.bitrate
+    if getattr(args, "fd", None) is not None:
+        config["fd"] = True
+    if getattr(args, "data_bitrate", None) is not None:
+        config["data_bitrate"] = args.data_bitrate
+    items = getattr(args, "bus_kwargs", None) or []
+    if items:
+        from can.util import cast_from_string
+
+        for item in items:
+            key, sep, value = item.partition("=")
+            if not sep or not key.isidentifier():
+                raise UsageError(f"--bus-kwargs: expected KEY=VALUE, got {item!r}")
+            config[key] = cast_from_string(value)
+    return config
 
 
 @contextlib.contextmanager

@@ -17,7 +17,7 @@ from toecan.cli.common import (
     PipeGuard,
     StatusLine,
     UsageError,
-    check_input_file,
+    load_spec,
     check_number,
     check_output_file,
     fail,
@@ -90,7 +90,6 @@ def _fail(message: str, status: int = EXIT_USAGE) -> int:
 def _check(args: argparse.Namespace) -> tuple[Any, Any]:
     """Every argument and input file, before the run (``UsageError``); returns (spec, vehicle)."""
     from toecan.sim import GRADES, Vehicle, VehicleFileError
-    from toecan.spec import SpecError, VehicleSpec
 
     if args.seed < 0:
         raise UsageError(f"--seed must be >= 0, got {args.seed}")
@@ -103,15 +102,7 @@ def _check(args: argparse.Namespace) -> tuple[Any, Any]:
     if args.rim_diameter_mm is not None and args.units != "mm":
         raise UsageError("--rim-diameter-mm applies only with --units mm")
     check_output_file(args.html, "--html")
-    check_input_file(args.spec, "--spec")
-    try:
-        spec = VehicleSpec.load(args.spec)
-    except (SpecError, OSError) as exc:
-        raise UsageError(str(exc)) from None
-    except UnicodeDecodeError as exc:
-        raise UsageError(f"{args.spec}: not a UTF-8 text file ({exc.reason} at byte {exc.start})") from None
-    except RecursionError:
-        raise UsageError(f"{args.spec}: JSON nested too deeply to be a specification") from None
+    spec = load_spec(args.spec)
     vehicle = None
     if args.vehicle is not None:
         try:

@@ -3,8 +3,19 @@
 from __future__ import annotations
 
 import argparse
-import sys
+import signal
 from typing import Any
+
+from toecan.cli.common import (
+    EXIT_USAGE,
+    UsageError,
+    add_bus_arguments,
+    bus_kwargs_from_args,
+    check_interface,
+    fail,
+    positive_int,
+    stop_on_signals,
+)
 
 _EPILOG = """\
 sources: a candump -L log (.log), candump text (any other name; '-' = stdin,
@@ -73,16 +84,6 @@ def _eds(text: str) -> tuple[int, str]:
     return _node_id(node), path
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text, 0)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be at least 1, got {text!r}")
-    return value
-
-
 def _positive_float(text: str) -> float:
     try:
         value = float(text)
@@ -104,23 +105,11 @@ def register(subparsers: Any) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("source", nargs="?", help="log file, or - for stdin (default: the live bus)")
-    # python-can's own spelling (can.cli.add_bus_arguments, as toecan sim and master take -i/-c), written
-    # out here: importing python-can to build the parser would cost every toecan command ~0.2 s
-    bus = p.add_argument_group("live bus (python-can's options)")
-    bus.add_argument("-c", "--channel", metavar="CHANNEL",
-                     help="python-can channel, e.g. vcan0, or candump's vcan0,123:7FF,... with filters "
-                          "(default: python-can's configuration)")
-    bus.add_argument("-i", "--interface", metavar="INTERFACE",
-                     help="python-can interface, e.g. socketcan, virtual, udp_multicast, pcan "
-                          "(default: python-can's configuration)")
-    bus.add_argument("-b", "--bitrate", type=_positive_int, metavar="BIT/S",
-                     help="bit rate: given to a live bus, and the bus load's (default 500000)")
-    bus.add_argument("--fd", action="store_true", default=None, help="open the bus for CAN FD")
-    bus.add_argument("--data-bitrate", type=_positive_int, metavar="BIT/S", help="CAN FD data phase bit rate")
-    bus.add_argument("--bus-kwargs", nargs="+", metavar="KEY=VALUE", default=[],
-                     help="more keywords for can.Bus, e.g. receive_own_messages=True (as python-can's tools)")
+    add_bus_arguments(p, fd=True,
+                      channel_help="python-can channel, e.g. vcan0, or candump's vcan0,123:7FF,... with filters",
+                      bitrate_help="bit rate: given to a live bus, and the bus load's (default 500000)")
     bus = p.add_argument_group("live bus: when to stop")
-    bus.add_argument("-T", dest="idle_ms", type=_positive_int, metavar="MSECS",
+    bus.add_argument("-T", dest="idle_ms", type=positive_int, metavar="MSECS",
                      help="stop after MSECS without a frame (as candump -T)")
     bus.add_argument("--duration", type=_positive_float, metavar="SECONDS", help="stop after SECONDS")
     view = p.add_argument_group("view (candump's options)")
@@ -131,7 +120,7 @@ def register(subparsers: Any) -> None:
     view.add_argument("-a", dest="ascii", action="store_true", help="add the payload as ASCII")
     view.add_argument("-L", dest="log_format", action="store_true",
                       help="candump's log form only (for canplayer, cantools, python-can)")
-    view.add_argument("-n", dest="count", type=_positive_int, metavar="COUNT", help="stop after COUNT frames")
+    view.add_argument("-n", dest="count", type=positive_int, metavar="COUNT", help="stop after COUNT frames")
     view.add_argument("--color", choices=("auto", "always", "never"), default="auto",
                       help="colour the meaning (auto: on a terminal only)")
     meaning = p.add_argument_group("meaning")
@@ -162,13 +151,12 @@ def run(args: argparse.Namespace) -> int:
         channel, _, more = channel.partition(",")
         filters.append(more)
     if args.summary and args.no_summary:
-        print("toecan dump: error: --summary and --no-summary exclude each other", file=sys.stderr)
-        return 2
+        return fail("dump", "--summary and --no-summary exclude each other", EXIT_USAGE)
     try:
-        bus_config = _bus_config(args)
-    except ValueError as exc:
-        print(f"toecan dump: error: {exc}", file=sys.stderr)
-        return 2
+        check_interface(args.interface, "interface")
+        bus_config = bus_kwargs_from_args(args, bitrate=False)  # the bit rate goes on its own (the bus load's too)
+    except UsageError as exc:
+        return fail("dump", str(exc), EXIT_USAGE)
     options = DumpOptions(
         source=args.source,
         interface=args.interface,
@@ -192,40 +180,15 @@ def run(args: argparse.Namespace) -> int:
         idle_timeout=args.idle_ms / 1000.0 if args.idle_ms else None,
         duration=args.duration,
     )
-    if options.source is None:
-        import signal
-
-        def stop(signum: int, frame: object) -> None:  # like candump: SIGTERM ends a live dump cleanly
-            raise KeyboardInterrupt
-
-        signal.signal(signal.SIGTERM, stop)
     try:
         dump = Dump(options)
     except (DumpError, ValueError) as exc:  # options that do not fit, a bad filter, an unreadable DBC/EDS
-        print(f"toecan dump: error: {exc}", file=sys.stderr)
-        return 2
-    return dump.run()  # 0, 1 runtime failure, 130 interrupted
+        return fail("dump", str(exc), EXIT_USAGE)
+    # like candump: SIGTERM ends a live dump as Ctrl-C does (the summary is still printed)
+    signals = (signal.SIGTERM,) if options.source is None else ()
+    with stop_on_signals(signals, _keyboard_interrupt):
+        return dump.run()  # 0, 1 runtime failure, 130 interrupted
 
 
-def _bus_config(args: argparse.Namespace) -> dict[str, Any]:
-    """python-can's further bus options as can.Bus keywords (as can.cli.create_bus_from_namespace
-    builds them); an unknown interface is a usage error. python-can is imported only for a bus."""
-    config: dict[str, Any] = {}
-    if args.interface is None and args.fd is None and args.data_bitrate is None and not args.bus_kwargs:
-        return config
-    import can
-    from can.util import cast_from_string
-
-    if args.interface is not None and args.interface not in can.VALID_INTERFACES:
-        raise ValueError(f"unknown interface {args.interface!r}; python-can has "
-                         + ", ".join(sorted(can.VALID_INTERFACES)))
-    if args.fd is not None:
-        config["fd"] = True
-    if args.data_bitrate is not None:
-        config["data_bitrate"] = args.data_bitrate
-    for item in args.bus_kwargs:
-        key, sep, value = item.partition("=")
-        if not sep or not key.isidentifier():
-            raise ValueError(f"--bus-kwargs: expected KEY=VALUE, got {item!r}")
-        config[key] = cast_from_string(value)
-    return config
+def _keyboard_interrupt(signame: str) -> None:
+    raise KeyboardInterrupt(signame)

@@ -1,6 +1,7 @@
 """``toecan master``: the alignment procedure against real or simulated sensors on any python-can bus.
 
-Thin over ``toecan.master.AlignmentMaster``. ``--operator terminal`` asks a
+Thin over ``toecan.masterrun.run_master`` (the job as an API): it checks the
+arguments, calls it, prints. ``--operator terminal`` asks a
 person for each action (Enter confirms, q aborts); ``--operator sim`` plays
 the technician on simulated sensors (``toecan sim`` in another process) and
 runs to the end unattended. Exit status 0 on success, 1 when the bus or the
@@ -28,20 +29,22 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 from pathlib import Path
 from typing import Any
 
 from toecan.cli.common import (
     EXIT_FAILURE,
     EXIT_INTERRUPTED,
+    EXIT_OK,
     EXIT_STATUS_HELP,
     EXIT_USAGE,
     Interrupted,
     PipeGuard,
     StatusLine,
     UsageError,
-    check_input_file,
+    add_bus_arguments,
+    bus_kwargs_from_args,
+    load_spec,
     check_interface,
     check_number,
     check_output_file,
@@ -77,9 +80,6 @@ def register(subparsers: Any) -> None:
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--interface", "-i", help="python-can interface (socketcan, virtual, udp_multicast, ...)")
-    p.add_argument("--channel", "-c", help="python-can channel (vcan0, can0, a multicast group, ...)")
-    p.add_argument("--bitrate", type=int, help="bit rate in bit/s where the interface needs one")
     p.add_argument("--operator", choices=("terminal", "sim"), default="terminal",
                    help="who carries out the technician's actions (default terminal)")
     p.add_argument("--json", action="store_true", help="print the report as one JSON object (JSON lines with --live)")
@@ -97,6 +97,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--boot-timeout", type=float, default=10.0, help="seconds to wait for the four sensors (default 10)")
     p.add_argument("--spec", help="specification name or file for the report")
     p.add_argument("--html", type=Path, help="also write the report as an HTML page (checked before the run)")
+    add_bus_arguments(p)
     from toecan.cli.jobargs import add_before_argument, add_job_arguments
 
     add_before_argument(p)
@@ -111,7 +112,6 @@ def _fail(message: str, status: int = EXIT_USAGE) -> int:
 def _check(args: argparse.Namespace) -> tuple[dict[str, int] | None, Any]:
     """Every argument before the bus is opened (``UsageError``); returns (node ids by wheel, spec)."""
     from toecan.alignment import WHEELS
-    from toecan.spec import SpecError, VehicleSpec
 
     node_ids = None
     if args.node_ids:
@@ -121,76 +121,25 @@ def _check(args: argparse.Namespace) -> tuple[dict[str, int] | None, Any]:
         raise UsageError("--duration applies only with --live (the procedure itself runs until it is done)")
     check_number(args.sync_hz, "--sync-hz", minimum=0, unit=" Hz")
     check_number(args.boot_timeout, "--boot-timeout", minimum=0, strict_minimum=True, unit=" seconds")
-    if args.bitrate is not None and args.bitrate <= 0:
-        raise UsageError(f"--bitrate must be a positive number of bit/s, got {args.bitrate}")
     check_interface(args.interface)
     check_output_file(args.html, "--html")
     spec = None
     if args.spec:
-        check_input_file(args.spec, "--spec")
-        try:
-            spec = VehicleSpec.load(args.spec)
-        except (SpecError, OSError) as exc:
-            raise UsageError(str(exc)) from None
-        except UnicodeDecodeError as exc:
-            raise UsageError(f"{args.spec}: not a UTF-8 text file ({exc.reason} at byte {exc.start})") from None
-        except RecursionError:
-            raise UsageError(f"{args.spec}: JSON nested too deeply to be a specification") from None
+        spec = load_spec(args.spec)
     return node_ids, spec
 
 
-def _sim_truth(master: Any) -> Any:
-    """The truth the simulated sensors were given (0x5F01 sub2 toe, sub3 camber), or None if unreadable."""
-    from toecan.alignment import WHEELS, truth_result
-    from toecan.master import MasterError
-    from toecan.protocol import SimObject, WheelTruthSub
-
-    try:
-        toe = {w: float(master.sdo_read(w, SimObject.WHEEL_TRUTH, WheelTruthSub.TOE, "f")) for w in WHEELS}
-        camber = {w: float(master.sdo_read(w, SimObject.WHEEL_TRUTH, WheelTruthSub.CAMBER, "f")) for w in WHEELS}
-        return truth_result(toe, camber)
-    except (MasterError, ValueError):
-        return None
-
-
-def _last_bus_result(device: Any, timeout_s: float) -> Any:
-    """Wait until a "measuring" result set went out, stop the device, return the last set it sent (or None)."""
-    from toecan.protocol import MasterObject, ValidityFlag
-
-    def measuring(s: Any) -> bool:
-        return bool(s.synced and s.reading is not None
-                    and s.raw[(MasterObject.VALIDITY, 0)] & ValidityFlag.MEASURING)
-
-    deadline = time.monotonic() + timeout_s
-    while not measuring(device.last_result_set) and time.monotonic() < deadline:
-        time.sleep(0.01)
-    device.stop()  # no result frame goes out after this one
-    last = device.last_result_set
-    return last if measuring(last) else None
-
-
 def run(args: argparse.Namespace) -> int:
-    import can
-
     from toecan.demo import LIVE_HEADER, format_live_row
-    from toecan.master import (
-        AlignmentMaster,
-        EventKind,
-        MasterConfig,
-        MasterError,
-        MasterEvent,
-        ProcedureAborted,
-        SimOperator,
-        TerminalOperator,
-    )
-    from toecan.master.device import MasterDevice
-    from toecan.report import AlignmentReport
+    from toecan.master import EventKind, MasterConfig, MasterError, MasterEvent, ProcedureAborted
+    from toecan.masterrun import BusOpenError, CalibrationMissing, run_master
 
     from toecan.cli.jobargs import before_from_args, job_from_args
 
     try:
         node_ids, spec = _check(args)
         job, before = job_from_args(args), before_from_args(args)
+        bus_kwargs = bus_kwargs_from_args(args)
     except (UsageError, ValueError) as exc:
         return _fail(str(exc))
     try:
@@ -203,17 +152,12 @@ def run(args: argparse.Namespace) -> int:
         return _fail(str(exc))
 
     out = PipeGuard()  # `toecan master … | head`: stop the work, exit quietly
+    jsonl = args.json and args.live
+    log = sys.stderr if args.json else sys.stdout
+    status_line = StatusLine()
 
     def emit_json(obj: dict[str, Any]) -> None:
         out.print(json.dumps(obj, ensure_ascii=False, allow_nan=False))
-
-    def say(line: str) -> None:
-        out.print(line)
-
-    jsonl = args.json and args.live
-    log = sys.stderr if args.json else sys.stdout
-
-    status_line = StatusLine()
 
     def on_event(ev: MasterEvent) -> None:
         if ev.kind is EventKind.STEP_STARTED:
@@ -235,108 +179,53 @@ def run(args: argparse.Namespace) -> int:
             status_line.clear()
             out.print(f"[{ev.kind.value}] {who}{ev.message}", log)
 
-    signals = stop_on_signals()
-    signals.__enter__()
-    bus_kwargs: dict[str, Any] = {}
-    if args.bitrate:
-        bus_kwargs["bitrate"] = args.bitrate
+    def on_live_start() -> None:
+        if not jsonl:
+            out.print(LIVE_HEADER)
+
+    def on_live(t_s: float, r: Any) -> None:
+        if jsonl:
+            emit_json({"type": "reading", "t_s": r.t_s, "epoch": r.epoch, "result": r.result.to_dict(),
+                       "wheels": {w: {"valid": lw.valid, "reasons": list(lw.reasons), "reanchored": lw.reanchored}
+                                  for w, lw in r.wheels.items()}})
+        else:
+            flags = "".join(w[0] + w[1].lower() if lw.valid else "--" for w, lw in r.wheels.items())
+            out.print(format_live_row(t_s, r.result, flags))
+
     try:
-        try:
-            master = AlignmentMaster.open(args.interface, args.channel, config=config, **bus_kwargs)
-        except (can.CanError, OSError, ValueError, ImportError) as exc:
-            return _fail(f"cannot open the CAN bus ({args.interface or 'from config'}:{args.channel or ''}): {exc}",
-                         EXIT_FAILURE)
-        status = 0
-        device = MasterDevice(master)
-        try:
-            master.on_event(on_event)
-            master.operator = SimOperator(master, retries=2) if args.operator == "sim" else TerminalOperator(output=log)
-            master.start()
-            device.start()  # node 0x10: result PDOs and procedure objects for a lift controller
-            calibrate = {"auto": None, "always": True, "never": False}[args.calibrate]
-            if calibrate is False and master.needs_calibration():
-                return _fail(f"--calibrate never, but {', '.join(master.needs_calibration())} hold no calibration",
-                             EXIT_FAILURE)
-            proc = master.run_procedure(calibrate=calibrate, runout=not args.no_runout)
-            result = proc.result
-            if args.live:
-                t0 = time.monotonic()
-                if not jsonl:
-                    say(LIVE_HEADER)
-                last = 0.0
-                with master.readings() as it:
-                    try:
-                        while args.duration is None or time.monotonic() - t0 < args.duration:
-                            try:
-                                r = it.get(timeout_s=0.5)
-                            except TimeoutError:
-                                continue
-                            except StopIteration:
-                                break
-                            if time.monotonic() - last < 0.5:
-                                continue
-                            last = time.monotonic()
-                            if jsonl:
-                                emit_json({"type": "reading", "t_s": r.t_s, "epoch": r.epoch,
-                                           "result": r.result.to_dict(),
-                                           "wheels": {w: {"valid": lw.valid, "reasons": list(lw.reasons),
-                                                          "reanchored": lw.reanchored}
-                                                      for w, lw in r.wheels.items()}})
-                            else:
-                                flags = "".join(w[0] + w[1].lower() if lw.valid else "--" for w, lw in r.wheels.items())
-                                say(format_live_row(time.monotonic() - t0, r.result, flags))
-                    except (KeyboardInterrupt, Interrupted):
-                        pass
-                latest = master.reading()
-                if latest is not None and latest.valid:
-                    result = latest.result
-            # three transmission periods of the default result TPDOs (every 10th SYNC)
-            published = _last_bus_result(device, 30.0 / args.sync_hz if args.sync_hz else 3.0)
-            if published is not None and published.reading.valid:
-                result = published.reading.result
-            truth = _sim_truth(master) if args.operator == "sim" else None
-            stats = master.stats().to_dict()
-            meta = {
-                "source": f"toecan master on {master.bus.channel_info}",
-                "operator": args.operator,
-                "sync_hz": args.sync_hz,
-                "sync_mode": master.sync_mode,
-                "calibrated": sorted(proc.calibrations),
-                "runout_compensated": bool(proc.runout),
-                "timings_s": {k: round(v, 2) for k, v in proc.timings_s.items()},
-                "bus": {k: stats[k] for k in ("frames", "sample_sets", "lost_frames", "malformed_frames",
-                                              "unknown_frames", "unknown_ids", "malformed_ids", "foreign_syncs")},
-                "nodes": stats["nodes"],
-                "bus_result_counter": published.counter if published is not None and published.reading.valid
-                else None,
-            }
-            if truth is not None:
-                meta["truth_source"] = "simulated sensors' 0x5F01 (toe, camber)"
-            report = AlignmentReport(after=result, spec=spec, before=before, truth=truth, meta=meta, job=job)
-            status_line.clear()
-            if args.html is not None:
-                try:
-                    args.html.write_text(report.to_html(), encoding="utf-8")
-                except OSError as exc:  # checked before the run; the report still goes to stdout below
-                    status = _fail(f"cannot write {args.html}: {exc.strerror or exc}", EXIT_FAILURE)
-            if jsonl:
-                emit_json({"type": "report", **report.to_dict()})
-            elif args.json:
-                print(report.to_json(indent=None), flush=True)
-            else:
-                print(report.to_text(), end="", flush=True)
-        except ProcedureAborted as exc:
-            status = _fail(str(exc), EXIT_FAILURE)
-        except MasterError as exc:
-            status = _fail(f"the procedure failed: {exc}", EXIT_FAILURE)
-        except (KeyboardInterrupt, Interrupted):
-            status = 0 if out.closed else _fail("interrupted", EXIT_INTERRUPTED)
-        except OSError as exc:
-            status = _fail(str(exc), EXIT_FAILURE)
-        finally:
-            status_line.clear()
-            device.stop()
-            master.close()
-        return status
+        with stop_on_signals():
+            run_ = run_master(
+                args.interface, args.channel, config=config, bus_kwargs=bus_kwargs,
+                operator=args.operator, operator_output=log,
+                calibrate={"auto": None, "always": True, "never": False}[args.calibrate],
+                runout=not args.no_runout, on_event=on_event,
+                live=args.live, live_s=args.duration, on_live_start=on_live_start, on_live=on_live,
+                live_stops_on=(KeyboardInterrupt, Interrupted), spec=spec, before=before, job=job)
+    except BusOpenError as exc:
+        return _fail(str(exc), EXIT_FAILURE)
+    except CalibrationMissing as exc:
+        return _fail(f"--calibrate never, but {exc}", EXIT_FAILURE)
+    except ProcedureAborted as exc:
+        return _fail(str(exc), EXIT_FAILURE)
+    except MasterError as exc:
+        return _fail(f"the procedure failed: {exc}", EXIT_FAILURE)
+    except (KeyboardInterrupt, Interrupted):
+        return EXIT_OK if out.closed else _fail("interrupted", EXIT_INTERRUPTED)
+    except OSError as exc:
+        return _fail(str(exc), EXIT_FAILURE)
     finally:
-        signals.__exit__(None, None, None)
+        status_line.clear()
+    report = run_.report
+    status = EXIT_OK
+    if args.html is not None:
+        try:
+            args.html.write_text(report.to_html(), encoding="utf-8")
+        except OSError as exc:  # checked before the run; the report still goes to stdout below
+            status = _fail(f"cannot write {args.html}: {exc.strerror or exc}", EXIT_FAILURE)
+    if jsonl:
+        emit_json({"type": "report", **report.to_dict()})
+    elif args.json:
+        print(report.to_json(indent=None), flush=True)
+    else:
+        print(report.to_text(), end="", flush=True)
+    return status

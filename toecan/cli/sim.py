@@ -25,6 +25,8 @@ from toecan.cli.common import (
     EXIT_STATUS_HELP,
     EXIT_USAGE,
     UsageError,
+    add_bus_arguments,
+    bus_kwargs_from_args,
     check_interface,
     check_number,
     fail,
@@ -72,9 +74,6 @@ def register(subparsers: Any) -> None:
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--interface", "-i", help="python-can interface (socketcan, virtual, udp_multicast, ...)")
-    p.add_argument("--channel", "-c", help="python-can channel (vcan0, a virtual channel name, a multicast group, ...)")
-    p.add_argument("--bitrate", type=int, help="bit rate in bit/s where the interface needs one")
     p.add_argument("--vehicle", type=Path, help="vehicle file (JSON) with the truth; default the demo vehicle")
     p.add_argument("--wheels", default="FL,FR,RL,RR", help="wheels to simulate, comma separated (default FL,FR,RL,RR)")
     p.add_argument("--node-ids", help="node ids of those wheels, comma separated, 1..127 but not 16 (the master's); "
@@ -90,6 +89,7 @@ def register(subparsers: Any) -> None:
                         "sensors restored from --state-dir too (an electronics setting, not part of the saved world)")
     p.add_argument("--state-dir", type=Path, help="directory for non-volatile memory and the simulated world (default: none, memory only)")
     p.add_argument("--duration", type=float, help="stop by itself after this many seconds")
+    add_bus_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -120,8 +120,6 @@ def _check(args: argparse.Namespace) -> dict[str, Any]:
         if args.rate_hz > MAX_RATE_HZ:
             raise UsageError(f"--rate-hz must be at most {MAX_RATE_HZ:g} Hz, got {args.rate_hz:g}")
     check_number(args.misalignment_deg, "--misalignment-deg", minimum=0, maximum=MAX_MISALIGNMENT_DEG, unit="°")
-    if args.bitrate is not None and args.bitrate <= 0:
-        raise UsageError(f"--bitrate must be a positive number of bit/s, got {args.bitrate}")
     check_interface(args.interface)
     if args.state_dir is not None:
         if args.state_dir.exists() and not args.state_dir.is_dir():
@@ -145,9 +143,9 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         kwargs = _check(args)
+        bus_kwargs = bus_kwargs_from_args(args)
     except UsageError as exc:
         return _fail(str(exc))
-    bus_kwargs = {"bitrate": args.bitrate} if args.bitrate else {}
     try:
         sims = SimulatedSensors(interface=args.interface, channel=args.channel, bus_kwargs=bus_kwargs, **kwargs)
     except (ValueError, OSError) as exc:
