@@ -438,3 +438,13 @@ def test_a_broken_subcommand_module_is_reported_in_a_subprocess_too() -> None:
     listing = " ".join(helped.stdout.split())
     assert helped.returncode == 0 and "sim (unavailable: its module failed to import: RuntimeError: a broken install)" \
         in listing, helped.stdout
+
+
+@pytest.mark.parametrize("command", ["sim", "master"])
+def test_the_shared_bus_options_are_checked_before_the_bus_opens(command: str) -> None:
+    """sim and master take dump's bus options (one spelling, toecan.cli.common.add_bus_arguments)."""
+    rc, _, err = run_cli([command, "-i", "virtual", "-c", "test-cli-errors", "--bus-kwargs", "not a keyword"])
+    assert rc == EXIT_USAGE and f"toecan {command}: error: --bus-kwargs: expected KEY=VALUE" in err
+    with pytest.raises(SystemExit) as info:
+        main([command, "-i", "virtual", "-b", "0"])
+    assert info.value.code == EXIT_USAGE

@@ -103,3 +103,35 @@ def test_help_states_the_exit_status_rule(capsys: pytest.CaptureFixture[str]) ->
         out = capsys.readouterr().out
         assert "exit status:" in out and "2    usage error" in out and "130  interrupted" in out, cmd
 
+
+
+# -- the API under the command (toecan.masterrun) --------------------------------------------------------
+
+
+def test_run_master_says_when_the_bus_cannot_open() -> None:
+    from toecan.masterrun import BusOpenError, run_master
+
+    with pytest.raises(BusOpenError, match=r"cannot open the CAN bus \(socketcan:no-such-can9\)"):
+        run_master("socketcan", "no-such-can9", operator="sim")
+
+
+def test_calibrate_never_on_sensors_without_a_calibration_stops_before_the_procedure(tmp_path: Path) -> None:
+    from toecan.master import MasterConfig
+    from toecan.masterrun import CalibrationMissing, run_master
+
+    ch = f"test-cli-master-never-{os.getpid()}"
+    bus = can.Bus(interface="virtual", channel=ch)
+    try:
+        with SimulatedSensors(bus, grade="navigation", seed=3, state_dir=tmp_path):
+            steps: list[str] = []
+            with pytest.raises(CalibrationMissing) as info:
+                run_master("virtual", ch, config=MasterConfig.quick(), operator="sim", calibrate=False,
+                           on_event=lambda ev: steps.append(ev.kind.value))
+            assert info.value.wheels == WHEELS
+            assert "step-started" not in steps  # nothing of the procedure ran
+            rc, out, err = run_cli(["master", "-i", "virtual", "-c", ch, "--operator", "sim", "--quick",
+                                    "--calibrate", "never"])
+            assert rc == 1 and "[step-started]" not in out
+            assert "toecan master: error: --calibrate never, but FL, FR, RL, RR hold no calibration" in err
+    finally:
+        bus.shutdown()

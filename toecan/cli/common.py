@@ -38,6 +38,8 @@ __all__ = [
     "check_input_file",
     "check_interface",
     "load_spec",
+    "check_grade",
+    "interrupted",
     "positive_int",
     "add_bus_arguments",
     "bus_kwargs_from_args",
@@ -189,6 +191,21 @@ def load_spec(name: str | Path, option: str = "--spec") -> Any:
         raise UsageError(f"{name}: not a UTF-8 text file ({exc.reason} at byte {exc.start})") from None
     except RecursionError:
         raise UsageError(f"{name}: JSON nested too deeply to be a specification") from None
+
+
+def check_grade(grade: str | None) -> None:
+    """``UsageError`` unless ``grade`` (when given) names one of ``toecan.sim.GRADES``."""
+    if grade is None:
+        return
+    from toecan.sim import GRADES
+
+    if grade not in GRADES:
+        raise UsageError(f"unknown IMU grade {grade!r}; known grades: {', '.join(sorted(GRADES))}")
+
+
+def interrupted(prog: str, out: PipeGuard) -> int:
+    """The status after Ctrl-C or SIGTERM: 0 quietly when it was a closed stdout (``| head``), else 130 and a line."""
+    return EXIT_OK if out.closed else fail(prog, "interrupted", EXIT_INTERRUPTED)
 
 
 def positive_int(text: str) -> int:

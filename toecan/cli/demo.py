@@ -9,7 +9,6 @@ from typing import Any
 
 from toecan.cli.common import (
     EXIT_FAILURE,
-    EXIT_INTERRUPTED,
     EXIT_OK,
     EXIT_STATUS_HELP,
     EXIT_USAGE,
@@ -17,10 +16,12 @@ from toecan.cli.common import (
     PipeGuard,
     StatusLine,
     UsageError,
+    check_grade,
     load_spec,
     check_number,
     check_output_file,
     fail,
+    interrupted,
     stop_on_signals,
 )
 
@@ -89,12 +90,11 @@ def _fail(message: str, status: int = EXIT_USAGE) -> int:
 
 def _check(args: argparse.Namespace) -> tuple[Any, Any]:
     """Every argument and input file, before the run (``UsageError``); returns (spec, vehicle)."""
-    from toecan.sim import GRADES, Vehicle, VehicleFileError
+    from toecan.sim import Vehicle, VehicleFileError
 
     if args.seed < 0:
         raise UsageError(f"--seed must be >= 0, got {args.seed}")
-    if args.grade is not None and args.grade not in GRADES:
-        raise UsageError(f"unknown IMU grade {args.grade!r}; known grades: {', '.join(sorted(GRADES))}")
+    check_grade(args.grade)
     check_number(args.live, "--live", minimum=0, unit=" seconds")
     check_number(args.rim_diameter_mm, "--rim-diameter-mm", minimum=0, strict_minimum=True, unit=" mm")
     if args.units == "mm" and args.rim_diameter_mm is None:
@@ -142,9 +142,7 @@ def run(args: argparse.Namespace) -> int:
                               status=show if status.enabled else None, job=job)
     except (KeyboardInterrupt, Interrupted):
         status.clear()
-        if out.closed:
-            return EXIT_OK
-        return _fail("interrupted", EXIT_INTERRUPTED)
+        return interrupted("demo", out)
     except MasterError as exc:
         status.clear()
         return _fail(f"the procedure failed: {exc}", EXIT_FAILURE)

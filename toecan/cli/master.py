@@ -34,7 +34,6 @@ from typing import Any
 
 from toecan.cli.common import (
     EXIT_FAILURE,
-    EXIT_INTERRUPTED,
     EXIT_OK,
     EXIT_STATUS_HELP,
     EXIT_USAGE,
@@ -49,6 +48,7 @@ from toecan.cli.common import (
     check_number,
     check_output_file,
     fail,
+    interrupted,
     parse_node_ids,
     stop_on_signals,
 )
@@ -210,7 +210,7 @@ def run(args: argparse.Namespace) -> int:
     except MasterError as exc:
         return _fail(f"the procedure failed: {exc}", EXIT_FAILURE)
     except (KeyboardInterrupt, Interrupted):
-        return EXIT_OK if out.closed else _fail("interrupted", EXIT_INTERRUPTED)
+        return interrupted("master", out)
     except OSError as exc:
         return _fail(str(exc), EXIT_FAILURE)
     finally:

@@ -25,6 +25,7 @@ from toecan.cli.common import (
     EXIT_STATUS_HELP,
     EXIT_USAGE,
     UsageError,
+    check_grade,
     add_bus_arguments,
     bus_kwargs_from_args,
     check_interface,
@@ -99,7 +100,7 @@ def _fail(message: str, status: int = EXIT_USAGE) -> int:
 
 def _check(args: argparse.Namespace) -> dict[str, Any]:
     """Every argument and input file before the bus is opened (``UsageError``); the SimulatedSensors kwargs."""
-    from toecan.sim import GRADES, Vehicle, VehicleFileError
+    from toecan.sim import Vehicle, VehicleFileError
     from toecan.simnode import parse_wheels
 
     try:
@@ -109,8 +110,7 @@ def _check(args: argparse.Namespace) -> dict[str, Any]:
     node_ids = parse_node_ids(args.node_ids) if args.node_ids else None
     if node_ids is not None and len(node_ids) != len(wheels):
         raise UsageError(f"--node-ids: {len(node_ids)} ids for {len(wheels)} wheels ({', '.join(wheels)})")
-    if args.grade is not None and args.grade not in GRADES:
-        raise UsageError(f"unknown IMU grade {args.grade!r}; known grades: {', '.join(sorted(GRADES))}")
+    check_grade(args.grade)
     if args.seed < 0:
         raise UsageError(f"--seed must be >= 0, got {args.seed}")
     check_number(args.duration, "--duration", minimum=0, unit=" seconds")
