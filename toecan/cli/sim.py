@@ -25,6 +25,9 @@ from toecan.cli.common import (
     EXIT_STATUS_HELP,
     EXIT_USAGE,
     UsageError,
+    check_grade,
+    add_bus_arguments,
+    bus_kwargs_from_args,
     check_interface,
     check_number,
     fail,
@@ -72,9 +75,6 @@ def register(subparsers: Any) -> None:
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--interface", "-i", help="python-can interface (socketcan, virtual, udp_multicast, ...)")
-    p.add_argument("--channel", "-c", help="python-can channel (vcan0, a virtual channel name, a multicast group, ...)")
-    p.add_argument("--bitrate", type=int, help="bit rate in bit/s where the interface needs one")
     p.add_argument("--vehicle", type=Path, help="vehicle file (JSON) with the truth; default the demo vehicle")
     p.add_argument("--wheels", default="FL,FR,RL,RR", help="wheels to simulate, comma separated (default FL,FR,RL,RR)")
     p.add_argument("--node-ids", help="node ids of those wheels, comma separated, 1..127 but not 16 (the master's); "
@@ -90,6 +90,7 @@ def register(subparsers: Any) -> None:
                         "sensors restored from --state-dir too (an electronics setting, not part of the saved world)")
     p.add_argument("--state-dir", type=Path, help="directory for non-volatile memory and the simulated world (default: none, memory only)")
     p.add_argument("--duration", type=float, help="stop by itself after this many seconds")
+    add_bus_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -99,7 +100,7 @@ def _fail(message: str, status: int = EXIT_USAGE) -> int:
 
 def _check(args: argparse.Namespace) -> dict[str, Any]:
     """Every argument and input file before the bus is opened (``UsageError``); the SimulatedSensors kwargs."""
-    from toecan.sim import GRADES, Vehicle, VehicleFileError
+    from toecan.sim import Vehicle, VehicleFileError
     from toecan.simnode import parse_wheels
 
     try:
@@ -109,8 +110,7 @@ def _check(args: argparse.Namespace) -> dict[str, Any]:
     node_ids = parse_node_ids(args.node_ids) if args.node_ids else None
     if node_ids is not None and len(node_ids) != len(wheels):
         raise UsageError(f"--node-ids: {len(node_ids)} ids for {len(wheels)} wheels ({', '.join(wheels)})")
-    if args.grade is not None and args.grade not in GRADES:
-        raise UsageError(f"unknown IMU grade {args.grade!r}; known grades: {', '.join(sorted(GRADES))}")
+    check_grade(args.grade)
     if args.seed < 0:
         raise UsageError(f"--seed must be >= 0, got {args.seed}")
     check_number(args.duration, "--duration", minimum=0, unit=" seconds")
@@ -120,8 +120,6 @@ def _check(args: argparse.Namespace) -> dict[str, Any]:
         if args.rate_hz > MAX_RATE_HZ:
             raise UsageError(f"--rate-hz must be at most {MAX_RATE_HZ:g} Hz, got {args.rate_hz:g}")
     check_number(args.misalignment_deg, "--misalignment-deg", minimum=0, maximum=MAX_MISALIGNMENT_DEG, unit="°")
-    if args.bitrate is not None and args.bitrate <= 0:
-        raise UsageError(f"--bitrate must be a positive number of bit/s, got {args.bitrate}")
     check_interface(args.interface)
     if args.state_dir is not None:
         if args.state_dir.exists() and not args.state_dir.is_dir():
@@ -145,9 +143,9 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         kwargs = _check(args)
+        bus_kwargs = bus_kwargs_from_args(args)
     except UsageError as exc:
         return _fail(str(exc))
-    bus_kwargs = {"bitrate": args.bitrate} if args.bitrate else {}
     try:
         sims = SimulatedSensors(interface=args.interface, channel=args.channel, bus_kwargs=bus_kwargs, **kwargs)
     except (ValueError, OSError) as exc:
