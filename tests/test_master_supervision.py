@@ -1,4 +1,4 @@
-"""Heartbeat supervision in bus time (``toecan.master.network``): a lagging receive path loses no live wheel.
+"""Heartbeat supervision in bus time (``toecan.master.supervision``): a lagging receive path loses no live wheel.
 
 The unit tests drive a ``NodeSupervisor`` with fake links (no SDO) and a
 ``BusClock`` on a fake wall clock: frames are put on a "wire" with their
@@ -24,7 +24,7 @@ import pytest
 from test_master_rig import Rig, fast_config
 from toecan.alignment import WHEELS
 from toecan.master import MasterConfig
-from toecan.master.network import SILENCE_MARGIN_S, BusClock, NodeLink, NodeSupervisor, StoredCalibration
+from toecan.master.supervision import SILENCE_MARGIN_S, BusClock, NodeLink, NodeSupervisor, StoredCalibration
 from toecan.protocol import NmtState
 
 WALL0 = 1.7e9  # the fake wall clock's epoch (time.time()-like, as socketcan and virtual stamp frames)

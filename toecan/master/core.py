@@ -25,7 +25,7 @@ from .config import CalibrationPlan, MasterConfig
 from .errors import ConfigError, NodeNotFoundError
 from .events import EventKind, MasterEvent
 from .ingest import Ingest, IngestStats, SampleSet
-from .network import NodeLink, NodeSupervisor, StoredCalibration
+from .supervision import NodeLink, NodeSupervisor, StoredCalibration
 from .operator import Operator
 from .procedure import CalibrationResult, Procedure, ProcedureResult, RunoutResult, ZeroResult
 from .readings import LiveReading, ReadingsEngine

@@ -86,7 +86,7 @@ from .errors import (
     TurnTooSmallError,
 )
 from .events import EventKind
-from .network import StoredCalibration
+from .supervision import StoredCalibration
 from .operator import Action, Instruction
 from .readings import LiveReading
 
