@@ -22,6 +22,7 @@ from toecan.heartbeat import guard_heartbeat_consumer
 from toecan.protocol import EMCY_CODE_TEXT, NmtCommand
 
 from .config import CalibrationPlan, MasterConfig
+from .context import ProcedureContext
 from .errors import ConfigError, NodeNotFoundError
 from .events import EventKind, MasterEvent
 from .ingest import Ingest, IngestStats, SampleSet
@@ -134,7 +135,14 @@ class AlignmentMaster:
         self._links: dict[str, NodeLink] = {}
         self._supervisor: NodeSupervisor | None = None
         self._sync: SyncProducer | None = None
-        self._procedure = Procedure(self)
+        self._procedure = Procedure(ProcedureContext(
+            config=self.config,
+            engine=self._engine,
+            links=MappingProxyType(self._links),  # a live view: start() fills it
+            operator=lambda: self.operator,
+            epoch=lambda: self._ingest.epoch,
+            emit=self._emit,
+        ))
         self._started = False
         self._closed = False
         self._lock = threading.Lock()

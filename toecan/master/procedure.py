@@ -41,7 +41,7 @@ import time
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field, replace
 from types import MappingProxyType
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
@@ -71,6 +71,7 @@ from toecan.protocol import (
 )
 
 from .config import CalibrationPlan
+from .context import ProcedureContext
 from .errors import (
     CaptureNotStillError,
     MeasurementError,
@@ -86,12 +87,9 @@ from .errors import (
     TurnTooSmallError,
 )
 from .events import EventKind
-from .supervision import StoredCalibration
 from .operator import Action, Instruction
 from .readings import LiveReading
-
-if TYPE_CHECKING:
-    from .core import AlignmentMaster
+from .supervision import StoredCalibration
 
 __all__ = [
     "PoseRecord",
@@ -235,10 +233,14 @@ def platform_tilt_deg(poses: list[PoseRecord], k: np.ndarray) -> float | None:
 
 
 class Procedure:
-    """The procedure's steps over an ``AlignmentMaster`` (use the master's methods of the same names)."""
+    """The procedure's steps over the master's services (integrators use the master's methods of the same names).
 
-    def __init__(self, master: AlignmentMaster) -> None:
-        self.m = master
+    It holds the procedure's own state (what is calibrated, zeroed, mounted);
+    everything it does on the bus or the estimators goes through ``context``.
+    """
+
+    def __init__(self, context: ProcedureContext) -> None:
+        self.ctx = context
         self.calibrations: dict[str, CalibrationResult] = {}
         self.zeroed: set[str] = set()
         self.mounted: set[str] = set()
@@ -280,25 +282,25 @@ class Procedure:
         return tuple(w for w in WHEELS if w in ws)
 
     def _event(self, kind: EventKind, message: str, wheel: str | None = None, **data: Any) -> None:
-        self.m._emit(kind, message, wheel=wheel, **data)
+        self.ctx.emit(kind, message, wheel=wheel, **data)
 
     def _progress(self, message: str) -> None:
         self._event(EventKind.PROGRESS, message, step=self.step)
-        op = self.m.operator
+        op = self.ctx.operator()
         if op is not None:
             op.inform(message)
 
     def _guard(self, wheels: tuple[str, ...]) -> Callable[[], None]:
         """A check that raises ProcedureAborted once ``abort()`` was called, NodeLostError once a wheel of the
         step is lost or rebooted."""
-        boots = {w: self.m._links[w].boots for w in wheels}
+        boots = {w: self.ctx.links[w].boots for w in wheels}
 
         def check() -> None:
             if self._abort.is_set():
                 raise ProcedureAborted(f"{self._abort_reason} during the {self.step} step",
                                        hint="nothing of this step was stored; repeat it")
             for w in wheels:
-                link = self.m._links[w]
+                link = self.ctx.links[w]
                 if not link.alive or link.boots != boots[w] or not link.configured:
                     why = "rebooted" if link.boots != boots[w] else "lost (no heartbeat)"
                     raise NodeLostError(
@@ -309,7 +311,7 @@ class Procedure:
         return check
 
     def _perform(self, action: Action, wheels: tuple[str, ...], angle: float = 0.0, index: int = 0) -> None:
-        op = self.m.operator
+        op = self.ctx.operator()
         if op is None:
             raise ProcedureError("no operator: the procedure cannot ask the technician for anything",
                                  hint="pass operator= to the master (TerminalOperator, SimOperator, …)")
@@ -324,7 +326,7 @@ class Procedure:
         meanwhile wins (``check`` raises ProcedureAborted).
         """
         check()
-        offer = getattr(self.m.operator, "offer_retry", None)
+        offer = getattr(self.ctx.operator(), "offer_retry", None)
         if offer is None:
             return False
         self._event(EventKind.WARNING, f"{error.detail} — offering to redo {what}", wheel=error.wheel,
@@ -338,13 +340,13 @@ class Procedure:
 
     def _wait(self, wheels: tuple[str, ...], predicate: Callable[[Any], bool], what: str,
               check: Callable[[], None], timeout_s: float | None = None) -> LiveReading:
-        timeout = self.m.config.step_timeout_s if timeout_s is None else timeout_s
+        timeout = self.ctx.config.step_timeout_s if timeout_s is None else timeout_s
         while True:
             try:
-                return self.m._engine.wait_for(lambda r: all(predicate(r.wheels[w]) for w in wheels), timeout,
+                return self.ctx.engine.wait_for(lambda r: all(predicate(r.wheels[w]) for w in wheels), timeout,
                                                check, fresh=True)
             except TimeoutError:
-                latest = self.m._engine.latest
+                latest = self.ctx.engine.latest
                 detail = ""
                 bad_wheels: list[str] = list(wheels)
                 if latest is not None:
@@ -368,7 +370,7 @@ class Procedure:
             self._abort.clear()
         self._event(EventKind.STEP_STARTED, f"{step} {', '.join(wheels)}", step=step, wheels=wheels)
         for w in wheels:
-            link = self.m._links[w]
+            link = self.ctx.links[w]
             if not (link.alive and link.configured):
                 raise NodeLostError(f"sensor not on the bus (node {link.node_id})", wheel=w,
                                     hint="power it and wait for its boot-up")
@@ -393,25 +395,25 @@ class Procedure:
 
     def _zero_sensor(self, wheel: str) -> None:
         """ZERO (new G0) and restart the wheel's estimators on samples after it."""
-        link = self.m._links[wheel]
+        link = self.ctx.links[wheel]
         link.write(SensorObject.CALIBRATION, CalibrationSub.COMMAND, "B", CalibrationCommand.ZERO)
-        epoch = self.m._ingest.epoch + 1  # a frame of the old G0 may still be in flight
-        self.m._engine.call(lambda: self.m._engine.tracks[wheel].restart(epoch))
+        epoch = self.ctx.epoch() + 1  # a frame of the old G0 may still be in flight
+        self.ctx.engine.call(lambda: self.ctx.engine.tracks[wheel].restart(epoch))
 
     # -- 1. calibrate ------------------------------------------------------------
 
     def calibrate(self, wheels: str | Iterable[str] | None = None,
                   plan: CalibrationPlan | None = None) -> dict[str, CalibrationResult]:
         ws = self._wheels(wheels)
-        return self._run("calibrate", lambda: self._calibrate(ws, plan or self.m.config.calibration))
+        return self._run("calibrate", lambda: self._calibrate(ws, plan or self.ctx.config.calibration))
 
     def _calibrate(self, wheels: tuple[str, ...], plan: CalibrationPlan) -> dict[str, CalibrationResult]:
         t0 = self._begin("calibrate", wheels)
         check = self._guard(wheels)
-        cfg = self.m.config
+        cfg = self.ctx.config
         if plan != cfg.calibration:
             for w in wheels:
-                link = self.m._links[w]
+                link = self.ctx.links[w]
                 link.write(SensorObject.CALIBRATION, CalibrationSub.SAMPLES_PER_CAPTURE, "H", plan.samples_per_capture)
                 link.write(SensorObject.CALIBRATION, CalibrationSub.STATIONARITY_LIMIT, "H",
                            int(round(plan.stationarity_limit_deg * 1000)))
@@ -442,7 +444,7 @@ class Procedure:
         sensors only, turned again); the sensor's pose table keeps the
         rejected capture, so each redo uses one of its 8 slots.
         """
-        cfg = self.m.config
+        cfg = self.ctx.config
         self._perform(Action.PLACE_ON_PLATFORM, wheels, 0.0, 0)
         self._progress("waiting for the sensors to rest on the platform")
         self._wait_settled(wheels, check)
@@ -499,7 +501,8 @@ class Procedure:
             self._store(w, results[w])
             results[w] = replace(results[w], stored=True)
             frame = sensor_frame(np.array(results[w].k))
-            self.m._engine.call(lambda w=w, frame=frame: self.m._engine.tracks[w].set_frame(frame, results[w].sigma_deg))
+            eng = self.ctx.engine
+            eng.call(lambda w=w, frame=frame: eng.tracks[w].set_frame(frame, results[w].sigma_deg))
             self.calibrations[w] = results[w]
             self.zeroed.discard(w)
             self.mounted.discard(w)
@@ -522,7 +525,8 @@ class Procedure:
             t_start = time.time()
             for w in pending:
                 attempts[w] += 1
-                self.m._links[w].write(SensorObject.CALIBRATION, CalibrationSub.COMMAND, "B", CalibrationCommand.CAPTURE)
+                self.ctx.links[w].write(SensorObject.CALIBRATION, CalibrationSub.COMMAND, "B",
+                                        CalibrationCommand.CAPTURE)
             states = self._poll_capture(pending, capture_s + 5.0, check)
             t_end = time.time()
             retry = []
@@ -562,7 +566,7 @@ class Procedure:
         while left:
             check()
             for w in list(left):
-                s = int(self.m._links[w].read(SensorObject.CALIBRATION, CalibrationSub.STATE, "B"))
+                s = int(self.ctx.links[w].read(SensorObject.CALIBRATION, CalibrationSub.STATE, "B"))
                 if s != CalibrationState.CAPTURING:
                     states[w] = s
                     left.remove(w)
@@ -575,7 +579,7 @@ class Procedure:
 
     def _read_pose(self, wheel: str, index: int, slot: int, attempts: int, t0: float, t1: float) -> PoseRecord:
         """Pose ``index`` of the procedure, in the sensor's table at ``slot`` (after redone poses: further on)."""
-        link = self.m._links[wheel]
+        link = self.ctx.links[wheel]
         count = int(link.read(SensorObject.CALIBRATION, CalibrationSub.POSE_COUNT, "B"))
         if count != slot + 1:
             raise ProcedureError(f"the pose table holds {count} poses after capture {index}; {slot + 1} expected",
@@ -584,13 +588,13 @@ class Procedure:
         e = tuple(float(link.read(obj, s, "i")) * POSE_DEG_PER_LSB for s in (PoseSub.YAW, PoseSub.PITCH, PoseSub.ROLL))
         std = float(link.read(obj, PoseSub.STD_DEV, "I")) * POSE_DEG_PER_LSB
         n = int(link.read(obj, PoseSub.SAMPLES, "H"))
-        track = self.m._engine.tracks[wheel]
-        acc = self.m._engine.call(lambda: track.accel_mean(t0, t1))
+        track = self.ctx.engine.tracks[wheel]
+        acc = self.ctx.engine.call(lambda: track.accel_mean(t0, t1))
         a = None if acc is None else (float(acc[0]), float(acc[1]), float(acc[2]))
         return PoseRecord(index, e, std, n, a, attempts)  # type: ignore[arg-type]
 
     def _evaluate(self, wheel: str, poses: list[PoseRecord]) -> CalibrationResult:
-        cfg = self.m.config
+        cfg = self.ctx.config
         eulers = np.array([p.euler_deg for p in poses])
         try:
             est: ZAxisEstimate = estimate_z_axis(eulers)
@@ -645,7 +649,7 @@ class Procedure:
 
     def _store(self, wheel: str, r: CalibrationResult) -> None:
         """0x2200 in PRE-OPERATIONAL (the node refuses it otherwise), 0x1010 'save', NMT start."""
-        link = self.m._links[wheel]
+        link = self.ctx.links[wheel]
         link.nmt(NmtCommand.ENTER_PRE_OPERATIONAL)
         try:
             values = list(r.k) + list(r.x_axis) + [r.sigma_deg]
@@ -668,7 +672,7 @@ class Procedure:
     def _zero(self, wheels: tuple[str, ...]) -> ZeroResult:
         t0 = self._begin("zero", wheels)
         check = self._guard(wheels)
-        missing = [w for w in wheels if self.m._engine.tracks[w].frame is None]
+        missing = [w for w in wheels if self.ctx.engine.tracks[w].frame is None]
         if missing:
             raise NotCalibratedError(f"no z-axis calibration for {', '.join(missing)}",
                                      hint="run the calibration first (it is stored in the sensor)")
@@ -683,7 +687,7 @@ class Procedure:
         def reference() -> dict[str, float]:
             out = {}
             for w in wheels:
-                tr = self.m._engine.tracks[w]
+                tr = self.ctx.engine.tracks[w]
                 assert tr.estimator is not None
                 window = tr.estimator.window.estimate()  # the window set_reference takes
                 tr.set_reference()
@@ -691,14 +695,14 @@ class Procedure:
             return out
 
         try:
-            sem = self.m._engine.call(reference)
+            sem = self.ctx.engine.call(reference)
         except EstimatorError as exc:
             raise SettleTimeoutError(str(exc), hint="keep the sensors still in the fixture") from None
         for w in wheels:
             self.zeroed.add(w)
             self.mounted.discard(w)
             self.runout_done.discard(w)
-        dwell = self.m.config.fixture_dwell_s
+        dwell = self.ctx.config.fixture_dwell_s
         if dwell > 0:
             text = f"holding still {dwell:g} s for the gyro drift estimate"
             self._progress(text)
@@ -713,7 +717,7 @@ class Procedure:
                     shown = now
                     self._event(EventKind.PROGRESS, text, step=self.step, fraction=min((now - start) / dwell, 1.0))
             self._event(EventKind.PROGRESS, text, step=self.step, fraction=1.0)  # the bar ends full
-        drift = self.m._engine.call(lambda: {w: self.m._engine.tracks[w].estimator.drift.estimate() for w in wheels})
+        drift = self.ctx.engine.call(lambda: {w: self.ctx.engine.tracks[w].estimator.drift.estimate() for w in wheels})
         result = ZeroResult(
             wheels=wheels,
             reference_sem_deg=MappingProxyType(sem),
@@ -757,7 +761,7 @@ class Procedure:
         missing = [w for w in wheels if w not in self.mounted]
         if missing:
             raise StepOrderError(f"{', '.join(missing)} not mounted", hint="mount the sensors first")
-        eng = self.m._engine
+        eng = self.ctx.engine
 
         def clear() -> None:
             for w in wheels:
