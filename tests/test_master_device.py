@@ -33,6 +33,7 @@ from toecan.master.device import ERROR_CODES, MasterDevice, encode_results
 from toecan.master.liftcontroller import LiftControllerOperator
 from toecan.sim import Vehicle
 from toecan.simnode import SimulatedSensors
+from toecan.testing import wait_until
 
 ROOT = Path(__file__).resolve().parent.parent
 MASTER_EDS = str(ROOT / "eds" / "toe_master.eds")
@@ -519,6 +520,25 @@ def test_only_the_eds_objects_exist_and_read_only_ones_refuse_writes() -> None:
         plc.master.nmt.send_command(0x81)
         time.sleep(0.2)
         assert plc.sdo(PROMPT, P_TIMEOUT) == 600
+
+
+def test_canopens_view_of_the_devices_nmt_state_follows_it() -> None:
+    """``device.node.nmt.state`` (what canopen code asks) says what the device's own NMT state machine says."""
+    with rig(MasterConfig.quick(), sensors=False) as r:
+        device, plc = r.device, r.plc
+
+        def in_step(state: p.NmtState) -> None:
+            wait_until(lambda: device.nmt_state == state, f"the device in {state.name}")
+            assert device.node.nmt.state == state.canopen_name
+
+        in_step(p.NmtState.OPERATIONAL)  # auto_start
+        for command, state in ((0x80, p.NmtState.PRE_OPERATIONAL), (0x02, p.NmtState.STOPPED),
+                               (0x01, p.NmtState.OPERATIONAL), (0x80, p.NmtState.PRE_OPERATIONAL),
+                               (0x82, p.NmtState.OPERATIONAL)):  # reset communication: boot-up, auto_start
+            plc.master.nmt.send_command(command)
+            in_step(state)
+        device.stop()
+        assert device.nmt_state == p.NmtState.BOOT_UP and device.node.nmt.state == "INITIALISING"
 
 
 # ------------------------------------------------------------------ results → objects, by hand

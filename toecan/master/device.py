@@ -644,7 +644,8 @@ class MasterDevice:
         self._nmt.set_state(state)
 
     def _nmt_changed(self, old: NmtState, new: NmtState) -> None:
-        """The NMT state changed (under the lock): heartbeat, TPDO counters, SDO transfers, the master's SYNC."""
+        """The NMT state changed (under the lock): canopen's view, heartbeat, TPDO counters, SDO transfers, SYNC."""
+        self.node.nmt._state = int(new)  # keep canopen's view (node.nmt.state) in step, as the sensor node does
         if new == NmtState.OPERATIONAL:
             self._sync_counts = [0, 0, 0]  # every n-th SYNC counted from entering OPERATIONAL
         self._heartbeat.update(int(new))
