@@ -16,6 +16,7 @@ from toecan.calibration import sensor_frame
 from toecan.master import AlignmentMaster, ConfigError, NodeNotFoundError
 from toecan.protocol import NmtState
 from toecan.simnode import SimulatedSensors
+from toecan.testing import wait_until
 
 pytestmark = pytest.mark.slow
 
@@ -95,6 +96,48 @@ def test_nmt_stop_and_start_and_the_readings_follow(tmp_path: Path) -> None:
         m.nmt_start("RL")
         rig.wait_reading(lambda r: r.wheels["RL"].samples > n + 10 and "no samples" not in r.wheels["RL"].reasons, 5.0)
         assert "node-lost" not in rig.kinds()
+    finally:
+        rig.close()
+
+
+def test_nmt_pre_operational_stops_the_samples_and_sdo_goes_on(tmp_path: Path) -> None:
+    rig = Rig(tmp_path)
+    try:
+        m = rig.master
+        m.nmt_pre_operational()  # every wheel
+        r = rig.wait_reading(lambda r: all("no samples" in lw.reasons for lw in r.wheels.values()), 5.0)
+        assert all(lw.alive for lw in r.wheels.values())  # heartbeats go on: pre-operational, not lost
+        wait_until(lambda: all(m.node(w).nmt_state == NmtState.PRE_OPERATIONAL for w in WHEELS),
+                   "PRE-OPERATIONAL heartbeats of every wheel", 5.0)
+        assert m.sdo_read("FR", 0x1017, 0, "H") == 100  # SDO is served in PRE-OPERATIONAL
+        n = {w: r.wheels[w].samples for w in WHEELS}
+        m.nmt_start(["FL", "RR"])  # any iterable of wheels
+        rig.wait_reading(lambda r: all(r.wheels[w].samples > n[w] + 10 for w in ("FL", "RR")), 5.0)
+        assert m.node("FR").nmt_state == NmtState.PRE_OPERATIONAL
+        assert "no samples" in m.reading().wheels["RL"].reasons  # type: ignore[union-attr]
+        assert "node-lost" not in rig.kinds() and "node-boot" not in rig.kinds()
+    finally:
+        rig.close()
+
+
+def test_nmt_reset_reboots_the_node_and_the_master_configures_it_again(tmp_path: Path) -> None:
+    rig = Rig(tmp_path)
+    try:
+        m = rig.master
+        assert m.node("RR").boots == 0 and m.node("RL").boots == 0  # adopted: they ran before the master
+        for wheel, communication_only in (("RR", False), ("RL", True)):
+            after = len(rig.events)
+            m.nmt_reset(wheel, communication_only=communication_only)
+            boot = rig.wait_event("node-boot", wheel, after=after)
+            assert boot.data["bogus"] is False  # a real boot-up, followed by PRE-OPERATIONAL
+            rig.wait_event("node-configured", wheel, after=after)
+            m.wait_for_nodes([wheel])
+            info = m.node(wheel)
+            assert info.boots == 1 and info.configured and info.alive
+            wait_until(lambda: m.node(wheel).nmt_state == NmtState.OPERATIONAL, f"{wheel} started again", 5.0)
+            n = m.reading().wheels[wheel].samples  # type: ignore[union-attr]
+            rig.wait_reading(lambda r: r.wheels[wheel].samples > n + 10, 5.0)
+        assert m.node("FL").boots == 0 and m.node("FR").boots == 0  # only the wheels named were reset
     finally:
         rig.close()
 
