@@ -488,7 +488,8 @@ class WheelSensorNode(LocalNode):
             log.exception("%s: closing the sample source failed", self.name)
 
     def __enter__(self) -> "WheelSensorNode":
-        return self
+        """``with node:`` runs it, as the master and its device do: ``start()`` (add it to a network first)."""
+        return self.start()
 
     def __exit__(self, *exc: object) -> None:
         self.stop()
