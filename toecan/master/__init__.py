@@ -11,11 +11,12 @@ Usage::
 
 Data flows one way: frames → decoded samples → estimators → readings → output.
 
-Modules (one concept each): ``network`` (boot-up → configure → start,
-heartbeat consumer, NMT, SDO per node), ``sync`` (SYNC producer),
-``ingest`` (frames → samples → sample sets per SYNC epoch, counters),
-``readings`` (estimators → ``LiveReading`` stream), ``procedure`` (the
-steps), ``operator`` (the technician interface), ``core``
+Modules (one concept each): ``supervision`` (the remote sensors: boot-up →
+configure → start, heartbeat consumer, NMT, SDO per node), ``sync`` (SYNC
+producer), ``ingest`` (frames → samples → sample sets per SYNC epoch,
+counters), ``readings`` (estimators → ``LiveReading`` stream),
+``procedure`` (the steps), ``context`` (the master's services the steps
+use), ``operator`` (the technician interface), ``core``
 (``AlignmentMaster``), ``config``, ``events``, ``errors``, ``stream``.
 The master as a CANopen device of its own (node 0x10, result PDOs, the lift
 controller's procedure objects) lives in ``device`` and ``liftcontroller``.
