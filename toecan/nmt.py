@@ -2,7 +2,7 @@
 
 Both of toecan's devices (the wheel sensor ``toecan.node`` and the master
 device ``toecan.master.device``) are NMT slaves of this kind; the master's
-NMT master function (commanding the sensors) is ``toecan.master.network``.
+NMT master function (commanding the sensors) is ``toecan.master.supervision``.
 canopen's own ``NmtSlave`` only sets a state number on a reset; here a reset
 calls the device back (application and communication objects to their
 power-on values, boot-up), and the services a state rules out are known in

@@ -71,7 +71,7 @@ from .errors import NodeLostError, NodeNotFoundError, SdoError
 
 __all__ = ["SILENCE_MARGIN_S", "BusClock", "StoredCalibration", "NodeLink", "NodeSupervisor"]
 
-log = logging.getLogger("toecan.master.network")
+log = logging.getLogger("toecan.master.supervision")
 
 _CONFIGURE_RETRIES = 5
 _CONFIGURE_RETRY_S = 1.0
