@@ -264,9 +264,6 @@ class Ingest(can.Listener):
     def epoch(self) -> int:
         return self._epoch
 
-    def epoch_time(self, epoch: int) -> float | None:
-        return self._epoch_t.get(epoch)
-
     # -- SYNC --------------------------------------------------------------
 
     def mark_sync(self, t_s: float | None = None) -> None:

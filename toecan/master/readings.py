@@ -211,12 +211,6 @@ class WheelTrack:
 
     # -- samples -------------------------------------------------------------
 
-    def push(self, s: Sample) -> None:
-        due = self.push_begin(s)
-        if due is not None:
-            StationarityDetector.check_all([due])
-        self.push_end()
-
     def push_begin(self, s: Sample) -> tuple[StationarityDetector, float] | None:
         """First half of ``push``: the sample into the estimators; the stationarity check due now, if any.
 
@@ -279,10 +273,6 @@ class WheelTrack:
         if not d.stationary or d.since_s is None or self.last_t is None:
             return 0.0
         return self.last_t - d.since_s
-
-    @property
-    def window_full(self) -> bool:
-        return self.estimator is not None and self.estimator.window.full
 
     @property
     def settled(self) -> bool:
