@@ -72,9 +72,8 @@ def test_with_runs_the_sensor_node_and_stops_it() -> None:
 
 def test_with_a_sensor_node_without_a_network_says_so() -> None:
     node = WheelSensorNode(1, _Still(), sample_thread=False)
-    with pytest.raises(RuntimeError, match="no network"):
-        with node:
-            pass  # pragma: no cover
+    with pytest.raises(RuntimeError, match="no network"), node:
+        pass  # pragma: no cover
     assert not node.running
 
 

@@ -26,11 +26,11 @@ from .context import ProcedureContext
 from .errors import ConfigError, NodeNotFoundError
 from .events import EventKind, MasterEvent
 from .ingest import Ingest, IngestStats, SampleSet
-from .supervision import NodeLink, NodeSupervisor, StoredCalibration
 from .operator import Operator
 from .procedure import CalibrationResult, Procedure, ProcedureResult, RunoutResult, ZeroResult
 from .readings import LiveReading, ReadingsEngine
 from .stream import Stream, Subscription
+from .supervision import NodeLink, NodeSupervisor, StoredCalibration
 from .sync import SyncProducer, bus_echoes_own_frames
 
 __all__ = ["NodeInfo", "MasterStats", "AlignmentMaster"]

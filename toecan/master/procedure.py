@@ -496,12 +496,12 @@ class Procedure:
                    ) -> dict[str, CalibrationResult]:
         """Store each calibration in its sensor and use it from now on; returns them flagged stored."""
         results = dict(results)
+        eng = self.ctx.engine
         for w in results:
             check()
             self._store(w, results[w])
             results[w] = replace(results[w], stored=True)
             frame = sensor_frame(np.array(results[w].k))
-            eng = self.ctx.engine
             eng.call(lambda w=w, frame=frame: eng.tracks[w].set_frame(frame, results[w].sigma_deg))
             self.calibrations[w] = results[w]
             self.zeroed.discard(w)
