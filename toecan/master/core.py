@@ -22,14 +22,15 @@ from toecan.heartbeat import guard_heartbeat_consumer
 from toecan.protocol import EMCY_CODE_TEXT, NmtCommand
 
 from .config import CalibrationPlan, MasterConfig
+from .context import ProcedureContext
 from .errors import ConfigError, NodeNotFoundError
 from .events import EventKind, MasterEvent
 from .ingest import Ingest, IngestStats, SampleSet
-from .network import NodeLink, NodeSupervisor, StoredCalibration
 from .operator import Operator
 from .procedure import CalibrationResult, Procedure, ProcedureResult, RunoutResult, ZeroResult
 from .readings import LiveReading, ReadingsEngine
 from .stream import Stream, Subscription
+from .supervision import NodeLink, NodeSupervisor, StoredCalibration
 from .sync import SyncProducer, bus_echoes_own_frames
 
 __all__ = ["NodeInfo", "MasterStats", "AlignmentMaster"]
@@ -135,7 +136,14 @@ class AlignmentMaster:
         self._links: dict[str, NodeLink] = {}
         self._supervisor: NodeSupervisor | None = None
         self._sync: SyncProducer | None = None
-        self._procedure = Procedure(self)
+        self._procedure = Procedure(ProcedureContext(
+            config=self.config,
+            engine=self._engine,
+            links=MappingProxyType(self._links),  # a live view: start() fills it
+            operator=lambda: self.operator,
+            epoch=lambda: self._ingest.epoch,
+            emit=self._emit,
+        ))
         self._started = False
         self._closed = False
         self._lock = threading.Lock()
