@@ -462,7 +462,7 @@ class AnsweringLink:
     """A NodeLink whose SDO answers come from a table (the network path is not under test)."""
 
     def __new__(cls, answers: dict[tuple[int, int], bytes]) -> Any:
-        from toecan.master.network import NodeLink
+        from toecan.master.supervision import NodeLink
 
         class _Link(NodeLink):
             def _transfer(self, index: int, subindex: int, data: bytes | None) -> bytes:
