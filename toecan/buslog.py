@@ -12,9 +12,9 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from typing import Callable
+from typing import Any, Callable
 
-__all__ = ["BusFaults"]
+__all__ = ["BusFaults", "length_guarded"]
 
 
 class BusFaults:
@@ -64,3 +64,31 @@ class BusFaults:
         """A copy of all counters."""
         with self._lock:
             return dict(self._counts)
+
+
+def length_guarded(
+    network: Any, cob_id: int, consumer: Callable[[int, bytearray, float], None], length: int,
+    faults: BusFaults, service: str,
+) -> Callable[[int, bytearray, float], None]:
+    """Subscribe, in place of canopen's ``consumer`` on ``cob_id``, one that passes on only ``length``-byte frames.
+
+    canopen's consumers unpack a fixed number of bytes from any frame on their
+    COB-ID; a shorter one raises and canopen logs an ERROR per frame, so any
+    participant could flood the log. Frames of another length are counted in
+    ``faults`` and logged rate-limited. Returns the new callback (the caller
+    puts it where canopen unsubscribes it from).
+    """
+
+    def guarded(can_id: int, data: bytearray, timestamp: float) -> None:
+        if len(data) != length:
+            faults.note(f"0x{can_id:03X} length", "0x%03X: %s of %d bytes ignored (CiA 301: %d)",
+                        can_id, service, len(data), length)
+            return
+        consumer(can_id, data, timestamp)
+
+    try:
+        network.unsubscribe(cob_id, consumer)
+    except (KeyError, ValueError):
+        pass
+    network.subscribe(cob_id, guarded)
+    return guarded

@@ -21,7 +21,7 @@ from typing import Any
 
 from canopen.sdo import SdoAbortedError
 
-from toecan.buslog import BusFaults
+from toecan.buslog import BusFaults, length_guarded
 from toecan.protocol import FunctionCode, SdoAbortCode
 
 __all__ = ["EmcyProducer", "HISTORY_LENGTH", "guard_emcy_consumer", "CONSUMER_FAULTS"]
@@ -80,19 +80,5 @@ def guard_emcy_consumer(network: Any, node: Any) -> None:
     0x80 + id; a shorter one raises and canopen logs an ERROR per frame.
     An EMCY is 8 bytes (CiA 301); others are counted and logged rate-limited.
     """
-    cob = FunctionCode.EMCY + node.id
-    consumer = node.emcy.on_emcy
-
-    def on_emcy(can_id: int, data: bytearray, timestamp: float) -> None:
-        if len(data) != 8:
-            CONSUMER_FAULTS.note(f"0x{can_id:03X} length", "0x%03X: EMCY of %d bytes ignored (CiA 301: 8)",
-                                 can_id, len(data))
-            return
-        consumer(can_id, data, timestamp)
-
-    try:
-        network.unsubscribe(cob, consumer)
-    except (KeyError, ValueError):
-        pass
-    network.subscribe(cob, on_emcy)
-    node.emcy.on_emcy = on_emcy  # what RemoteNode.remove_network unsubscribes
+    node.emcy.on_emcy = length_guarded(network, FunctionCode.EMCY + node.id, node.emcy.on_emcy, 8,
+                                       CONSUMER_FAULTS, "EMCY")  # where RemoteNode.remove_network unsubscribes

@@ -12,7 +12,7 @@ from __future__ import annotations
 import logging
 from typing import Any
 
-from toecan.buslog import BusFaults
+from toecan.buslog import BusFaults, length_guarded
 from toecan.protocol import FunctionCode
 
 __all__ = ["HeartbeatProducer", "guard_heartbeat_consumer", "CONSUMER_FAULTS"]
@@ -32,22 +32,8 @@ def guard_heartbeat_consumer(network: Any, node: Any) -> None:
     heartbeat is exactly one byte (CiA 301); others are counted in
     ``CONSUMER_FAULTS`` and logged rate-limited.
     """
-    cob = FunctionCode.HEARTBEAT + node.id
-    consumer = node.nmt.on_heartbeat
-
-    def on_heartbeat(can_id: int, data: bytearray, timestamp: float) -> None:
-        if len(data) != 1:
-            CONSUMER_FAULTS.note(f"0x{can_id:03X} length", "0x%03X: heartbeat of %d bytes ignored (CiA 301: 1)",
-                                 can_id, len(data))
-            return
-        consumer(can_id, data, timestamp)
-
-    try:
-        network.unsubscribe(cob, consumer)
-    except (KeyError, ValueError):
-        pass
-    network.subscribe(cob, on_heartbeat)
-    node.nmt.on_heartbeat = on_heartbeat  # what RemoteNode.remove_network unsubscribes
+    node.nmt.on_heartbeat = length_guarded(network, FunctionCode.HEARTBEAT + node.id, node.nmt.on_heartbeat, 1,
+                                           CONSUMER_FAULTS, "heartbeat")  # where remove_network unsubscribes
 
 
 class HeartbeatProducer:
