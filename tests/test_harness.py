@@ -734,3 +734,21 @@ def test_can_bus_config_is_a_private_virtual_bus_outside_vcan(can_bus_config: Bu
         got = b.recv(timeout=1)
         assert other.recv(timeout=0.1) is None
     assert got is not None and (got.arbitration_id, bytes(got.data)) == (0x181, b"\x01")
+
+
+def test_a_host_test_after_replayed_vcan_tests_in_another_package_is_set_up_cleanly(
+    pytester: pytest.Pytester, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # Replayed vcan items skip pytest's run protocol; the package of the host test before them must still be
+    # torn down, or the next host test elsewhere errors with "previous item was not torn down properly".
+    pkg = pytester.mkpydir("aaa")
+    (pkg / "test_a_host.py").write_text("def test_host():\n    assert True\n")
+    (pkg / "test_b_vcan.py").write_text("import pytest\npytestmark = pytest.mark.vcan\n\ndef test_v():\n    assert True\n")
+    pytester.makepyfile(test_c_after="def test_after():\n    assert True\n")
+
+    def unavailable(mode: str, **kw: object) -> VcanEnvironment:
+        raise VcanUnavailable("No vcan: linux.uml not found (user-mode-linux)")
+
+    monkeypatch.setattr(vcan, "detect", unavailable)
+    result = pytester.runpytest_inprocess("-p", "no:cacheprovider", "--vcan-mode=uml")
+    result.assert_outcomes(passed=2, failed=1, errors=0)

@@ -158,6 +158,7 @@ class VcanHarness:
         env = self.environment()
         if env is None:
             reports.replay(item, reports.failed_item_reports(item, self.error_for(item)))
+            _teardown_towards(item, nextitem)
             return True
         if env.mode == "native":
             return None
@@ -165,6 +166,7 @@ class VcanHarness:
             self._batch = UmlBatch(self.config, env, [i for i in item.session.items if _is_vcan(i)], self.write_line)
             self._batch.run()
         reports.replay(item, self._batch.reports_for(item))
+        _teardown_towards(item, nextitem)
         return True
 
     @pytest.hookimpl(wrapper=True)
@@ -186,6 +188,16 @@ class VcanHarness:
     def pytest_unconfigure(self) -> None:
         if self._batch is not None:
             self._batch.cleanup()
+
+
+def _teardown_towards(item: pytest.Item, nextitem: pytest.Item | None) -> None:
+    """What pytest's own teardown phase does after an item: tear down the collectors ``nextitem`` does not need.
+
+    A replayed item skips pytest's run protocol, so without this the package and
+    module of the host test before it stay set up, and the next host test in
+    another package fails with "previous item was not torn down properly".
+    """
+    item.session._setupstate.teardown_exact(nextitem)  # what _pytest.runner.pytest_runtest_teardown does
 
 
 class UmlBatch:
