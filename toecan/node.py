@@ -458,14 +458,14 @@ class WheelSensorNode(LocalNode):
         # Replace canopen's NMT slave (it only sets a state number on reset) and guard the SDO server.
         network.unsubscribe(0, self.nmt.on_command)
         network.unsubscribe(self.sdo.rx_cobid, self.sdo.on_request)
-        network.subscribe(0, self._nmt.on_command)
+        network.subscribe(0, self._on_nmt)
         network.subscribe(self.sdo.rx_cobid, self._on_sdo_request)
 
     def remove_network(self) -> None:
         if not self.has_network():
             return
         network = self.network
-        for cob, cb in ((0, self._nmt.on_command), (self.sdo.rx_cobid, self._on_sdo_request)):
+        for cob, cb in ((0, self._on_nmt), (self.sdo.rx_cobid, self._on_sdo_request)):
             try:
                 network.unsubscribe(cob, cb)
             except (KeyError, ValueError):
@@ -669,6 +669,10 @@ class WheelSensorNode(LocalNode):
             self._send(frames)
         except Exception:
             log.exception("%s: SYNC handling failed", self.name)
+
+    def _on_nmt(self, can_id: int, data: bytearray, timestamp: float) -> None:
+        """An NMT command (COB-ID 0): to the NMT slave (a subclass may first finish what came before it)."""
+        self._nmt.on_command(can_id, data, timestamp)
 
     # =================================================================== SDO
     def _on_sdo_request(self, can_id: int, data: bytearray, timestamp: float) -> None:

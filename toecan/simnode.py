@@ -295,8 +295,8 @@ class SimulatedSensorNode(WheelSensorNode):
             if due and self._running and self.nmt_state == NmtState.OPERATIONAL:
                 self._sample()  # once: SYNCs queued behind each other carry the same latest sample
             while n < due and self._syncs:
-                self._syncs.popleft()
                 self._answer_sync()
+                self._syncs.popleft()  # after its TPDOs are out: while one is queued, the Notifier queues too
                 n += 1
         return n
 
