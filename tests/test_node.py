@@ -85,6 +85,7 @@ class Rig:
             net.NOTIFIER_CYCLE = 0.1  # the Notifier's receive timeout: how long disconnect() waits
             net.connect()
         self.remote = self.client.add_node(1, SENSOR_EDS)
+        self.remote.sdo.RESPONSE_TIMEOUT = 2.0  # canopen's 0.3 s is shorter than a loaded machine's stalls
         self.node: WheelSensorNode | None = None
         self.source: ScriptedSource | None = None
 
