@@ -12,10 +12,10 @@ import os
 from pathlib import Path
 
 import canopen
-import numpy as np
 import pytest
 
 from test_master_rig import Rig
+from test_node import ScriptedSource
 from toecan.alignment import WHEELS
 from toecan.master import ConfigError, MasterDevice
 from toecan.node import WheelSensorNode
@@ -26,37 +26,13 @@ from toecan.testing.bus import BusConfig, FrameWatcher
 _n = itertools.count(1)
 
 
-class _Still:
-    """Samples of a sensor at rest on the 100 Hz grid."""
-
-    rate_hz = 100.0
-
-    def __init__(self) -> None:
-        self._k = 1
-        self.closed = False
-
-    def read_until(self, t_s: float) -> object:
-        k_last = int(t_s * self.rate_hz + 1e-9)
-        ks = np.arange(self._k, k_last + 1)
-        self._k = max(self._k, k_last + 1)
-        block = type("Block", (), {})()
-        block.t_s = ks / self.rate_hz
-        block.euler_deg = np.tile([10.0, 1.0, -2.0], (len(ks), 1))
-        block.accel_g = np.tile([0.0, 0.0, 1.0], (len(ks), 1))
-        block.fault = np.zeros(len(ks), dtype=bool)
-        return block
-
-    def close(self) -> None:
-        self.closed = True
-
-
 def test_with_runs_the_sensor_node_and_stops_it() -> None:
     config = BusConfig("virtual", f"test-lifecycle-{os.getpid()}-{next(_n)}")
     watch = FrameWatcher(config)
     network = canopen.Network(config.open())
     network.connect()
     try:
-        source = _Still()
+        source = ScriptedSource(accel=(0.0, 0.0, 1.0))
         node = WheelSensorNode(1, source, sample_thread=False)
         network.add_node(node)
         with node as running:
@@ -71,7 +47,7 @@ def test_with_runs_the_sensor_node_and_stops_it() -> None:
 
 
 def test_with_a_sensor_node_without_a_network_says_so() -> None:
-    node = WheelSensorNode(1, _Still(), sample_thread=False)
+    node = WheelSensorNode(1, ScriptedSource(accel=(0.0, 0.0, 1.0)), sample_thread=False)
     with pytest.raises(RuntimeError, match="no network"), node:
         pass  # pragma: no cover
     assert not node.running

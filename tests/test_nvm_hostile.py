@@ -26,6 +26,7 @@ import canopen
 import numpy as np
 import pytest
 
+from test_node import ScriptedSource
 from toecan import testing
 from toecan.jsonfile import JsonFileError, parse_json
 from toecan.node import WheelSensorNode
@@ -148,27 +149,6 @@ def test_sigkill_during_saves_leaves_no_temporary_file_behind_the_next_start(tmp
 
 
 # ----------------------------------------------------------------------- the sensor node
-class _Still:
-    rate_hz = 100.0
-
-    def __init__(self) -> None:
-        self._k = 1
-
-    def read_until(self, t_s: float) -> object:
-        k_last = int(t_s * self.rate_hz + 1e-9)
-        ks = np.arange(self._k, k_last + 1)
-        self._k = max(self._k, k_last + 1)
-        block = type("Block", (), {})()
-        block.t_s = ks / self.rate_hz
-        block.euler_deg = np.tile([10.0, 1.0, -2.0], (len(ks), 1))
-        block.accel_g = np.tile([0.0, 0.0, 1.0], (len(ks), 1))
-        block.fault = np.zeros(len(ks), dtype=bool)
-        return block
-
-    def close(self) -> None:
-        pass
-
-
 @pytest.fixture
 def client(can_bus_config: BusConfig) -> Iterator[tuple[canopen.Network, canopen.Network, FrameWatcher]]:
     watch = FrameWatcher(can_bus_config)
@@ -192,7 +172,7 @@ def test_a_node_whose_state_file_is_deeply_nested_boots_from_the_backup_with_emc
     nvm.store({(0x2200, 7): 0.25})
     assert nvm.path is not None
     nvm.path.write_text(NESTED)
-    node = WheelSensorNode(1, _Still(), state_dir=tmp_path)
+    node = WheelSensorNode(1, ScriptedSource(accel=(0.0, 0.0, 1.0)), state_dir=tmp_path)
     node.start(server)
     try:
         remote = net.add_node(1, str(data_path("eds/toe_sensor.eds")))
