@@ -9,6 +9,7 @@ import signal
 import subprocess
 import sys
 import textwrap
+import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
@@ -484,6 +485,89 @@ def test_inner_reports_become_the_host_items_outcomes(
     assert len(calls) == 1  # one UML boot for the session
     assert [a.split("::")[-1] for a in calls[0] if "::" in a] == ["test_good", "test_bad"]
     assert "--rootdir" in calls[0] and "-p" in calls[0]
+
+
+OVERLAP_TESTS = """
+import pathlib
+import pytest
+
+@pytest.mark.vcan
+def test_in_uml():
+    pass
+
+def test_on_host():
+    pathlib.Path("host-ran").write_text("yes")
+"""
+
+
+def test_the_uml_batch_runs_beside_the_host_tests_and_the_vcan_items_come_last(
+    pytester: pytest.Pytester, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    pytester.makepyfile(test_inner=OVERLAP_TESTS)
+    root = pytester.path
+    seen: dict[str, object] = {}
+
+    def inner(path: Path, nodeids: list[str]) -> None:
+        # Run synchronously, the batch would wait here in vain: the host test runs only after it.
+        deadline = time.monotonic() + 60.0
+        while not (root / "host-ran").exists() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        seen["host ran during the batch"] = (root / "host-ran").exists()
+        seen["thread"] = threading.current_thread().name
+        with path.open("a") as f:
+            for nodeid in map(lambda n: _relative(n, root), nodeids):
+                for when in ("setup", "call", "teardown"):
+                    f.write(_record(nodeid, when, "passed"))
+
+    _fake_uml(monkeypatch, inner, status=0)
+    result = pytester.runpytest_inprocess("-v", "-p", "no:cacheprovider")
+    result.assert_outcomes(passed=2)
+    result.stdout.fnmatch_lines(["*test_inner.py::test_on_host PASSED*", "*test_inner.py::test_in_uml PASSED*"])
+    assert seen == {"host ran during the batch": True, "thread": "toecan-vcan-batch"}
+
+
+def test_uml_foreground_runs_the_batch_at_the_first_vcan_test(
+    pytester: pytest.Pytester, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    pytester.makepyfile(test_inner=OVERLAP_TESTS)
+    root = pytester.path
+    seen: dict[str, object] = {}
+
+    def inner(path: Path, nodeids: list[str]) -> None:
+        seen["host ran before the batch"] = (root / "host-ran").exists()
+        seen["thread"] = threading.current_thread().name
+        with path.open("a") as f:
+            for nodeid in map(lambda n: _relative(n, root), nodeids):
+                for when in ("setup", "call", "teardown"):
+                    f.write(_record(nodeid, when, "passed"))
+
+    _fake_uml(monkeypatch, inner, status=0)
+    result = pytester.runpytest_inprocess("-v", "-p", "no:cacheprovider", "--uml-foreground")
+    result.assert_outcomes(passed=2)
+    assert seen == {"host ran before the batch": True, "thread": "MainThread"}
+
+
+def test_a_cancelled_uml_run_is_killed_at_once_and_says_so(tmp_path: Path) -> None:
+    fake = tmp_path / "linux.uml"
+    fake.write_text("#!/bin/sh\nexec sleep 120\n")
+    fake.chmod(0o755)
+    cancel = threading.Event()
+    timer = threading.Timer(0.5, cancel.set)
+    timer.start()
+    started = time.monotonic()
+    result = uml.run_in_uml(
+        ["true"],
+        cwd=tmp_path,
+        env={},
+        timeout_s=300.0,
+        log_dir=tmp_path / "log",
+        kernel=UmlKernel(str(fake), UML_VERSION),
+        cancel=cancel,
+    )
+    timer.join()
+    assert result.status is None and result.error == "cancelled: the host pytest run ended first"
+    assert not result.timed_out
+    assert time.monotonic() - started < 100.0  # killed, not waited for (the fake sleeps 120 s)
 
 
 def test_a_uml_that_never_reports_fails_every_vcan_test_with_the_console(

@@ -2,10 +2,12 @@
 
 Tests marked ``vcan`` (or using the ``vcan_channel`` fixture, which marks them)
 need a real SocketCAN vcan interface. Where one exists or can be created they
-run in this process. Where the kernel has no CAN, the first vcan test boots
-User-Mode Linux once and runs all the session's vcan tests inside it; each
-test's reports come back to the host and are replayed as that test's own, so
-the summary shows them passed or failed, never skipped. When neither works,
+run in this process. Where the kernel has no CAN, User-Mode Linux boots once
+and runs all the session's vcan tests inside it, in a background thread that
+starts when collection ends, so the boot and the vcan tests overlap the host
+tests (the vcan items run last); each test's reports come back to the host and
+are replayed as that test's own, so the summary shows them passed or failed,
+never skipped. When neither works,
 each vcan test fails with the message of :class:`toecan.testing.vcan.VcanUnavailable`.
 
 The plugin is loaded in every pytest run where toecan is installed, so it
@@ -19,6 +21,7 @@ import os
 import shutil
 import sys
 import tempfile
+import threading
 import traceback
 import uuid
 from collections.abc import Callable, Generator, Iterator
@@ -69,6 +72,12 @@ def pytest_addoption(parser: pytest.Parser) -> None:
         metavar="SECONDS",
         help=f"limit for the whole User-Mode Linux run of the vcan tests (default {DEFAULT_UML_TIMEOUT_S:.0f})",
     )
+    group.addoption(
+        "--uml-foreground",
+        action="store_true",
+        default=False,
+        help="run the User-Mode Linux batch when the first vcan test comes up, not beside the host tests",
+    )
     # Internal: the inner run inside UML writes its reports here.
     group.addoption("--toecan-report-to", default=None, help=argparse.SUPPRESS)
 
@@ -100,6 +109,10 @@ class VcanHarness:
         self._error: str | None = None
         self._batch: UmlBatch | None = None
         self._error_shown_in: str | None = None
+        self._background: threading.Thread | None = None
+        self._cancel = threading.Event()
+        self._pending_lines: list[str] = []
+        self._lines_lock = threading.Lock()
 
     # -- decision ---------------------------------------------------------
     def mode(self) -> str:
@@ -132,6 +145,11 @@ class VcanHarness:
         return _once(self, item, self.error)
 
     def write_line(self, line: str) -> None:
+        if threading.current_thread() is not threading.main_thread():
+            with self._lines_lock:  # the terminal belongs to the main thread: it prints these at its next hook
+                self._pending_lines.append(line)
+            return
+        self._flush_lines()
         reporter = self.config.pluginmanager.get_plugin("terminalreporter")
         if reporter is not None:
             # In -q mode the progress dots leave the line open and ensure_newline() does not see it.
@@ -142,7 +160,45 @@ class VcanHarness:
         else:
             print(line, file=sys.stderr, flush=True)
 
+    def _flush_lines(self) -> None:
+        with self._lines_lock:
+            lines, self._pending_lines = self._pending_lines, []
+        for line in lines:
+            self.write_line(line)
+
+    # -- background batch ---------------------------------------------------
+    def _prepare(self, items: list[pytest.Item]) -> None:
+        """Decide the environment and, without kernel CAN, run the UML batch (in the background thread)."""
+        env = self.environment()
+        if env is not None and env.mode != "native" and not self._cancel.is_set():
+            self._batch = UmlBatch(self.config, env, items, self.write_line, cancel=self._cancel)
+            self._batch.run()
+
+    def _join_background(self) -> None:
+        if self._background is not None:
+            self._background.join()
+            self._background = None
+        self._flush_lines()
+
     # -- hooks --------------------------------------------------------------
+    @pytest.hookimpl(trylast=True)
+    def pytest_collection_finish(self, session: pytest.Session) -> None:
+        """Move the vcan items last and start their environment (and UML batch) beside the host tests."""
+        vcan_items = [i for i in session.items if _is_vcan(i)]
+        if not vcan_items or session.config.option.collectonly or os.environ.get("TOECAN_IN_UML") == "1":
+            return
+        session.items[:] = [i for i in session.items if not _is_vcan(i)] + vcan_items
+        if self.config.getoption("uml_foreground"):
+            return
+        self._background = threading.Thread(
+            target=self._prepare, args=(vcan_items,), name="toecan-vcan-batch", daemon=True
+        )
+        self._background.start()
+
+    def pytest_runtest_logreport(self, report: pytest.TestReport) -> None:
+        if self._pending_lines:
+            self._flush_lines()
+
     @pytest.hookimpl(tryfirst=True)  # before -m deselects by marker
     def pytest_collection_modifyitems(self, items: list[pytest.Item]) -> None:
         for item in items:
@@ -155,6 +211,7 @@ class VcanHarness:
             return None
         from toecan.testing import reports
 
+        self._join_background()
         env = self.environment()
         if env is None:
             reports.replay(item, reports.failed_item_reports(item, self.error_for(item)))
@@ -182,10 +239,14 @@ class VcanHarness:
         return report
 
     def pytest_terminal_summary(self, terminalreporter: pytest.TerminalReporter) -> None:
+        self._flush_lines()
         if self._batch is not None:
             terminalreporter.write_line(self._batch.summary())
 
     def pytest_unconfigure(self) -> None:
+        if self._background is not None:  # the run ended (-x, ^C) before any vcan test came up
+            self._cancel.set()
+            self._background.join(timeout=30)
         if self._batch is not None:
             self._batch.cleanup()
 
@@ -204,9 +265,15 @@ class UmlBatch:
     """All vcan items of the session, run by one inner pytest in one UML boot."""
 
     def __init__(
-        self, config: pytest.Config, env: VcanEnvironment, items: list[pytest.Item], log: Callable[[str], None]
+        self,
+        config: pytest.Config,
+        env: VcanEnvironment,
+        items: list[pytest.Item],
+        log: Callable[[str], None],
+        cancel: threading.Event | None = None,
     ) -> None:
         self.config = config
+        self.cancel = cancel
         self.env = env
         self.items = items
         self.log = log
@@ -237,6 +304,7 @@ class UmlBatch:
                 log_dir=self.run_dir,
                 kernel=self.env.kernel,
                 channels=(self.env.channel,),
+                cancel=self.cancel,
             )
         except Exception:
             self.error = "toecan vcan harness could not run User-Mode Linux:\n" + traceback.format_exc()

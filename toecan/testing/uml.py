@@ -16,6 +16,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -234,8 +235,11 @@ def run_in_uml(
     kernel: UmlKernel,
     channels: Sequence[str] = ("vcan0",),
     mem: str = "1G",
+    cancel: threading.Event | None = None,
 ) -> UmlResult:
     """Boot UML once, run ``argv`` inside with vcan ``channels`` up, return its status and logs.
+
+    Setting ``cancel`` (from another thread) kills the UML run at once; the result then says so.
 
     ``log_dir`` receives ``init.sh``, ``console.log`` (the UML console, for a failed
     boot), ``output.log`` (the command's stdout and stderr) and ``status``.
@@ -276,10 +280,20 @@ def run_in_uml(
             cwd=str(log),
             start_new_session=True,
         )
+        cancelled = False
         try:
-            proc.wait(timeout=timeout_s)
-        except subprocess.TimeoutExpired:
-            timed_out = True
+            deadline = start + timeout_s
+            while True:
+                try:
+                    proc.wait(timeout=min(0.5, max(0.0, deadline - time.monotonic())))
+                    break
+                except subprocess.TimeoutExpired:
+                    if cancel is not None and cancel.is_set():
+                        cancelled = True
+                        break
+                    if time.monotonic() >= deadline:
+                        timed_out = True
+                        break
         except BaseException:
             _kill_group(proc)
             raise
@@ -290,6 +304,8 @@ def run_in_uml(
     status, error = parse_status(_read_text(status_path) if status_path.exists() else None)
     if timed_out:
         status, error = None, f"timed out after {timeout_s:.0f} s"
+    elif cancelled:
+        status, error = None, "cancelled: the host pytest run ended first"
     return UmlResult(
         status=status,
         error=error,
