@@ -1,0 +1,485 @@
+"""This project's v1 contract: node ids, scalings, object indices, sub-indices, bits, codes.
+
+Each name here is checked against ``eds/`` and ``dbc/toecan.dbc`` by
+tests/test_protocol.py and tests/test_eds_dbc_agree.py; the contract grows
+only additively.
+"""
+
+from __future__ import annotations
+
+import enum
+
+__all__ = [
+    "WHEELS",
+    "DEFAULT_NODE_IDS",
+    "NODE_WHEELS",
+    "MASTER_NODE_ID",
+    "BITRATE",
+    "EULER_DEG_PER_LSB",
+    "ACCEL_G_PER_LSB",
+    "POSE_DEG_PER_LSB",
+    "STATIONARITY_DEG_PER_LSB",
+    "RESULT_DEG_PER_LSB",
+    "NOT_AVAILABLE",
+    "NOT_AVAILABLE_DEG",
+    "NUM_POSES",
+    "SensorObject",
+    "MasterObject",
+    "SimObject",
+    "EulerSub",
+    "AccelSub",
+    "CalibrationSub",
+    "PoseSub",
+    "CalResultSub",
+    "MasterTotalsSub",
+    "MASTER_WHEEL_SUB",
+    "UncertaintySub",
+    "ProcedureSub",
+    "PromptSub",
+    "BusStatisticsSub",
+    "SimActionSub",
+    "WheelTruthSub",
+    "TrueMisalignmentSub",
+    "PlatformSub",
+    "pose_index",
+    "StatusFlag",
+    "ValidityFlag",
+    "WheelStatusFlag",
+    "ProcedureCommand",
+    "ProcedureState",
+    "ProcedureStep",
+    "PromptCode",
+    "MasterErrorCode",
+    "CalibrationCommand",
+    "CalibrationState",
+    "SimAction",
+    "SimActionState",
+    "Placement",
+    "EmcyCode",
+    "EMCY_CODE_TEXT",
+]
+
+
+# --------------------------------------------------------------------- nodes
+WHEELS: tuple[str, ...] = ("FL", "FR", "RL", "RR")
+DEFAULT_NODE_IDS: dict[str, int] = {"FL": 1, "FR": 2, "RL": 3, "RR": 4}
+NODE_WHEELS: dict[int, str] = {v: k for k, v in DEFAULT_NODE_IDS.items()}
+MASTER_NODE_ID = 0x10
+BITRATE = 500_000  # bit/s on a real bus; irrelevant on vcan
+
+# ------------------------------------------------------------------- scaling
+EULER_DEG_PER_LSB = 180 / 32768  # 0x2000: INTEGER16 Euler angles
+ACCEL_G_PER_LSB = 16 / 32768  # 0x2001: INTEGER16 acceleration
+POSE_DEG_PER_LSB = 1e-4  # 0x2110..0x2117: INTEGER32/UNSIGNED32 pose angles
+STATIONARITY_DEG_PER_LSB = 1e-3  # 0x2100 sub5
+RESULT_DEG_PER_LSB = 1e-3  # master results 0x2000..0x2002, 0x2010, 0x2011
+NOT_AVAILABLE = -32768  # INTEGER16 master result "not available" (0x8000)
+NOT_AVAILABLE_DEG = NOT_AVAILABLE * RESULT_DEG_PER_LSB  # what a decoded "not available" result reads: -32.768
+NUM_POSES = 8
+
+
+# ----------------------------------------------------------- object indices
+class SensorObject(enum.IntEnum):
+    """Manufacturer objects of the wheel sensor (eds/toe_sensor.eds)."""
+
+    EULER = 0x2000
+    ACCEL = 0x2001
+    STATUS = 0x2002
+    COUNTER = 0x2003
+    CALIBRATION = 0x2100
+    POSE_0 = 0x2110  # .. 0x2117, see pose_index()
+    CAL_RESULT = 0x2200
+
+
+class MasterObject(enum.IntEnum):
+    """Result and procedure-control objects of the alignment master (eds/toe_master.eds).
+
+    Reserved: 0x2012..0x201F further results, 0x3007..0x30FF further procedure objects.
+    """
+
+    TOE = 0x2000
+    CAMBER = 0x2001
+    TOTALS = 0x2002
+    VALIDITY = 0x2003
+    RESULT_COUNTER = 0x2004
+    UNCERTAINTY = 0x2010
+    FRONT_TOE_THRUST = 0x2011
+    PROCEDURE = 0x3000
+    PROMPT = 0x3001
+    WHEEL_STATUS = 0x3002  # sub = MASTER_WHEEL_SUB[wheel], WheelStatusFlag
+    WHEEL_NMT_STATE = 0x3003  # sub = MASTER_WHEEL_SUB[wheel]
+    WHEEL_LOST_FRAMES = 0x3004  # sub = MASTER_WHEEL_SUB[wheel]
+    WHEEL_MALFORMED = 0x3005  # sub = MASTER_WHEEL_SUB[wheel]
+    BUS_STATISTICS = 0x3006
+
+
+class SimObject(enum.IntEnum):
+    """Simulation-only objects of the simulated sensor (eds/toe_sensor_sim.eds, 0x5F00–0x5FFF)."""
+
+    ACTION = 0x5F00
+    WHEEL_TRUTH = 0x5F01
+    TRUE_MISALIGNMENT = 0x5F02
+    PLATFORM = 0x5F03
+
+
+class EulerSub(enum.IntEnum):
+    YAW = 1
+    PITCH = 2
+    ROLL = 3
+
+
+class AccelSub(enum.IntEnum):
+    X = 1
+    Y = 2
+    Z = 3
+
+
+class CalibrationSub(enum.IntEnum):
+    """Sub-indices of 0x2100."""
+
+    COMMAND = 1
+    STATE = 2
+    POSE_COUNT = 3
+    SAMPLES_PER_CAPTURE = 4
+    STATIONARITY_LIMIT = 5  # 0.001 deg
+
+
+class PoseSub(enum.IntEnum):
+    """Sub-indices of a captured pose 0x2110 + n."""
+
+    YAW = 1  # 1e-4 deg
+    PITCH = 2
+    ROLL = 3
+    STD_DEV = 4  # 1e-4 deg
+    SAMPLES = 5
+
+
+class CalResultSub(enum.IntEnum):
+    """Sub-indices of 0x2200: housing axes k (z) and i_S (x) in gyro coordinates G."""
+
+    Z_X = 1
+    Z_Y = 2
+    Z_Z = 3
+    X_X = 4
+    X_Y = 5
+    X_Z = 6
+    UNCERTAINTY = 7  # deg, 1 sigma
+    VALID = 8
+
+
+class MasterTotalsSub(enum.IntEnum):
+    """Sub-indices of the master's 0x2002."""
+
+    TOTAL_TOE_FRONT = 1
+    TOTAL_TOE_REAR = 2
+    THRUST_ANGLE = 3
+
+
+# Sub-index of a wheel in the master's 0x2000 (toe) and 0x2001 (camber).
+MASTER_WHEEL_SUB: dict[str, int] = {w: i for i, w in enumerate(WHEELS, start=1)}
+
+
+class UncertaintySub(enum.IntEnum):
+    """Sub-indices of the master's 0x2010 (1-sigma, 0.001 deg)."""
+
+    TOE_FL = 1
+    TOE_FR = 2
+    TOE_RL = 3
+    TOE_RR = 4
+    CAMBER_FL = 5
+    CAMBER_FR = 6
+    CAMBER_RL = 7
+    CAMBER_RR = 8
+    TOTAL_TOE_FRONT = 9
+    TOTAL_TOE_REAR = 10
+    THRUST_ANGLE = 11
+
+
+class ProcedureSub(enum.IntEnum):
+    """Sub-indices of the master's 0x3000 (procedure control)."""
+
+    COMMAND = 1  # ProcedureCommand, rw
+    WHEEL = 2  # wheel selector: 0 all, else MASTER_WHEEL_SUB
+    STATE = 3  # ProcedureState
+    STEP = 4  # ProcedureStep
+    PROGRESS = 5  # percent
+    ERROR_CODE = 6  # MasterErrorCode
+    ERROR_WHEEL = 7  # 0 none, else MASTER_WHEEL_SUB
+    ERROR_DETAIL = 8  # SDO abort code of a sensor for MasterErrorCode.SDO
+    ERROR_TEXT = 9  # VISIBLE_STRING
+    PROGRESS_TEXT = 10  # VISIBLE_STRING
+
+
+class PromptSub(enum.IntEnum):
+    """Sub-indices of the master's 0x3001 (technician prompt)."""
+
+    CODE = 1  # PromptCode
+    WHEELS = 2  # bit (MASTER_WHEEL_SUB - 1) per wheel
+    ANGLE = 3  # REAL32, deg
+    SEQUENCE = 4  # +1 per prompt
+    ACKNOWLEDGE = 5  # write the sequence number completed
+    TEXT = 6  # VISIBLE_STRING
+    TIMEOUT = 7  # s, 0 = forever
+
+
+class BusStatisticsSub(enum.IntEnum):
+    """Sub-indices of the master's 0x3006 (frame counters)."""
+
+    FRAMES = 1
+    SYNCS = 2
+    SAMPLE_SETS = 3
+    INCOMPLETE_SETS = 4
+    MALFORMED = 5
+    UNKNOWN = 6
+    LOST = 7
+    LISTENER_ERRORS = 8
+
+
+class SimActionSub(enum.IntEnum):
+    """Sub-indices of 0x5F00 (technician action)."""
+
+    ACTION = 1
+    ANGLE = 2  # deg
+    DURATION = 3  # s
+    STATE = 4
+    WOBBLE = 5  # deg
+    PLACEMENT = 6
+
+
+class WheelTruthSub(enum.IntEnum):
+    """Sub-indices of 0x5F01 (wheel truth used by the MOUNT action)."""
+
+    WHEEL = 1  # 1 FL, 2 FR, 3 RL, 4 RR
+    TOE = 2  # deg
+    CAMBER = 3  # deg
+    RUNOUT = 4  # deg
+    VEHICLE_YAW = 5  # deg
+
+
+class TrueMisalignmentSub(enum.IntEnum):
+    """Sub-indices of 0x5F02 (the true housing frame in G, read-only)."""
+
+    Z_X = 1
+    Z_Y = 2
+    Z_Z = 3
+    X_X = 4
+    X_Y = 5
+    X_Z = 6
+    ANGLE = 7  # deg between gyro z and housing z
+
+
+class PlatformSub(enum.IntEnum):
+    """Sub-indices of 0x5F03."""
+
+    TILT = 1  # deg
+    TILT_AZIMUTH = 2  # deg, direction the normal tilts towards
+
+
+def pose_index(pose: int) -> int:
+    """Object index of captured pose ``pose`` (0..7)."""
+    if isinstance(pose, bool) or not isinstance(pose, int) or not 0 <= pose < NUM_POSES:
+        raise ValueError(f"pose number must be 0..{NUM_POSES - 1}, got {pose!r}")
+    return SensorObject.POSE_0 + pose
+
+
+# --------------------------------------------------------- bits and states
+class StatusFlag(enum.IntFlag):
+    """Sensor status 0x2002 (also the status bits of TPDO1/TPDO2)."""
+
+    STATIONARY = 0x01
+    CALIBRATION_VALID = 0x02
+    CAPTURE_BUSY = 0x04
+    IMU_FAULT = 0x08
+    SATURATED = 0x10
+
+
+class ValidityFlag(enum.IntFlag):
+    """Master result validity 0x2003 (TPDO3 byte 6)."""
+
+    FL = 0x01  # toe and camber of the wheel valid
+    FR = 0x02
+    RL = 0x04
+    RR = 0x08
+    TOTAL_TOE_FRONT = 0x10
+    TOTAL_TOE_REAR = 0x20
+    THRUST_ANGLE = 0x40
+    MEASURING = 0x80  # the master is in its measuring step: results are live
+
+
+class WheelStatusFlag(enum.IntFlag):
+    """Master wheel status 0x3002 sub1..4."""
+
+    ALIVE = 0x01  # heartbeat present
+    CONFIGURED = 0x02  # configured and started after its boot-up
+    CALIBRATED = 0x04  # a valid z-axis calibration is stored in the sensor
+    ZEROED = 0x08
+    MOUNTED = 0x10
+    RUNOUT_COMPENSATED = 0x20
+    SETTLED = 0x40  # at rest for a whole averaging window
+    VALID = 0x80  # its reading is valid
+
+
+class ProcedureCommand(enum.IntEnum):
+    """Master 0x3000 sub1: what the lift controller asks for."""
+
+    NONE = 0x00
+    CALIBRATE = 0x01  # wheels from sub2
+    ZERO = 0x02  # wheels from sub2
+    MOUNT = 0x03  # wheels from sub2
+    RUNOUT = 0x04  # wheels from sub2
+    MEASURE = 0x05  # all four
+    FULL = 0x06  # calibrate where no calibration is stored, zero, mount, runout, measure
+    FULL_WITH_CALIBRATION = 0x07  # calibrate all four, zero, mount, runout, measure
+    ABORT = 0x10
+    RESET = 0x11
+    RETRY = 0x12  # while a redo is offered (0x3001 sub1 = RETRY_OFFERED): redo that pose/step, keep what is done
+
+
+class ProcedureState(enum.IntEnum):
+    """Master 0x3000 sub3."""
+
+    IDLE = 0x00
+    BUSY = 0x01
+    WAITING = 0x02  # for the technician: a prompt in 0x3001
+    DONE = 0x03
+    ERROR = 0x80  # error code in sub6; RESET before the next command
+
+
+class ProcedureStep(enum.IntEnum):
+    """Master 0x3000 sub4."""
+
+    NONE = 0
+    CALIBRATE = 1
+    ZERO = 2
+    MOUNT = 3
+    RUNOUT = 4
+    MEASURE = 5
+
+
+class PromptCode(enum.IntEnum):
+    """Master 0x3001 sub1: what the technician is asked to do (1-5: the same numbers as SimAction 1-5)."""
+
+    NONE = 0
+    PLACE_ON_PLATFORM = 1
+    TURN = 2  # by 0x3001 sub3 deg, + = counter-clockwise seen from above
+    PLACE_IN_FIXTURE = 3
+    MOUNT = 4
+    ROLL_WHEEL = 5  # by 0x3001 sub3 deg
+    RETRY_OFFERED = 0x80  # not an action: a recoverable slip (text in sub6); RETRY (0x3000 sub1 = 0x12) redoes it
+
+
+class MasterErrorCode(enum.IntEnum):
+    """Master 0x3000 sub6: why the last command failed."""
+
+    NONE = 0x0000
+    ABORTED = 0x0001
+    PROMPT_TIMEOUT = 0x0002
+    OPERATOR = 0x0003
+    PROCEDURE = 0x0100
+    TURN_TOO_SMALL = 0x0101
+    SENSOR_MOVED = 0x0102
+    PLATFORM_NOT_LEVEL = 0x0103
+    CAPTURE_NOT_STILL = 0x0104
+    POSE_TABLE_FULL = 0x0105
+    NOT_CALIBRATED = 0x0106
+    STEP_ORDER = 0x0107
+    NOT_STILL = 0x0108
+    MEASUREMENT = 0x0109
+    NODE_LOST = 0x0201
+    NODE_NOT_FOUND = 0x0202
+    SDO = 0x0300
+    CONFIG = 0x0400
+    INTERNAL = 0x0F00
+
+
+class CalibrationCommand(enum.IntEnum):
+    """0x2100 sub1."""
+
+    NONE = 0
+    ZERO = 1  # new G0 = gyro frame now, clears the poses
+    CAPTURE = 2
+    CLEAR = 3
+
+
+class CalibrationState(enum.IntEnum):
+    """0x2100 sub2; values >= 0x80 are errors."""
+
+    IDLE = 0x00
+    CAPTURING = 0x01
+    CAPTURED = 0x02
+    NOT_STATIONARY = 0x81
+    POSE_TABLE_FULL = 0x82
+
+    @property
+    def is_error(self) -> bool:
+        return self >= 0x80
+
+
+class SimAction(enum.IntEnum):
+    """0x5F00 sub1: what the simulated technician does (parameters in sub2, sub3, sub5)."""
+
+    NONE = 0
+    PLACE_ON_PLATFORM = 1  # heading = Angle, tilt = 0x5F03
+    TURN = 2  # by Angle, + = counter-clockwise seen from above, Wobble
+    PLACE_IN_FIXTURE = 3
+    MOUNT = 4  # on the wheel of 0x5F01
+    ROLL_WHEEL = 5  # by Angle
+    BUMP = 6  # magnitude = Angle
+    INJECT_FAULT = 7
+    CLEAR_FAULT = 8
+    POWER_CYCLE = 9
+
+
+class SimActionState(enum.IntEnum):
+    """0x5F00 sub4."""
+
+    IDLE = 0x00
+    MOVING = 0x01
+    NOT_POSSIBLE = 0x80  # the action makes no sense where the sensor is
+    BAD_PARAMETER = 0x81
+
+    @property
+    def is_error(self) -> bool:
+        return self >= 0x80
+
+
+class Placement(enum.IntEnum):
+    """0x5F00 sub6: where the simulated sensor is."""
+
+    IN_HAND = 0
+    PLATFORM = 1
+    FIXTURE = 2
+    WHEEL = 3
+
+
+# ------------------------------------------------------------------ EMCY
+class EmcyCode(enum.IntEnum):
+    """Emergency error codes toecan devices send (texts as in the DBC value table)."""
+
+    NO_ERROR = 0x0000  # error reset
+    GENERIC = 0x1000
+    IMU_FAULT = 0x5000
+    SOFTWARE = 0x6100
+    CAN_OVERRUN = 0x8110
+    CAN_ERROR_PASSIVE = 0x8120
+    HEARTBEAT = 0x8130  # master: a sensor's heartbeat was lost (manufacturer byte 0 = its node id)
+    BUS_OFF_RECOVERED = 0x8140
+    PDO_LENGTH = 0x8210
+    SATURATED = 0xFF00
+    CALIBRATION_LOST = 0xFF01  # stored calibration unreadable at boot
+
+
+EMCY_CODE_TEXT: dict[int, str] = {
+    0x0000: "error reset or no error",
+    0x1000: "generic error",
+    0x5000: "device hardware: IMU fault",
+    0x6100: "internal software",
+    0x8110: "CAN overrun, objects lost",
+    0x8120: "CAN error passive",
+    0x8130: "heartbeat or life guard error",
+    0x8140: "recovered from bus off",
+    0x8210: "PDO not processed: length error",
+    0xFF00: "toecan: IMU value saturated",
+    0xFF01: "toecan: stored calibration lost",
+}
+
