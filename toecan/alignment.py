@@ -55,6 +55,7 @@ from typing import Any
 import numpy as np
 
 from toecan.geometry import wrap_deg
+from toecan.protocol.objects import WHEELS  # the one list of wheels (the v1 contract's order)
 
 __all__ = [
     "WHEELS",
@@ -87,7 +88,6 @@ __all__ = [
     "reference_diameter_mm",
 ]
 
-WHEELS: tuple[str, ...] = ("FL", "FR", "RL", "RR")
 LEFT: tuple[str, ...] = ("FL", "RL")
 RIGHT: tuple[str, ...] = ("FR", "RR")
 FRONT: tuple[str, ...] = ("FL", "FR")

@@ -21,6 +21,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from toecan.geometry import T_phi, T_psi, T_theta, axis_angle, rotation_about
+from toecan.protocol.objects import WHEELS  # the one list of wheels (the v1 contract's order)
 
 __all__ = [
     "WHEELS",
@@ -40,7 +41,6 @@ __all__ = [
 
 Array = NDArray[np.float64]
 
-WHEELS = ("FL", "FR", "RL", "RR")
 LEFT_WHEELS = ("FL", "RL")
 # Rolling radius of a typical passenger-car wheel (205/55 R16 ≈ 0.63 m across):
 # only used for how far the car moves (and so the accelerometer's jolt) when a
