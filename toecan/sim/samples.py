@@ -12,28 +12,31 @@ from typing import Iterator, Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from toecan.protocol.objects import ACCEL_G_PER_LSB, EULER_DEG_PER_LSB
+
 __all__ = ["EULER_LSB_DEG", "ACCEL_LSB_G", "Sample", "SampleBlock", "quantize_euler_deg", "quantize_accel_g"]
 
 Array = NDArray[np.float64]
 
-# Objects 0x2000 (Euler) and 0x2001 (acceleration).
-EULER_LSB_DEG = 180.0 / 32768.0
-ACCEL_LSB_G = 16.0 / 32768.0
+# The old names of the contract's scalings (objects 0x2000 Euler, 0x2001 acceleration), kept for
+# callers that import them from toecan.sim; the values are toecan.protocol's.
+EULER_LSB_DEG = EULER_DEG_PER_LSB
+ACCEL_LSB_G = ACCEL_G_PER_LSB
 
 
 def quantize_euler_deg(euler_deg: ArrayLike) -> Array:
     """Round to the INTEGER16 180/32768 ° grid; yaw and roll wrap so +180° becomes −180° (count −32768)."""
     e = np.asarray(euler_deg, dtype=float)
-    counts = np.rint(e / EULER_LSB_DEG)
+    counts = np.rint(e / EULER_DEG_PER_LSB)
     counts = np.where(counts >= 32768, counts - 65536, counts)
     counts = np.clip(counts, -32768, 32767)
-    return counts * EULER_LSB_DEG
+    return counts * EULER_DEG_PER_LSB
 
 
 def quantize_accel_g(accel_g: ArrayLike) -> Array:
     """Round to the INTEGER16 16/32768 g grid, clipped to the representable ±16 g."""
-    counts = np.clip(np.rint(np.asarray(accel_g, dtype=float) / ACCEL_LSB_G), -32768, 32767)
-    return counts * ACCEL_LSB_G
+    counts = np.clip(np.rint(np.asarray(accel_g, dtype=float) / ACCEL_G_PER_LSB), -32768, 32767)
+    return counts * ACCEL_G_PER_LSB
 
 
 @dataclass(frozen=True)
