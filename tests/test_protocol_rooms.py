@@ -37,6 +37,6 @@ def test_package_reexports_every_room_name() -> None:
 def test_protocol_imports_no_math_and_no_can_library() -> None:
     code = ("import sys, toecan.protocol; "
             "print(sorted(m for m in sys.modules if m.split('.')[0] in "
-            "('numpy', 'can', 'canopen', 'cantools') or (m.startswith('toecan.') and not m.startswith('toecan.protocol'))))")
+            "('numpy', 'can', 'canopen', 'cantools') or (m.startswith('toecan.') and not m.startswith('toecan.protocol') and m != 'toecan.errors')))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120)
     assert out.stdout.strip() == "[]"

@@ -24,6 +24,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .errors import ToecanError
 from .geometry import angle_between_deg, axis_angle, euler_to_matrix, rotation_about, wrap_deg
 
 __all__ = [
@@ -65,7 +66,7 @@ MAX_GYRO_TILT_DEG = 45.0
 DEFAULT_MAX_RESIDUAL_DEG = 0.05
 
 
-class CalibrationError(ValueError):
+class CalibrationError(ToecanError, ValueError):
     """A calibration input or result that must not be used; the message says why."""
 
 

@@ -45,6 +45,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .alignment import WheelReading, side as wheel_side
 from .calibration import CalibrationError, SensorFrame, camber_deg, heading_deg
+from .errors import ToecanError
 from .geometry import axis_angle, euler_to_matrix
 
 __all__ = [
@@ -76,7 +77,7 @@ EULER_BUS_LSB_DEG = 180.0 / 32768.0
 _RW_SLOPE_FACTOR = 6.0 / 5.0
 
 
-class EstimatorError(ValueError):
+class EstimatorError(ToecanError, ValueError):
     """Bad samples or a request the estimator's state cannot answer; the message says why."""
 
 

@@ -18,6 +18,8 @@ import os
 import re
 from typing import Any
 
+from toecan.errors import ToecanError
+
 __all__ = ["JsonFileError", "MAX_BYTES", "MAX_DEPTH", "parse_json", "read_json_file"]
 
 #: Largest file read (bytes): the files read this way are a few kilobytes.
@@ -29,7 +31,7 @@ _STRING = re.compile(r'"(?:[^"\\]|\\.)*"', re.DOTALL)
 _BRACKET = re.compile(r"[\[\]{}]")
 
 
-class JsonFileError(ValueError):
+class JsonFileError(ToecanError, ValueError):
     """The content is not a JSON document within the bounds (says what is wrong)."""
 
 

@@ -45,6 +45,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
+from toecan.errors import ToecanError
 from toecan.jsonfile import JsonFileError, read_json_file
 
 __all__ = [
@@ -69,7 +70,7 @@ Parameters = dict[tuple[int, int], "int | float"]
 _LARGEST = 2**64  # no stored integer is larger (UNSIGNED64 at most); a larger one is not a float either
 
 
-class NvmError(OSError):
+class NvmError(ToecanError, OSError):
     """The state file could not be written (the previous generation is untouched)."""
 
 

@@ -42,6 +42,7 @@ from canopen.sdo import SdoAbortedError
 from canopen.sdo import SdoServer as _CanopenSdoServer
 
 from toecan.buslog import BusFaults
+from toecan.errors import ToecanError
 from toecan.protocol import SdoAbortCode
 
 __all__ = ["od_entry", "decode_number", "crc16_ccitt", "SdoServer", "MAX_TRANSFER_BYTES"]
@@ -115,7 +116,7 @@ def _fixed_length(obj: objectdictionary.ODVariable) -> int | None:
     return st.size if st is not None else None
 
 
-class _Abort(Exception):
+class _Abort(ToecanError):
     """End the open transfer with this abort code (a client's fault: counted, not an ERROR)."""
 
     def __init__(self, code: int, why: str) -> None:

@@ -54,6 +54,7 @@ from toecan.alignment import (
     AlignmentResult,
     quantity_paths,
 )
+from toecan.errors import ToecanError
 
 __all__ = ["SPEC_FORMAT", "STATUSES", "SpecError", "Limit", "SpecCheck", "VehicleSpec", "check_label"]
 
@@ -64,7 +65,7 @@ _LIMIT_KEYS = ("nominal_deg", "tolerance_deg", "min_deg", "max_deg", "note")
 _TOP_KEYS = ("format", "name", "source", "notes", "values")
 
 
-class SpecError(ValueError):
+class SpecError(ToecanError, ValueError):
     """A malformed specification; the message names the file and the key."""
 
 

@@ -23,6 +23,8 @@ from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import IO, Any
 
+from toecan.errors import ToecanError
+
 __all__ = [
     "EXIT_OK",
     "EXIT_FAILURE",
@@ -68,7 +70,7 @@ exit status:
 LIBRARY_LOGGERS = ("can", "canopen")
 
 
-class UsageError(ValueError):
+class UsageError(ToecanError, ValueError):
     """A bad argument or input file: exit status 2, reported before any work starts."""
 
 

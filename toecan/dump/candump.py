@@ -19,6 +19,8 @@ from __future__ import annotations
 import time
 from typing import NamedTuple
 
+from toecan.errors import ToecanError
+
 __all__ = [
     "EXTENDED",
     "REMOTE",
@@ -100,7 +102,7 @@ class Frame(NamedTuple):
         return bool(self.flags & FD)
 
 
-class LineError(ValueError):
+class LineError(ToecanError, ValueError):
     """A line that is not a well-formed candump line; the message says why."""
 
 

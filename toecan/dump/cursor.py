@@ -30,6 +30,7 @@ from toecan.dump.sources import (
 )
 from toecan.dump.summary import Summary
 from toecan.dump.writers import Writer
+from toecan.errors import ToecanError
 
 __all__ = ["Cursor", "Fatal", "peek_binary"]
 
@@ -38,7 +39,7 @@ _BINARY_LINES = 8  # binary lines (and more than half of all lines) before givin
 _BAD_RUN = 1000  # consecutive malformed lines before giving up
 
 
-class Fatal(Exception):
+class Fatal(ToecanError):
     """The input is not a CAN log (or broke off): the run ends with status 1."""
 
 

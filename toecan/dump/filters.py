@@ -13,6 +13,7 @@ from __future__ import annotations
 from typing import Iterable
 
 from toecan.dump.candump import ERROR, EXTENDED, REMOTE
+from toecan.errors import ToecanError
 
 __all__ = ["FilterSet", "FilterError"]
 
@@ -22,7 +23,7 @@ _ERR_FLAG = 0x20000000  # also CAN_INV_FILTER in a filter's id
 _CACHE_LIMIT = 4096
 
 
-class FilterError(ValueError):
+class FilterError(ToecanError, ValueError):
     """A filter that is not of candump's form."""
 
 

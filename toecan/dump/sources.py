@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any, BinaryIO, Iterator, Mapping, NamedTuple, TextIO
 
 from toecan.dump.candump import BRS, ERROR, ESI, EXTENDED, FD, REMOTE, Frame
+from toecan.errors import ToecanError
 
 __all__ = ["SourceError", "TextSource", "LongLine", "MessageSource", "LogReaderSource", "BusSource", "open_source",
            "PYTHON_CAN_SUFFIXES", "frame_from_message", "interface_name", "Damaged"]
@@ -26,7 +27,7 @@ __all__ = ["SourceError", "TextSource", "LongLine", "MessageSource", "LogReaderS
 PYTHON_CAN_SUFFIXES = (".asc", ".blf", ".csv", ".db", ".mf4", ".trc")
 
 
-class SourceError(Exception):
+class SourceError(ToecanError):
     """A source that cannot be opened or read further (the message says why)."""
 
 

@@ -36,6 +36,7 @@ from toecan.dump.filters import FilterSet
 from toecan.dump.sources import MessageSource, SourceError, TextSource, open_source
 from toecan.dump.summary import Summary
 from toecan.dump.writers import Render, Writer, make_writer
+from toecan.errors import ToecanError
 
 if TYPE_CHECKING:  # imported when a run interprets frames: cantools costs ~0.15 s to import
     from toecan.dump.interpret import Interpreter, Meaning
@@ -47,7 +48,7 @@ INTERRUPTED = 130  # the exit status after Ctrl-C (or SIGTERM on a live bus), as
 DEFAULT_LOAD_BITRATE = protocol.BITRATE  # 500 kbit/s, the bus load's default
 
 
-class DumpError(ValueError):
+class DumpError(ToecanError, ValueError):
     """Options that do not fit together, or a protocol file that cannot be read."""
 
 

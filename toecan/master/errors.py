@@ -7,6 +7,8 @@ take). The message is ``"<wheel>: <what happened> — <hint>"``.
 
 from __future__ import annotations
 
+from toecan.errors import ToecanError
+
 __all__ = [
     "MasterError",
     "ConfigError",
@@ -28,7 +30,7 @@ __all__ = [
 ]
 
 
-class MasterError(RuntimeError):
+class MasterError(ToecanError, RuntimeError):
     """Base of the master's errors."""
 
     code = "master-error"

@@ -12,6 +12,7 @@ import struct
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Callable
 
+from ..errors import ToecanError
 from .cia301 import FunctionCode, _check_node_id
 from .files import DBC_FILE, dbc
 from .objects import DEFAULT_NODE_IDS, MASTER_NODE_ID, NODE_WHEELS
@@ -22,7 +23,7 @@ if TYPE_CHECKING:  # imported lazily: loading cantools costs ~0.3 s
 __all__ = ["PdoCodec", "PdoLengthError", "sensor_codecs", "master_codecs"]
 
 
-class PdoLengthError(ValueError):
+class PdoLengthError(ToecanError, ValueError):
     """A PDO payload of the wrong length."""
 
 

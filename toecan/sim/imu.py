@@ -56,6 +56,7 @@ from typing import Any, Callable, TypeVar
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from toecan.errors import ToecanError
 from toecan.geometry import matrix_to_euler, wrap_deg
 from toecan.sim.grades import ImuGrade, get_grade
 from toecan.sim.motion import (
@@ -135,7 +136,7 @@ def _euler_of(R: Array) -> Array:
     return np.rad2deg(out, out=out)
 
 
-class SimStateError(RuntimeError):
+class SimStateError(ToecanError, RuntimeError):
     """A technician action that makes no sense where the sensor is (e.g. turn() on a wheel)."""
 
 

@@ -23,6 +23,7 @@ from importlib import resources
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Mapping
 
+from toecan.errors import ToecanError
 from toecan.jsonfile import JsonFileError, read_json_file
 from toecan.sim.grades import GRADES
 from toecan.sim.motion import WHEELS
@@ -37,7 +38,7 @@ _MAX_FILE_BYTES = 1 << 20
 _LIMITS = {"toe_deg": (-10.0, 10.0), "camber_deg": (-15.0, 15.0), "runout_deg": (0.0, 5.0)}
 
 
-class VehicleFileError(ValueError):
+class VehicleFileError(ToecanError, ValueError):
     """A vehicle file (or dict) that is missing keys or holds bad values."""
 
 

@@ -23,6 +23,8 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from toecan.errors import ToecanError
+
 __all__ = ["BrowserUnavailable", "Chromium", "chromium", "CHROMIUM_NAMES", "CHROMIUM_PACKAGE"]
 
 CHROMIUM_NAMES = ("chromium", "chromium-browser", "google-chrome", "google-chrome-stable")
@@ -34,7 +36,7 @@ _lock = threading.Lock()
 _found: Chromium | None = None
 
 
-class BrowserUnavailable(RuntimeError):
+class BrowserUnavailable(ToecanError, RuntimeError):
     """No headless Chromium could be found or installed; the message lists what was tried."""
 
 

@@ -19,8 +19,10 @@ import threading
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 
+from toecan.errors import ToecanError
 
-class CanProcessError(RuntimeError):
+
+class CanProcessError(ToecanError, RuntimeError):
     """A process died, was not ready in time, or never printed an expected line; carries its output."""
 
 

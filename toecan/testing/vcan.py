@@ -24,6 +24,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Literal
 
+from toecan.errors import ToecanError
 from toecan.testing.uml import CAN_MODULES, DEFAULT_MODULES_ROOT, UmlKernel
 
 Mode = Literal["auto", "native", "uml"]
@@ -43,7 +44,7 @@ ENV_UML_MODULES = "TOECAN_UML_MODULES"  # root of the UML module tree instead of
 ENV_NO_INSTALL = "TOECAN_NO_INSTALL"  # "1": never run apt-get, fail instead
 
 
-class VcanUnavailable(RuntimeError):
+class VcanUnavailable(ToecanError, RuntimeError):
     """No way to run the vcan tests here; the message says what was tried and what is missing."""
 
 
