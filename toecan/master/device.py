@@ -32,10 +32,12 @@ EDS) reads the results and drives the procedure here, with no Python:
   detail and text. A command runs in the device's worker thread (an SDO
   write callback runs on the Notifier thread and returns at once); a
   command the state does not allow aborts 0x08000022, a value out of range
-  0x06090030. ABORT ends the command at its next prompt or progress message
-  or between steps (the master's steps offer no earlier point); the command
-  then ends in error 0x0001. RETRY (0x12) answers a redo offer (0x3001 sub1
-  = 0x80, ``LiftControllerOperator.offer_retry``); at any other time 0x08000022.
+  0x06090030. ABORT stops the running step within about 0.25 s while it
+  waits for the sensors (``AlignmentMaster.abort``; a running SDO transfer
+  finishes first), wakes a waiting prompt, and skips the steps not yet
+  begun; the command then ends in error 0x0001. RETRY (0x12) answers a redo
+  offer (0x3001 sub1 = 0x80, ``LiftControllerOperator.offer_retry``); at any
+  other time 0x08000022.
 - Technician prompt 0x3001: served by the attached prompt source
   (``toecan.master.liftcontroller.LiftControllerOperator``); without one it
   reads "no prompt" and an acknowledgement aborts 0x08000022.
@@ -127,7 +129,7 @@ if TYPE_CHECKING:
 __all__ = [
     "encode_results",
     "ResultSet",
-    "DeviceError",
+    "CommandFailure",
     "CommandRefused",
     "PromptSource",
     "MasterDevice",
@@ -269,8 +271,9 @@ class ResultSet:
 
 # ------------------------------------------------------------------ procedure control types
 @dataclass(frozen=True)
-class DeviceError:
-    """Why the last command failed: 0x3000 sub6 code, sub7 wheel, sub8 detail, sub9 text."""
+class CommandFailure:
+    """Why the last command failed (a record the device publishes, not an exception): 0x3000 sub6 code,
+    sub7 wheel, sub8 detail, sub9 text."""
 
     code: MasterErrorCode
     wheel: str | None
@@ -278,7 +281,7 @@ class DeviceError:
     text: str
 
     @classmethod
-    def from_exception(cls, exc: BaseException) -> DeviceError:
+    def from_exception(cls, exc: BaseException) -> CommandFailure:
         if isinstance(exc, MasterError):
             code = ERROR_CODES.get(exc.code, MasterErrorCode.PROCEDURE)
             detail = int(getattr(exc, "abort_code", None) or 0)
@@ -421,7 +424,7 @@ class MasterDevice:
         self._step = ProcedureStep.NONE
         self._progress = 0
         self._progress_text = "idle"
-        self._error: DeviceError | None = None
+        self._error: CommandFailure | None = None
         self._running = False  # a device command is running
         self._foreign_step: str | None = None  # a step started through the Python API
         self._measuring = False
@@ -527,7 +530,7 @@ class MasterDevice:
         return self._progress
 
     @property
-    def error(self) -> DeviceError | None:
+    def error(self) -> CommandFailure | None:
         return self._error
 
     @property
@@ -889,7 +892,7 @@ class MasterDevice:
             if job is None:
                 return
             cmd, wheels = job
-            error: DeviceError | None = None
+            error: CommandFailure | None = None
             try:
                 plan = self._plan(cmd, wheels)
                 for i, (name, fn) in enumerate(plan):
@@ -902,7 +905,7 @@ class MasterDevice:
                 if self._abort.is_set():
                     raise ProcedureAborted("aborted by the lift controller (0x3000 sub1 = 0x10) at the end of the step")
             except BaseException as exc:  # every failure becomes the device's error state
-                error = DeviceError.from_exception(exc)
+                error = CommandFailure.from_exception(exc)
                 if error.code is MasterErrorCode.INTERNAL:
                     log.exception("master device: %s failed", cmd.name)
                 else:
