@@ -1,7 +1,8 @@
 """Generic CiA 301 tables: standard objects, NMT, SDO aborts, EMCY classes, the error register, COB-IDs.
 
-Nothing here is particular to toecan (canopen's ``sdo/constants.py`` is the
-model): the values are CiA 301's, and any CANopen device or tool could use them.
+The values are CiA 301's (canopen's ``sdo/constants.py`` is the model), not
+this project's; ``StdObject`` names the subset of standard objects toecan's
+devices have.
 """
 
 from __future__ import annotations
@@ -36,13 +37,15 @@ __all__ = [
 ]
 
 
+# ------------------------------------------------------------------ node ids
 def _check_node_id(node_id: int) -> int:
+    """A CANopen node id (1..127) or ValueError; the other rooms check with this too."""
     if isinstance(node_id, bool) or not isinstance(node_id, int) or not 1 <= node_id <= 127:
         raise ValueError(f"CANopen node id must be an integer 1..127, got {node_id!r}")
     return node_id
 
 
-
+# ----------------------------------------------------------- store/restore
 STORE_SIGNATURE = 0x65766173  # "save" little-endian, written to 0x1010 sub1
 RESTORE_SIGNATURE = 0x64616F6C  # "load" little-endian, written to 0x1011 sub1
 
