@@ -300,7 +300,8 @@ class LongRow:
 
 
 def long_rows(trials: int, seed: int, grades: list[str], minutes: list[float]) -> list[LongRow]:
-    from toecan.estimators import DriftEstimator, _OpenPeriod, fit_drift_period
+    from toecan.estimators import DriftEstimator, fit_drift_period
+    from toecan.estimators.drift import _OpenPeriod
 
     rows = []
     for g in grades:

@@ -10,27 +10,29 @@ import pytest
 from toecan.alignment import WheelReading
 from toecan.calibration import CalibrationError, SensorFrame, camber_deg, heading_deg, sensor_frame
 from toecan.estimators import (
-    EULER_BUS_LSB_DEG,
     AveragingWindow,
     DriftEstimator,
     EstimatorError,
     RunoutCompensator,
     StationarityDetector,
+    WheelBank,
     WheelEstimator,
-    _camber_of,
-    _deviations_deg,
-    _euler_of,
-    _euler_rows,
-    _HeadingPlane,
-    _mean_rotation_of,
-    _OpenPeriod,
-    _rows,
-    _RunningLine,
-    _wrap,
     fit_drift_period,
     window_estimate,
 )
+from toecan.estimators.drift import _OpenPeriod, _RunningLine
+from toecan.geometry_twins import (
+    HeadingPlane as _HeadingPlane,
+    camber_of as _camber_of,
+    deviations_deg as _deviations_deg,
+    euler_of as _euler_of,
+    euler_rows as _euler_rows,
+    mean_rotation_of as _mean_rotation_of,
+    rows_of as _rows,
+    wrap as _wrap,
+)
 from toecan.geometry import axis_angle, euler_to_matrix, matrix_to_euler, mean_rotation, rotation_about, wrap_deg
+from toecan.protocol import EULER_DEG_PER_LSB
 
 E_X, E_Y, E_Z = np.eye(3)
 RATE_HZ = 100.0
@@ -783,7 +785,7 @@ class ReferenceWheel:
         self.R_ref, self.t_ref, self.up, self.ref = w["R_mean"], w["t_mean_s"], up, w
 
     def reading(self) -> WheelReading:
-        w, ref, res, f = self.window(), self.ref, EULER_BUS_LSB_DEG, self.frame
+        w, ref, res, f = self.window(), self.ref, EULER_DEG_PER_LSB, self.frame
         dt = w["t_mean_s"] - self.t_ref
         h = float(heading_deg(f, self.R_ref, w["R_mean"], self.up))
         rate, rate_sigma = self.drift()
@@ -826,7 +828,7 @@ def seeded_stream(rng: np.random.Generator, quantise: bool) -> tuple[np.ndarray,
     e[:, 0] += yaw
     e += rng.normal(0.0, 0.003, e.shape)
     if quantise:
-        e = np.rint(e / EULER_BUS_LSB_DEG) * EULER_BUS_LSB_DEG
+        e = np.rint(e / EULER_DEG_PER_LSB) * EULER_DEG_PER_LSB
     up_G = np.einsum("nji,j->ni", W @ FRAME.R_GS.T, E_Z)
     a = up_G + rng.normal(0.0, 0.0005, up_G.shape)
     return t, e, a, int(np.argmax(s >= 5.0))
@@ -871,8 +873,8 @@ def test_streaming_wheel_estimator_equals_the_slow_reference(arw: float | None, 
 
 
 def test_wheels_streamed_together_equal_each_streamed_alone() -> None:
-    # The master pushes the four wheels of a SYNC with push_begin, runs their due stationarity checks in one
-    # batch and computes the windows together before a reading: the same answers as wheel by wheel.
+    # The master pushes the four wheels of a SYNC through a WheelBank, which runs their due stationarity checks
+    # in one batch and computes the windows together before a reading: the same answers as wheel by wheel.
     rng = np.random.default_rng(39)
     streams = [seeded_stream(rng, quantise=True) for _ in range(4)]
     for k in (1, 2):  # three wheels on the same SYNC times (equal window lengths), one on times of its own
@@ -880,23 +882,25 @@ def test_wheels_streamed_together_equal_each_streamed_alone() -> None:
     wheels = ("FL", "FR", "RL", "RR")
     alone = [WheelEstimator(w, FRAME, window_samples=150, settle_s=1.5) for w in wheels]
     together = [WheelEstimator(w, FRAME, window_samples=150, settle_s=1.5) for w in wheels]
+    bank = WheelBank(wheels)
+    for w, est in zip(wheels, together):
+        bank.install(w, est)
     batches = 0
     for k in range(len(streams[0][0])):
         for est, (t, e, a, _) in zip(alone, streams):
             est.push(float(t[k]), tuple(e[k].tolist()), tuple(a[k].tolist()))
-        due = [est.push_begin(float(t[k]), tuple(e[k].tolist()), tuple(a[k].tolist()))
-               for est, (t, e, a, _) in zip(together, streams)]
-        StationarityDetector.check_all([d for d in due if d is not None])
-        batches += sum(d is not None for d in due) > 1
-        for est in together:
-            est.push_end()
+        judged = [est.detector.last for est in together]
+        refused = bank.push({w: (float(t[k]), tuple(e[k].tolist()), tuple(a[k].tolist()))
+                             for w, (t, e, a, _) in zip(wheels, streams)})
+        assert refused == {}
+        batches += sum(est.detector.last is not j for est, j in zip(together, judged)) > 1
         for i, (*_, at_ref) in enumerate(streams):
             if k == at_ref:
                 alone[i].set_reference()
                 together[i].set_reference()
         assert [e.stationary for e in together] == [e.stationary for e in alone], k
         if k % 31 == 0:
-            AveragingWindow.estimate_all([e.window for e in together])
+            bank.refresh()
             for x, y in zip(together, alone):
                 got, want = x.reading(), y.reading()
                 assert got.valid == want.valid
@@ -907,5 +911,10 @@ def test_wheels_streamed_together_equal_each_streamed_alone() -> None:
                 assert wx.spread_deg == pytest.approx(wy.spread_deg, rel=1e-9, abs=1e-15)
                 np.testing.assert_allclose(wx.cov_deg2, wy.cov_deg2, rtol=1e-9, atol=1e-15)
     assert batches > 100  # checks did fall due together
-    with pytest.raises(EstimatorError, match="without push_begin"):
-        together[0].push_end()
+    # a sample the estimators refuse costs its wheel that sample only: the others are taken
+    n = [len(est.window) for est in together]
+    t_next = float(streams[0][0][-1]) + 1.0
+    refused = bank.push({"FL": (t_next, (math.nan, 0.0, 0.0), (0.0, 0.0, 1.0)),
+                         "FR": (t_next, (0.0, 0.0, 0.0), (0.0, 0.0, 1.0))})
+    assert set(refused) == {"FL"} and "not finite" in str(refused["FL"])
+    assert len(together[0].window) == n[0] and together[1].window.rows()[-1, 0] == t_next

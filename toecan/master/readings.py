@@ -10,6 +10,9 @@ Notifier thread.
 Per wheel (``WheelTrack``) a ``toecan.estimators.WheelEstimator`` once the
 wheel's calibration is known (before that only a ``StationarityDetector``):
 averaging window, stationarity, gyro drift from every still period, runout.
+The four live in one ``toecan.estimators.WheelBank``, which pushes a sample
+set's samples together and batches their stationarity checks and window
+statistics; a track holds the master's policy for its wheel.
 A ``LiveReading`` is published every ``reading_interval_s`` (and at once
 when a wheel changes state): ``toecan.alignment.compute_alignment`` of the
 four wheel readings, so every value carries its validity and 1σ.
@@ -66,15 +69,8 @@ import numpy as np
 
 from toecan.alignment import WHEELS, AlignmentResult, WheelReading, compute_alignment
 from toecan.calibration import SensorFrame
-from toecan.estimators import (
-    AveragingWindow,
-    EstimatorError,
-    Rot9,
-    StationarityDetector,
-    WheelEstimator,
-    euler_rows,
-    rotation_between_deg,
-)
+from toecan.estimators import EstimatorError, Rot9, StationarityDetector, WheelBank, WheelEstimator
+from toecan.geometry_twins import euler_rows, rotation_between_deg
 from toecan.protocol import NmtState, StatusFlag
 
 from .config import MasterConfig
@@ -139,20 +135,28 @@ class LiveReading:
     def valid(self) -> bool:
         return all(w.valid for w in self.wheels.values())
 
-    def invalid_wheels(self) -> dict[str, tuple[str, ...]]:
-        return {w: lw.reasons for w, lw in self.wheels.items() if not lw.valid}
+
+def detector_for(config: MasterConfig) -> StationarityDetector:
+    """A wheel's stationarity detector as ``config`` sets it (before its calibration is known)."""
+    return StationarityDetector(config.settle_s, config.spread_limit_deg, config.trend_limit_deg)
 
 
 class WheelTrack:
-    """The estimator state of one wheel (used on the readings worker thread only)."""
+    """The estimator state of one wheel (used on the readings worker thread only).
 
-    def __init__(self, wheel: str, config: MasterConfig) -> None:
+    Its estimator (or, before calibration, detector) lives in ``bank``, which
+    the engine pushes the four wheels' samples through together: the track
+    vets a sample (``accept``), and after the bank took it, ``after_push``
+    follows up (motion since the last valid reading, re-anchoring).
+    """
+
+    def __init__(self, wheel: str, config: MasterConfig, bank: WheelBank | None = None) -> None:
         self.wheel = wheel
         self.config = config
         self.frame: SensorFrame | None = None
         self.calibration_sigma_deg = 0.0
-        self.estimator: WheelEstimator | None = None
-        self.detector = self._detector()
+        self._bank = bank if bank is not None else WheelBank((wheel,), detector=lambda: detector_for(config))
+        self._bank.install(wheel, None)
         self.alive = False
         self.suspended = False  # boot-up seen, not yet configured again
         self.fault = False
@@ -172,7 +176,6 @@ class WheelTrack:
         self.discard_until_epoch = -1
         self.last_t: float | None = None
         self.last_arrival: float | None = None
-        self._begun = False  # a sample between push_begin and push_end
         self.history: deque[tuple[float, tuple[float, float, float], tuple[float, float, float]]] = deque(
             maxlen=max(int(_HISTORY_S * config.sample_rate_hz), 100)
         )
@@ -191,9 +194,10 @@ class WheelTrack:
         self._offset_sigma = 0.0
         self._offset_sigma_c = 0.0
 
-    def _detector(self) -> StationarityDetector:
-        c = self.config
-        return StationarityDetector(c.settle_s, c.spread_limit_deg, c.trend_limit_deg)
+    @property
+    def estimator(self) -> WheelEstimator | None:
+        """The wheel's estimator (None until its calibration is known)."""
+        return self._bank.estimator(self.wheel)
 
     def _new_estimator(self) -> WheelEstimator | None:
         if self.frame is None:
@@ -228,12 +232,24 @@ class WheelTrack:
     def restart(self, discard_until_epoch: int) -> None:
         """Samples up to ``discard_until_epoch`` belong to an old G0 (before a ZERO or a reboot)."""
         self.discard_until_epoch = discard_until_epoch
-        self.estimator = self._new_estimator()
-        self.detector = self._detector()
+        self._bank.install(self.wheel, self._new_estimator())
         self.reanchored = False
         self._offset_h = self._offset_c = self._offset_sigma = self._offset_sigma_c = 0.0
         self.position = 0
         self._prev = self._jumped = None  # a new G0 (ZERO, reboot): the next sample starts the jump check
+
+    def recalibrated(self, frame: SensorFrame, sigma_deg: float = 0.0) -> None:
+        """A calibration told by the sensor (it was configured): ``set_frame``, except that a wheel waiting
+        to re-anchor (same sensor, calibration restored) still re-anchors."""
+        keep = self.needs_anchor, self._old_R, self._old_up, self.last_valid
+        self.set_frame(frame, sigma_deg)
+        if keep[0] and self.frame is not None:
+            self.needs_anchor, self._old_R, self._old_up, self.last_valid = keep
+
+    @property
+    def reanchor_offset_deg(self) -> float:
+        """The heading offset (deg) the last re-anchoring added to keep the heading continuous."""
+        return self._offset_h
 
     def rebooted(self, epoch: int) -> None:
         """The gyro restarted: keep what re-anchoring needs, start a fresh estimator."""
@@ -250,13 +266,9 @@ class WheelTrack:
 
     # -- samples -------------------------------------------------------------
 
-    def push_begin(self, s: Sample) -> tuple[StationarityDetector, float] | None:
-        """First half of ``push``: the sample into the estimators; the stationarity check due now, if any.
-
-        The engine runs the four wheels' due checks together
-        (``StationarityDetector.check_all``), then calls ``push_end``.
-        """
-        self._begun = False
+    def accept(self, s: Sample) -> tuple[float, tuple[float, float, float], tuple[float, float, float]] | None:
+        """The sample for the estimators as ``(t, euler_deg, accel_g)``, or None when it is kept out of them
+        (before the last restart, or bad input: counted and reported, see the module docstring)."""
         if s.epoch <= self.discard_until_epoch:
             return None
         t = s.t_s
@@ -278,16 +290,7 @@ class WheelTrack:
             self._reported.clear()  # a whole window clean: the episode is over
         self.sensor_calibrated = bool(s.status & _CALIBRATION_VALID)
         self.history.append((t, s.euler_deg, s.accel_g))
-        try:
-            if self.estimator is not None:
-                due = self.estimator.push_begin(t, s.euler_deg, s.accel_g)
-            else:
-                due = self.detector.push_begin(t, s.euler_deg, s.accel_g)
-        except EstimatorError as exc:
-            log.warning("%s: sample dropped: %s", self.wheel, exc)
-            return None
-        self._begun = True
-        return due
+        return t, s.euler_deg, s.accel_g
 
     def _jump(self, t: float, rows: Rot9) -> str:
         """"" or why this sample cannot follow the last accepted one (faster than ``max_rate_deg_per_s``).
@@ -334,13 +337,8 @@ class WheelTrack:
             self._reported.add(kind)
             self.events.append((kind, detail or kind))
 
-    def push_end(self) -> None:
-        """Second half of ``push``, after the check: drift, motion since the last valid reading, re-anchoring."""
-        if not self._begun:
-            return
-        self._begun = False
-        if self.estimator is not None:
-            self.estimator.push_end()
+    def after_push(self) -> None:
+        """After the bank took this wheel's sample: motion since the last valid reading, re-anchoring."""
         if not self.still:
             self.moved_since_valid = True
         if self.needs_anchor and self.settled:
@@ -350,7 +348,7 @@ class WheelTrack:
 
     @property
     def _det(self) -> StationarityDetector:
-        return self.estimator.detector if self.estimator is not None else self.detector
+        return self._bank.detector(self.wheel)
 
     @property
     def still(self) -> bool:
@@ -504,7 +502,8 @@ class ReadingsEngine:
         on_event: Callable[..., None] | None = None,
     ) -> None:
         self.config = config
-        self.tracks: dict[str, WheelTrack] = {w: WheelTrack(w, config) for w in WHEELS}
+        self._bank = WheelBank(WHEELS, detector=lambda: detector_for(config))
+        self.tracks: dict[str, WheelTrack] = {w: WheelTrack(w, config, self._bank) for w in WHEELS}
         self.stream: Stream[LiveReading] = Stream("live readings")
         self.latest: LiveReading | None = None
         self._on_event = on_event
@@ -646,19 +645,23 @@ class ReadingsEngine:
         self._epoch = s.epoch
         self._t = s.t_s
         self._fresh_set = True
-        begun = []
-        due = []
+        anchoring = []
+        accepted = {}
         for wheel, sample in s.samples.items():
             track = self.tracks[wheel]
-            begun.append((wheel, track, track.needs_anchor))
-            check = track.push_begin(sample)
-            if check is not None:
-                due.append(check)
-        StationarityDetector.check_all(due)  # the wheels answered the same SYNC: their checks fall due together
-        for wheel, track, was_anchoring in begun:
-            track.push_end()
+            anchoring.append((wheel, track, track.needs_anchor))
+            vetted = track.accept(sample)
+            if vetted is not None:
+                accepted[wheel] = vetted
+        # the wheels answered the same SYNC: the bank runs their due stationarity checks together
+        refused = self._bank.push(accepted)
+        for wheel, exc in refused.items():
+            log.warning("%s: sample dropped: %s", wheel, exc)
+        for wheel, track, was_anchoring in anchoring:
+            if wheel in accepted and wheel not in refused:
+                track.after_push()
             if was_anchoring and track.reanchored and self._on_event is not None:
-                self._on_event("reanchored", wheel, offset_deg=track._offset_h)
+                self._on_event("reanchored", wheel, offset_deg=track.reanchor_offset_deg)
             if track.events:
                 events, track.events = track.events, []
                 if self._fresh_bad is None:
@@ -686,10 +689,7 @@ class ReadingsEngine:
             track.alive = True
             frame = data.get("frame")
             if frame is not None and (track.frame is None or not np.allclose(track.frame.k, frame.k, atol=1e-7)):
-                keep = track.needs_anchor, track._old_R, track._old_up, track.last_valid
-                track.set_frame(frame, float(data.get("sigma_deg", 0.0)))
-                if keep[0] and track.frame is not None:  # same sensor, calibration restored: still re-anchor
-                    track.needs_anchor, track._old_R, track._old_up, track.last_valid = keep
+                track.recalibrated(frame, float(data.get("sigma_deg", 0.0)))
         elif what == "alive":
             track.alive = True
             track.suspended = False
@@ -698,8 +698,7 @@ class ReadingsEngine:
 
     def _publish(self, now_mono: float) -> None:
         self._last_pub_mono = now_mono
-        # the four wheels' window statistics in one vectorised pass, before each wheel reads its own
-        AveragingWindow.estimate_all([t.estimator.window for t in self.tracks.values() if t.estimator is not None])
+        self._bank.refresh()  # the four wheels' window statistics in one vectorised pass, before each reads its own
         wheels = {w: t.live(now_mono) for w, t in self.tracks.items()}
         result = compute_alignment({w: lw.reading for w, lw in wheels.items()})
         reading = LiveReading(self._epoch, self._t, result, MappingProxyType(wheels))

@@ -1,0 +1,285 @@
+"""One wheel sensor's samples → ``alignment.WheelReading``: the window, stationarity, drift and runout tied
+to ``calibration.heading_deg`` / ``camber_deg``.
+
+Pure math, no CAN.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from toecan.alignment import WheelReading, side as wheel_side
+from toecan.calibration import SensorFrame, camber_deg, heading_deg
+from toecan.geometry import euler_to_matrix
+from toecan.geometry_twins import HeadingPlane, Rot9, Vec3, camber_of, euler_rows, mat_vec, rows_of, wrap
+from toecan.protocol import EULER_DEG_PER_LSB
+
+from .drift import DriftEstimator
+from .runout import RunoutCompensator
+from .samples import EstimatorError, check_samples, one_sample
+from .stationarity import StationarityDetector
+from .window import AveragingWindow, WindowEstimate, window_from_matrices
+
+__all__ = ["WheelEstimator"]
+
+Array = NDArray[np.float64]
+
+
+class WheelEstimator:
+    """One wheel sensor's samples → ``WheelReading`` (heading, camber, 1σ, validity).
+
+    Procedure: stream samples with ``push`` (or still blocks with
+    ``push_block``); ``set_reference()`` while the sensor is still in the
+    zeroing fixture; after mounting, ``reading()``; for runout,
+    ``capture_runout(0)``, roll the wheel 180°, ``capture_runout(1)`` — from
+    then on readings at either position are compensated.
+
+    Heading: ``calibration.heading_deg`` of the window's mean orientation
+    against the reference, minus ``drift × (t − t_ref)`` when
+    ``drift_correction`` (the drift rate comes from every still period seen:
+    in the fixture and on the wheel). Camber: ``calibration.camber_deg`` with
+    the vertical from the gyro (``camber_source="gyro"``: ``R_nowᵀ·up_G0``,
+    ``up_G0`` the fixture's normal ``R_ref·k`` unless given) or from the mean
+    accelerometer vector (``"accel"``: no drift, but its bias tilts it).
+
+    Sigmas (1σ, degrees): heading = √(sem_ref² + sem_now² + (σ_rate·Δt)² +
+    q²·Δt) with the errors of the two window means about k (standard error
+    plus the quantisation bias for samples of ``resolution_deg`` steps,
+    ``WindowEstimate.mean_error_about_deg``; default the bus LSB), the drift
+    rate's uncertainty when correcting (else the bias prior's σ·Δt, if given:
+    the drift left in) and the angle random walk q (°/√s, given or estimated)
+    accumulated since the reference.
+    Camber (gyro) = √(sem_ref² + sem_now² + q²·Δt) about the housing x-axis;
+    camber (accel) = accelerometer standard error over 1 g, plus
+    ``calibration_sigma_deg`` (k's error tilts the accelerometer's vertical in
+    S one for one; with the gyro vertical it cancels to first order). NaN when
+    unknown (no drift period yet while correcting).
+
+    Valid: reference set, window full, sensor still.
+    """
+
+    def __init__(
+        self,
+        wheel: str,
+        frame: SensorFrame,
+        *,
+        window_samples: int = 200,
+        settle_s: float = 1.5,
+        spread_limit_deg: float = 0.03,
+        trend_limit_deg: float = 0.05,
+        check_interval_s: float = 0.1,
+        drift_correction: bool = True,
+        arw_deg_per_rt_h: float | None = None,
+        bias_prior_deg_per_h: float | None = None,
+        min_drift_period_s: float = 3.0,
+        camber_source: Literal["gyro", "accel"] = "gyro",
+        calibration_sigma_deg: float = 0.0,
+        resolution_deg: float = EULER_DEG_PER_LSB,
+    ) -> None:
+        try:
+            self.side = wheel_side(wheel)
+        except ValueError as exc:
+            raise EstimatorError(str(exc)) from None
+        if not isinstance(frame, SensorFrame):
+            raise EstimatorError(f"frame must be a calibration.SensorFrame, got {type(frame).__name__}")
+        if camber_source not in ("gyro", "accel"):
+            raise EstimatorError(f"camber_source must be 'gyro' or 'accel', got {camber_source!r}")
+        if not (math.isfinite(calibration_sigma_deg) and calibration_sigma_deg >= 0):
+            raise EstimatorError(f"calibration_sigma_deg must be ≥ 0, got {calibration_sigma_deg!r}")
+        if not (math.isfinite(resolution_deg) and resolution_deg >= 0):
+            raise EstimatorError(f"resolution_deg must be ≥ 0, got {resolution_deg!r}")
+        self.resolution_deg = float(resolution_deg)
+        self.wheel = wheel
+        self.frame = frame
+        self.window = AveragingWindow(window_samples)
+        self.detector = StationarityDetector(settle_s, spread_limit_deg, trend_limit_deg,
+                                             check_interval_s=check_interval_s)
+        self.drift = DriftEstimator(
+            arw_deg_per_rt_h, min_duration_s=min_drift_period_s, trim_s=settle_s, bias_prior_deg_per_h=bias_prior_deg_per_h
+        )
+        self.runout = RunoutCompensator()
+        self.drift_correction = bool(drift_correction)
+        self.camber_source = camber_source
+        self.calibration_sigma_deg = float(calibration_sigma_deg)
+        self._anchor: Rot9 | None = None  # orientation at the start of the open still period
+        self._plane: HeadingPlane | None = None  # headings against the anchor, with ...
+        self._plane_up: Array | None = None  # ... the up_G0 it was made with (None: the anchor's vertical)
+        self.R_ref: Array | None = None
+        self.t_ref_s: float | None = None
+        self.up_G0: Array | None = None
+        self._ref_window: WindowEstimate | None = None
+        # derived from the reference, made when first needed: (R_ref, up_G0, frame, resolution) they were made
+        # from, the heading plane, the reference window's mean errors about k and i
+        self._ref_derived: tuple[Array, Array, SensorFrame, float, HeadingPlane, float, float] | None = None
+
+    # -- samples -----------------------------------------------------------
+
+    def _vertical_for(self, R_anchor: Array) -> Array:
+        return self.up_G0 if self.up_G0 is not None else R_anchor @ self.frame.k
+
+    def _vertical3(self, R_anchor: Rot9) -> Vec3:
+        """``_vertical_for`` in plain floats."""
+        v = self.up_G0 if self.up_G0 is not None else None
+        if v is not None:
+            return (float(v[0]), float(v[1]), float(v[2]))
+        k = self.frame.k
+        return mat_vec(R_anchor, (float(k[0]), float(k[1]), float(k[2])))
+
+    def push(self, t_s: float, euler_deg: ArrayLike, accel_g: ArrayLike) -> None:
+        """Stream one sample (plain floats: eq. (1) and the heading by the scalar twins)."""
+        t, e, a = one_sample(t_s, euler_deg, accel_g)
+        R = euler_rows(*e)
+        if self.push_rows(t, R, a):
+            self.detector.check(t)
+        self.push_drift(t, R)
+
+    def push_rows(self, t: float, R: Rot9, a: Vec3) -> bool:
+        """First half of ``push`` (a checked sample, its eq. (1) matrix as ``euler_rows``): into the window
+        and the stationarity buffer. True when the detector's check falls due; after the check (``push``
+        runs it, ``WheelBank`` runs the wheels' due checks in one pass) call ``push_drift``."""
+        self.window.push_rows(t, R, a)
+        return self.detector.push_rows(t, R, a)
+
+    def push_drift(self, t: float, R: Rot9) -> None:
+        """Second half of ``push``, after the check: the drift estimator takes the sample with the verdict."""
+        if self.detector.stationary:
+            if self._anchor is None:
+                self._anchor = R
+                self._plane = None
+            if self._plane is None or self._plane_up is not self.up_G0:
+                self._plane = HeadingPlane(self.frame, self._anchor, self._vertical3(self._anchor))
+                self._plane_up = self.up_G0
+            self.drift.push(t, self._plane.heading_deg(R), True)
+        else:
+            self._anchor = None
+            self.drift.push(t, 0.0, False)
+
+    def push_block(self, t_s: ArrayLike, euler_deg: ArrayLike, accel_g: ArrayLike) -> WindowEstimate:
+        """A block the caller asserts is one still period (a capture, a dwell): vectorised.
+
+        The window takes its last samples, the drift estimator the whole block
+        as one period (if long enough), and the stationarity verdict is judged
+        on its last ``settle_s``. Raises EstimatorError if that part is not
+        still (nothing is kept then). Returns the statistics of the block's
+        last ``settle_s``.
+        """
+        t, e, a = check_samples(t_s, euler_deg, accel_g)
+        Rs = euler_to_matrix(e[:, 0], e[:, 1], e[:, 2])
+        tail = t >= t[-1] - self.detector.window_s
+        w = window_from_matrices(t[tail], Rs[tail], a[tail])
+        if w.spread_deg > self.detector.spread_limit_deg or w.trend_deg > self.detector.trend_limit_deg:
+            raise EstimatorError(
+                f"block is not still: spread {w.spread_deg:.4f}° and trend {w.trend_deg:.4f}° over its last "
+                f"{self.detector.window_s:g} s (limits {self.detector.spread_limit_deg:g}°, "
+                f"{self.detector.trend_limit_deg:g}°)"
+            )
+        self.drift.close()
+        self._anchor = None
+        self._plane = None
+        self.window.push_matrices(t, Rs, a)
+        self.detector.push_judged(t, Rs, a, w)
+        if len(t) >= 3 and float(t[-1] - t[0]) >= self.drift.min_duration_s:
+            h = heading_deg(self.frame, Rs[0], Rs, self._vertical_for(Rs[0]))
+            self.drift.add_period(t, np.atleast_1d(h))
+        return w
+
+    @property
+    def stationary(self) -> bool:
+        return self.detector.stationary
+
+    # -- procedure ---------------------------------------------------------
+
+    def set_reference(self, up_G0: ArrayLike | None = None) -> None:
+        """Take the current window as the reference pose (sensor still in the zeroing fixture)."""
+        if not self.window.full:
+            raise EstimatorError(
+                f"{self.wheel}: the averaging window holds {len(self.window)} of {self.window.length} samples"
+            )
+        if not self.stationary:
+            raise EstimatorError(f"{self.wheel}: the sensor is not still; the reference needs a settled sensor")
+        w = self.window.estimate()
+        self.R_ref = w.R_mean
+        self.t_ref_s = w.t_mean_s
+        if up_G0 is None:
+            self.up_G0 = w.R_mean @ self.frame.k
+        else:
+            u = np.asarray(up_G0, dtype=float)
+            if u.shape != (3,) or not np.all(np.isfinite(u)) or np.linalg.norm(u) == 0:
+                raise EstimatorError(f"up_G0 must be a finite non-zero 3-vector, got {up_G0!r}")
+            self.up_G0 = u / np.linalg.norm(u)
+        self._ref_window = w
+        self.runout.clear()
+
+    def _reference_derived(self) -> tuple[HeadingPlane, float, float]:
+        """The heading plane of the reference and its window's mean errors about k and i (made once)."""
+        assert self.R_ref is not None and self.up_G0 is not None and self._ref_window is not None
+        d = self._ref_derived
+        if d is None or d[0] is not self.R_ref or d[1] is not self.up_G0 or d[2] is not self.frame \
+                or d[3] != self.resolution_deg:
+            ref, res = self._ref_window, self.resolution_deg
+            up = self.up_G0
+            plane = HeadingPlane(self.frame, rows_of(self.R_ref), (float(up[0]), float(up[1]), float(up[2])))
+            d = (self.R_ref, self.up_G0, self.frame, res, plane,
+                 ref.mean_error_about_deg(self.frame.k, res), ref.mean_error_about_deg(self.frame.i, res))
+            self._ref_derived = d
+        return d[4], d[5], d[6]
+
+    def _raw_reading(self, drift_correction: bool | None = None, use_prior: bool = True) -> WheelReading:
+        correct = self.drift_correction if drift_correction is None else bool(drift_correction)
+        if self.R_ref is None or self.t_ref_s is None or self._ref_window is None or self.up_G0 is None:
+            return WheelReading.missing()
+        w = self.window.estimate()
+        dt = w.t_mean_s - self.t_ref_s
+        plane, ref_err_k, ref_err_i = self._reference_derived()
+        h = plane.heading_deg(rows_of(w.R_mean))  # calibration.heading_deg(frame, R_ref, R_mean, up_G0)
+        rate, rate_sigma = self.drift.estimate(use_prior)
+        q = self.drift.arw_estimate_deg_per_rt_h / 60.0
+        k_now, i_now = self.frame.k, self.frame.i
+        res = self.resolution_deg
+        var_h = ref_err_k**2 + w.mean_error_about_deg(k_now, res) ** 2 + q * q * abs(dt)
+        if correct:
+            h -= rate * dt
+            var_h += (rate_sigma * dt) ** 2  # NaN while nothing is known about the drift
+        elif self.drift.bias_prior_deg_per_h is not None:
+            var_h += (self.drift.bias_prior_deg_per_h / 3600.0 * dt) ** 2  # the drift left in
+        if self.camber_source == "gyro":
+            up = self.up_G0.tolist()  # the vertical in G now: R_meanᵀ·up_G0
+            R = w.R_mean.tolist()
+            up_now = (R[0][0] * up[0] + R[1][0] * up[1] + R[2][0] * up[2],
+                      R[0][1] * up[0] + R[1][1] * up[1] + R[2][1] * up[2],
+                      R[0][2] * up[0] + R[1][2] * up[1] + R[2][2] * up[2])
+            c = camber_of(self.frame, up_now, self.side)  # calibration.camber_deg(frame, R_meanᵀ·up_G0, side)
+            var_c = ref_err_i**2 + w.mean_error_about_deg(i_now, res) ** 2 + q * q * abs(dt)
+        else:
+            c = float(camber_deg(self.frame, w.accel_mean_g, self.side))  # type: ignore[arg-type]
+            g = float(np.linalg.norm(w.accel_mean_g))
+            sem_lat = float(np.linalg.norm(w.accel_sem_g * np.abs(self.frame.j)))
+            var_c = math.degrees(sem_lat / g) ** 2 + self.calibration_sigma_deg**2
+        valid = self.window.full and self.stationary
+        h = wrap(h)
+        return WheelReading(h, c, math.sqrt(var_h), math.sqrt(var_c), valid=bool(valid))
+
+    def reading(
+        self, position: int = 0, *, drift_correction: bool | None = None, use_prior: bool = True
+    ) -> WheelReading:
+        """The wheel's reading now, runout-compensated at ``position`` once runout was captured.
+
+        ``drift_correction`` / ``use_prior`` override the estimator's settings
+        for this reading (so one estimator can show what the correction buys).
+        """
+        r = self._raw_reading(drift_correction, use_prior)
+        if self.runout.ready and r.valid:
+            return self.runout.compensate(r, position)
+        return r
+
+    def capture_runout(self, position: int) -> WheelReading:
+        """Store the current (uncompensated) reading at wheel position 0 or 1; returns it."""
+        r = self._raw_reading()
+        if not r.valid:
+            raise EstimatorError(f"{self.wheel}: no valid reading to capture for runout (not still or no reference)")
+        self.runout.add(position, r)
+        return r
