@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from toecan.alignment import WheelReading
-from toecan.calibration import CalibrationError, SensorFrame, camber_deg, heading_deg, sensor_frame
+from toecan.calibration import SensorFrame, camber_deg, heading_deg, sensor_frame
 from toecan.estimators import (
     AveragingWindow,
     DriftEstimator,
@@ -21,16 +21,6 @@ from toecan.estimators import (
     window_estimate,
 )
 from toecan.estimators.drift import _OpenPeriod, _RunningLine
-from toecan.geometry_twins import (
-    HeadingPlane as _HeadingPlane,
-    camber_of as _camber_of,
-    deviations_deg as _deviations_deg,
-    euler_of as _euler_of,
-    euler_rows as _euler_rows,
-    mean_rotation_of as _mean_rotation_of,
-    rows_of as _rows,
-    wrap as _wrap,
-)
 from toecan.geometry import axis_angle, euler_to_matrix, matrix_to_euler, mean_rotation, rotation_about, wrap_deg
 from toecan.protocol import EULER_DEG_PER_LSB
 
@@ -496,73 +486,12 @@ def test_wheel_estimator_camber_from_the_accelerometer() -> None:
 # samples the obvious way, on seeded streams.
 
 
-def random_rotations(rng: np.random.Generator, n: int) -> np.ndarray:
-    e = np.column_stack([rng.uniform(-180, 180, n), rng.uniform(-89.9, 89.9, n), rng.uniform(-180, 180, n)])
-    return euler_to_matrix(*e.T)
-
-
-def test_scalar_eq1_twin_equals_geometry_on_random_inputs() -> None:
-    rng = np.random.default_rng(31)
-    e = np.column_stack([rng.uniform(-180, 180, 2000), rng.uniform(-90, 90, 2000), rng.uniform(-180, 180, 2000)])
-    e[:4] = [[180.0, 90.0, -180.0], [-180.0, -90.0, 0.0], [0.0, 0.0, 0.0], [1e-9, -1e-9, 359.0]]
-    want = euler_to_matrix(*e.T)
-    got = np.array([_euler_rows(*row) for row in e.tolist()]).reshape(-1, 3, 3)
-    np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
-
-
-def test_scalar_heading_twin_equals_calibration_on_random_inputs() -> None:
-    rng = np.random.default_rng(32)
-    for _ in range(300):
-        frame = sensor_frame(np.array([0.0, 0.0, 1.0]) + rng.normal(0.0, 0.05, 3))
-        R_ref, R_now = random_rotations(rng, 2)
-        # mostly small turns (a wheel's heading), some of any size, the vertical tilted a little or not given
-        if rng.random() < 0.7:
-            R_now = R_ref @ rotation_about(frame.k + rng.normal(0, 0.02, 3), rng.normal(0.0, 5.0))
-        up = R_ref @ frame.k if rng.random() < 0.5 else R_ref @ frame.k + rng.normal(0.0, 0.03, 3)
-        want = heading_deg(frame, R_ref, R_now, up)
-        got = _HeadingPlane(frame, _rows(R_ref), tuple(up)).heading_deg(_rows(R_now))
-        assert abs(float(wrap_deg(got - want))) < 1e-12
-        assert -180.0 < got <= 180.0
-    with pytest.raises(CalibrationError, match="vertical"):  # the same refusal as heading_deg
-        _HeadingPlane(FRAME, _rows(np.eye(3)), tuple(FRAME.i))
+# (the scalar twins of toecan.geometry / toecan.calibration are held equal to them in test_geometry_twins.py)
 
 
 def reference_deviations_deg(R_mean: np.ndarray, Rs: np.ndarray) -> np.ndarray:
     axis, angle = axis_angle(np.swapaxes(R_mean, -1, -2) @ Rs, degrees=True)
     return axis * np.asarray(angle)[..., None]
-
-
-@pytest.mark.parametrize("spread_deg", [0.0, 1e-14, 0.01, 30.0, 120.0])
-def test_window_deviation_twin_equals_axis_angle(spread_deg: float) -> None:
-    rng = np.random.default_rng(33)
-    R_mean = random_rotations(rng, 1)[0]
-    axes = rng.normal(size=(500, 3))
-    Rs = R_mean @ rotation_about(axes, rng.normal(0.0, spread_deg, 500))
-    Rs[0] = R_mean  # a sample exactly at the mean
-    np.testing.assert_allclose(_deviations_deg(R_mean, Rs), reference_deviations_deg(R_mean, Rs), rtol=0, atol=1e-12)
-
-
-def test_scalar_mean_rotation_camber_and_wrap_twins_equal_the_pure_modules() -> None:
-    rng = np.random.default_rng(38)
-    for _ in range(200):
-        R0 = random_rotations(rng, 1)[0]
-        spread = rng.choice([1e-3, 1.0, 60.0])
-        Rs = R0 @ rotation_about(rng.normal(size=(20, 3)), rng.normal(0.0, spread, 20))
-        np.testing.assert_allclose(_mean_rotation_of(Rs.mean(axis=0)), mean_rotation(Rs), rtol=0, atol=1e-12)
-        frame = sensor_frame(np.array([0.0, 0.0, 1.0]) + rng.normal(0.0, 0.05, 3))
-        up = rng.normal(size=3) + [0.0, 0.0, 3.0]
-        for side in ("left", "right"):
-            assert _camber_of(frame, tuple(up), side) == pytest.approx(camber_deg(frame, up, side), abs=1e-12)
-    for h in [-540.0, -180.0, -179.999, 0.0, 179.999, 180.0, 359.0, 1e-17, *rng.uniform(-1000, 1000, 100)]:
-        assert _wrap(h) == pytest.approx(float(wrap_deg(h)), abs=1e-12)
-        assert -180.0 < _wrap(h) <= 180.0
-
-
-def test_scalar_inverse_eq1_twin_equals_geometry() -> None:
-    rng = np.random.default_rng(36)
-    Rs = np.concatenate([random_rotations(rng, 500), euler_to_matrix([30.0, -70.0], [90.0, -90.0], [10.0, 5.0])])
-    for R in Rs:
-        np.testing.assert_allclose(_euler_of(R), matrix_to_euler(R), rtol=0, atol=1e-12)
 
 
 @pytest.mark.parametrize("kind", ["still", "constant", "sweep", "tumble", "short"])
