@@ -88,10 +88,6 @@ class Frame(NamedTuple):
         return bool(self.flags & EXTENDED)
 
     @property
-    def is_remote(self) -> bool:
-        return bool(self.flags & REMOTE)
-
-    @property
     def is_error(self) -> bool:
         return bool(self.flags & ERROR)
 
