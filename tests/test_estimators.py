@@ -847,3 +847,14 @@ def test_wheels_streamed_together_equal_each_streamed_alone() -> None:
                          "FR": (t_next, (0.0, 0.0, 0.0), (0.0, 0.0, 1.0))})
     assert set(refused) == {"FL"} and "not finite" in str(refused["FL"])
     assert len(together[0].window) == n[0] and together[1].window.rows()[-1, 0] == t_next
+
+
+def test_the_estimators_and_their_twins_import_no_can_library() -> None:
+    # Pure math, free of CAN: the estimators take one constant from toecan.protocol (the bus LSB), not its codecs.
+    import subprocess
+    import sys
+
+    code = ("import sys, toecan.estimators, toecan.geometry_twins; "
+            "print(sorted(m for m in ('can', 'canopen', 'cantools', 'toecan.master', 'toecan.node') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
+    assert out.stdout.strip() == "[]", out.stdout + out.stderr
