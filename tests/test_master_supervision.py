@@ -174,6 +174,51 @@ def test_a_stalled_receive_thread_loses_no_live_wheel(harness: Harness) -> None:
     assert all(link.alive for link in harness.sup.links.values())
 
 
+def _run_with_a_stall(harness: Harness, frames: list[Frame], stall: tuple[float, float], until: float) -> None:
+    """The whole process is frozen during ``stall``: nothing is sent, handed over or checked then."""
+    queue = sorted(frames, key=lambda f: f.t_wire)
+    i = 0
+    while harness.time.t <= until:
+        if stall[0] <= harness.time.t < stall[1]:
+            harness.time.t = stall[1]
+        while i < len(queue) and queue[i].t_wire <= harness.time.t:
+            harness.deliver(queue[i])
+            i += 1
+        harness.sup.check()
+        harness.time.t += TICK_S
+
+
+def _stalled_wire(t0: float, stall: tuple[float, float], *, fl_resumes: bool) -> list[Frame]:
+    """SYNCs and heartbeats that stop while the process is frozen; after it the SYNC comes first and
+    the heartbeats 30 ms later (the in-process sender's thread runs later); FL may never come back."""
+    before = [f for f in wire(stall[0], t_start=t0)]
+    after = [f for f in wire(t0 + 3.0, t_start=stall[1]) if f.kind == "sync"]
+    for f in wire(t0 + 3.0, t_start=stall[1] + 0.03):
+        if f.kind == "hb" and (fl_resumes or f.wheel != "FL"):
+            after.append(f)
+    return before + after
+
+
+def test_a_stall_of_the_whole_process_loses_no_wheel_whose_sender_stalled_with_it(harness: Harness) -> None:
+    """Simulated sensors in the master's process freeze with it for 0.5 s; after it the first SYNC is
+    handed over before any heartbeat: no wheel is lost."""
+    t0 = harness.time.t
+    stall = (t0 + 1.0, t0 + 1.5)
+    _run_with_a_stall(harness, _stalled_wire(t0, stall, fl_resumes=True), stall, until=t0 + 3.0)
+    assert harness.kinds("lost") == []
+    assert harness.sup.stalls == 1
+
+
+def test_a_node_that_stops_during_a_stall_is_still_lost_soon_after_it(harness: Harness) -> None:
+    t0 = harness.time.t
+    stall = (t0 + 1.0, t0 + 1.5)
+    _run_with_a_stall(harness, _stalled_wire(t0, stall, fl_resumes=False), stall, until=t0 + 3.0)
+    lost = harness.kinds("lost")
+    assert [w for w, _, _ in lost] == ["FL"]
+    # judged again lost_after_s after the stall ended, at the latest one tick later
+    assert stall[1] + LIMIT_S - 1e-9 <= lost[0][2] <= stall[1] + LIMIT_S + TICK_S + 1e-9
+
+
 def test_a_receive_path_lagging_for_seconds_loses_no_live_wheel(harness: Harness) -> None:
     """A lag that grows to 0.9 s and stays there with ±0.3 s jitter (UML, a loaded lift-controller PC)."""
     t0 = harness.time.t

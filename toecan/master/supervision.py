@@ -25,7 +25,13 @@ frame that much younger (at 25 Hz SYNC that is within 40 ms). When no frame
 at all arrives (a dead bus, or a dead receive path) bus time stops; after
 ``SILENCE_MARGIN_S`` (1 s) of silence it runs on with the wall clock, so a
 dead bus still loses every wheel, ``lost_after_s`` + 1 s after its last
-heartbeat at the latest. Frame timestamps are only ever compared with each
+heartbeat at the latest. When this process itself stalled (the supervisor's
+pass comes more than half of ``lost_after_s`` after the one before: a
+loaded PC or User-Mode Linux descheduled it), senders in the same process
+(simulated sensors on a virtual bus) were frozen too and may not have sent
+their heartbeat yet when another frame moves bus time on: the supervisor
+then waits ``lost_after_s`` of wall time before it judges again, so a node
+that really stopped is lost at most that much later. Frame timestamps are only ever compared with each
 other (interfaces differ in their clocks' epochs); the wall clock only
 measures elapsed time (``time.monotonic``).
 
@@ -125,6 +131,10 @@ class BusClock:
         self._latest = (float(wall()), float(mono()))  # (bus time, monotonic time it was reached); one tuple: atomic
         self.frames = 0  # seen by the listener
         self.steps = 0  # clock steps absorbed
+
+    def monotonic(self) -> float:
+        """Elapsed seconds on the clock's monotonic source (the supervisor's stall detection)."""
+        return float(self._mono())
 
     def observe(self, t_s: float | None) -> float:
         """Take one frame's timestamp into account; returns bus time after it (Notifier thread)."""
@@ -402,6 +412,9 @@ class NodeSupervisor:
         self._manager = threading.Thread(target=self._run_manager, name="toecan-master-nodes", daemon=True)
         self._supervisor = threading.Thread(target=self._run_supervisor, name="toecan-master-heartbeat", daemon=True)
         self._ready_cond = threading.Condition()
+        self._last_pass: float | None = None  # monotonic time of the last check(), for stall detection
+        self._judge_from = 0.0  # monotonic time from which check() judges again after a stall
+        self.stalls = 0  # passes that came late enough to count as a stall of this process
 
     def start(self, adopt: bool = True, supervise: bool = True) -> None:
         """Listen to the bus clock and start the threads.
@@ -586,6 +599,15 @@ class NodeSupervisor:
         """One supervision pass: mark lost every alive wheel whose heartbeat is ``lost_after_s`` of bus time
         old (with its ``lost`` event); returns those wheels."""
         limit = self.config.lost_after_s
+        mono = self.clock.monotonic()
+        last, self._last_pass = self._last_pass, mono
+        if last is not None and mono - last > limit / 2:
+            self.stalls += 1
+            self._judge_from = mono + limit
+            log.info("supervision: this process stalled for %.3f s; heartbeats are judged again in %.3f s",
+                     mono - last, limit)
+        if mono < self._judge_from:
+            return []
         now = self.clock.now()
         newly_lost: list[str] = []
         for link in self.links.values():
