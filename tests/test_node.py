@@ -232,10 +232,13 @@ def test_boot_up_heartbeat_and_nmt_states(rig: Rig) -> None:
     n = len(rig.watch.frames(0x701))
     wait_until(lambda: len(rig.watch.frames(0x701)) >= n + 5, "heartbeats at the new period")
     for command, state in ((0x01, 0x05), (0x02, 0x04), (0x80, 0x7F), (0x01, 0x05)):
-        rig.nmt(command)
         n = len(rig.watch.frames(0x701))
-        wait_until(lambda: len(rig.watch.frames(0x701)) >= n + 2, "heartbeats")
-        assert heartbeat_states(rig, n + 1)[-1] == state
+        rig.nmt(command)
+        # heartbeats already on their way may carry the old state (20 ms period, a loaded machine)
+        wait_until(lambda: heartbeat_states(rig, n)[-1:] == [state], f"a heartbeat with state {state:#04x}")
+        m = len(rig.watch.frames(0x701))
+        wait_until(lambda: len(rig.watch.frames(0x701)) >= m + 2, "heartbeats")
+        assert set(heartbeat_states(rig, m)) == {state}  # and it stays
         assert node.nmt_state == state and node.nmt.state == node.nmt_state.canopen_name
     rig.write(0x1017, 0, 0)  # heartbeat off
     time.sleep(0.3)  # one may have been on its way
