@@ -52,7 +52,12 @@ def test_operator_sim_runs_to_the_end_and_prints_the_report_json_then_live_json_
             assert types[-1] == "report" and "reading" in types and "event" in types
             assert records[-1]["meta"]["calibrated"] == []
             readings = [r for r in records if r["type"] == "reading"]
-            assert all(r["wheels"][w]["valid"] for r in readings for w in WHEELS)
+            # a stall of this loaded process (sensors and master share it) leaves a gap in the samples: a
+            # reading is then honestly invalid for a moment; nothing else may make one invalid
+            timing = {"no samples", "stillness unknown: samples missing", "settling"}
+            wheels = [r["wheels"][w] for r in readings for w in WHEELS]
+            assert all(lw["valid"] or set(lw["reasons"]) <= timing for lw in wheels), wheels
+            assert any(all(r["wheels"][w]["valid"] for w in WHEELS) for r in readings)
             kinds = {r["kind"] for r in records if r["type"] == "event"}
             assert "calibration-stored" not in kinds and "step-done" in kinds
     finally:

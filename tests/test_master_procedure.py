@@ -69,8 +69,15 @@ def test_the_whole_procedure_end_to_end(rig: Rig) -> None:
     # the stream: callbacks got readings, an iterator yields the live values, all valid and current
     assert len(via_callback) > 20 and via_callback[-1].valid
     with m.readings() as it:
-        live = [it.get(timeout_s=2.0) for _ in range(3)]
-    assert all(r.valid for r in live) and live[2].epoch > live[0].epoch
+        stream = [it.get(timeout_s=2.0) for _ in range(12)]
+    # A stall of this loaded process (sensors and master share it) leaves a gap in the samples: a reading
+    # is then honestly invalid for a moment (no samples, stillness unknown, settling again); nothing else
+    # may make one invalid.
+    timing = {"no samples", "stillness unknown: samples missing", "settling"}
+    assert all(set(w.reasons) <= timing for r in stream for w in r.wheels.values() if not w.valid), [
+        (w.wheel, w.reasons) for r in stream for w in r.wheels.values() if not w.valid]
+    live = [r for r in stream if r.valid]
+    assert len(live) >= 3 and live[-1].epoch > live[0].epoch
     assert live[-1].result.toe_deg["FL"] == pytest.approx(v.toe_deg["FL"], abs=TOL_DEG)
     assert all(lw.runout_compensated and lw.position == 1 for lw in live[-1].wheels.values())
 

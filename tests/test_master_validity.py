@@ -60,12 +60,13 @@ class Worker:
         self.track = self.engine.tracks["FR"]
 
     def push(self, euler: tuple[float, float, float] = (0.1, 0.2, 0.3), *, status: int = OK_STATUS,
-             problem: str = "", n: int = 1, skip: int = 0) -> LiveReading:
+             problem: str = "", n: int = 1, skip: int = 0, late_s: float = 0.0) -> LiveReading:
         self.epoch += skip  # sample sets lost on the way
         for _ in range(n):
             self.epoch += 1
             t = T0 + self.epoch / RATE
-            s = Sample("FR", self.epoch, t, euler, (0.0, 0.0, 1.0), status, self.epoch & 0xFF, problem)
+            s = Sample("FR", self.epoch, t, euler, (0.0, 0.0, 1.0), status, self.epoch & 0xFF, problem,
+                       arrival_s=t + 0.001 + late_s)
             self.engine._step(SampleSet(self.epoch, t, {"FR": s}), 1000.0 + 0.02 * self.epoch)  # each published
         assert self.engine.latest is not None
         return self.engine.latest
@@ -164,6 +165,23 @@ def test_a_turn_at_the_fastest_plausible_rate_is_no_jump(worker: Worker) -> None
     for k in range(1, 41):
         worker.push((0.1 + 9.0 * k, 0.2, 0.3))
     assert worker.fr().rejected == {} and worker.input_events() == []
+
+
+def test_a_late_answer_carrying_a_newer_sample_is_no_jump(worker: Worker) -> None:
+    # The sensor answered this SYNC 0.3 s late with its newest sample (a simulator beside a stalled
+    # master): 150° from the last one is 15000°/s by the SYNC times, but only 500°/s by the frame's.
+    worker.push((150.1, 0.2, 0.3), late_s=0.3)
+    assert worker.fr().rejected == {} and worker.input_events() == []
+
+
+def test_a_late_answer_does_not_hide_a_jump_too_fast_even_for_its_arrival(worker: Worker) -> None:
+    r = worker.push((150.1, 0.2, 0.3), late_s=0.05)  # 150° in 61 ms of arrival time: 2500°/s
+    assert "impossible jump" in r.wheels["FR"].reasons
+
+
+def test_an_arrival_time_of_another_clock_widens_nothing(worker: Worker) -> None:
+    r = worker.push((150.1, 0.2, 0.3), late_s=3600.0)  # a timestamp an hour off: not a late answer
+    assert "impossible jump" in r.wheels["FR"].reasons
 
 
 @pytest.mark.parametrize("state, reason", [

@@ -94,6 +94,9 @@ class Sample:
     status: int
     counter: int
     problem: str = ""  # why the sample must not be used, "what: detail" ("" when it passed every check)
+    #: when its later TPDO arrived (bus clock, s); its values are at most this new, though ``t_s`` is the
+    #: SYNC's time (a node that answers a SYNC late may send a newer sample than the SYNC's)
+    arrival_s: float = math.nan
 
 
 @dataclass(frozen=True)
@@ -174,10 +177,11 @@ class IngestStats:
 class _Half:
     """A TPDO1 or TPDO2 waiting for its partner with the same counter."""
 
-    __slots__ = ("counter", "values", "status", "problem", "data")
+    __slots__ = ("counter", "values", "status", "problem", "data", "arrival_s")
 
     def __init__(self, counter: int, values: tuple[float, float, float], status: int, problem: str = "",
-                 data: tuple[float | int, ...] = ()) -> None:
+                 data: tuple[float | int, ...] = (), arrival_s: float = math.nan) -> None:
+        self.arrival_s = arrival_s  # the frame's timestamp (bus clock)
         self.counter = counter
         self.values = values
         self.status = status
@@ -503,7 +507,8 @@ class Ingest(can.Listener):
                     ws.counters.malformed += 1  # type: ignore[union-attr]
                 return
             status = v[3] | (v[4] << 1) | (v[5] << 2) | (v[6] << 3) | (v[7] << 4)
-            half = _Half(v[8], (v[0], v[1], v[2]), status, check.problem(v, data), v)
+            half = _Half(v[8], (v[0], v[1], v[2]), status, check.problem(v, data), v,
+                         msg.timestamp or time.time())
             with self._lock:
                 self._pdo(ws, kind, half)  # type: ignore[arg-type]
         elif kind == _SYNC:
@@ -617,7 +622,8 @@ class Ingest(can.Listener):
         if problem:
             c.invalid += 1
         t = self._epoch_t.get(e, time.time())
-        sample = Sample(ws.wheel, e, t, euler.values, accel.values, euler.status | accel.status, counter, problem)
+        sample = Sample(ws.wheel, e, t, euler.values, accel.values, euler.status | accel.status, counter, problem,
+                        max(euler.arrival_s, accel.arrival_s))
         bucket = self._open.setdefault(e, {})
         bucket[ws.wheel] = sample
         if all(w.wheel in bucket for w in self._wheels.values() if w.active):

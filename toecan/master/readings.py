@@ -91,6 +91,11 @@ _IMU_FAULT = int(StatusFlag.IMU_FAULT)
 _CALIBRATION_VALID = int(StatusFlag.CALIBRATION_VALID)
 
 
+#: The longest a TPDO may come after its SYNC and still widen the jump allowance to its arrival (s); a
+#: larger gap is a clock of another epoch, not a late answer.
+_MAX_ANSWER_LAG_S = 2.0
+
+
 @dataclass(frozen=True)
 class WheelLive:
     """One wheel in a live reading.
@@ -279,7 +284,7 @@ class WheelTrack:
         self.samples += 1
         self.fault = bool(s.status & _IMU_FAULT)
         rows = euler_rows(*s.euler_deg)
-        problem = s.problem or self._jump(t, rows)
+        problem = s.problem or self._jump(t, rows, s.arrival_s)
         if problem:
             self._refuse(problem)
             return None
@@ -292,7 +297,7 @@ class WheelTrack:
         self.history.append((t, s.euler_deg, s.accel_g))
         return t, s.euler_deg, s.accel_g
 
-    def _jump(self, t: float, rows: Rot9) -> str:
+    def _jump(self, t: float, rows: Rot9, arrival_s: float = math.nan) -> str:
         """"" or why this sample cannot follow the last accepted one (faster than ``max_rate_deg_per_s``).
 
         A sample that agrees with the one refused just before (not with the
@@ -314,14 +319,17 @@ class WheelTrack:
                 self.needs_anchor = False
             return (f"jump held: the orientation stays {step:.2f}° from where it was {t - prev[0]:.3f} s "
                     "before" + ("; the heading reference is lost: zero again" if self.referenced else ""))
-        if self._reachable(prev, t, rows):
+        # A node that answered the SYNC late may send a newer sample than the SYNC's time (the
+        # simulator beside a stalled master): its values are at most as new as the frame.
+        newest = arrival_s if t < arrival_s <= t + _MAX_ANSWER_LAG_S else t
+        if self._reachable(prev, newest, rows):
             return ""
         self._jumped = (t, rows)
         step = rotation_between_deg(prev[1], rows)
         return (f"impossible jump: {step:.2f}° in {t - prev[0]:.3f} s "
                 f"(more than {self.config.max_rate_deg_per_s:g}°/s)")
 
-    def _reachable(self, since: tuple[float, Rot9], t: float, rows: Rot9) -> bool:
+    def _reachable(self, since: tuple[float, Rot9], t: float, rows: Rot9) -> bool:  # t: the newest it can be
         """Could the sensor have turned from ``since`` to ``rows`` by ``t`` at ``max_rate_deg_per_s``?"""
         c = self.config
         dt = max(t - since[0], 1.0 / c.sample_rate_hz)
@@ -443,7 +451,8 @@ class WheelTrack:
         elif not self.referenced:
             reasons.append("not zeroed")
         if not self.still:
-            reasons.append("moving")
+            # a window with a gap in its samples (a stall, lost frames) cannot say still; that is not motion
+            reasons.append("moving" if self._det.judgeable else "stillness unknown: samples missing")
         elif not self.settled:
             reasons.append("settling")
         reading = WheelReading.missing()
