@@ -500,7 +500,7 @@ def test_result_tpdos_follow_the_sync_also_where_the_master_cannot_see_its_own_f
 def test_only_the_eds_objects_exist_and_read_only_ones_refuse_writes() -> None:
     with rig(MasterConfig.quick(), sensors=False) as r:
         plc = r.plc
-        for index, sub in ((0x2000, 5), (0x3002, 5), (0x3006, 9), (0x3000, 11), (0x2010, 12)):
+        for index, sub in ((0x2000, 5), (0x3002, 5), (0x3006, 0x14), (0x3000, 11), (0x2010, 12)):
             with pytest.raises(SdoAbortedError) as exc:
                 plc.master.sdo.upload(index, sub)
             assert exc.value.code == NO_SUB, (hex(index), sub)

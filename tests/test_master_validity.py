@@ -37,11 +37,13 @@ from toecan.master.readings import LiveReading, ReadingsEngine
 from toecan.protocol import NmtState, StatusFlag
 from toecan.report import AlignmentReport
 from toecan.sim import GRADES
+from toecan.testing import wait_until
 
 ROOT = Path(__file__).resolve().parent.parent
 DBC = str(ROOT / "dbc" / "toecan.dbc")
 SENSOR_EDS = str(ROOT / "eds" / "toe_sensor.eds")
 SIM_EDS = str(ROOT / "eds" / "toe_sensor_sim.eds")
+MASTER_EDS = str(ROOT / "eds" / "toe_master.eds")
 RATE = 100.0
 OK_STATUS = int(StatusFlag.STATIONARY | StatusFlag.CALIBRATION_VALID)
 T0 = 1.7e9
@@ -245,6 +247,9 @@ class Bench:
             for sub, v in enumerate([*frame.k, *frame.i, 0.001], start=1):
                 node.sdo[0x2200][sub].raw = float(v)
             node.sdo[0x2200][8].raw = 1
+        self.plc = canopen.RemoteNode(0x10, MASTER_EDS)  # the lift controller reads the master's counters
+        self.plc.sdo.RESPONSE_TIMEOUT = 2.0
+        self.net.add_node(self.plc)
         self.results = Results()
         self.net.notifier.add_listener(self.results)
         self.real_fr: list[bytes] = []
@@ -263,9 +268,10 @@ class Bench:
     def fr_valid(self, timeout_s: float = 30.0) -> LiveReading:
         return self.master._engine.wait_for(lambda r: r.wheels["FR"].valid, timeout_s)
 
-    def fake_tpdo1(self, make: Callable[[int, int], tuple[int, int, int, int]]) -> None:
-        """FR's real TPDO1 off (COB-ID invalid, bit 31), a third party's in its place."""
-        self.sensors["FR"].sdo[0x1800][1].raw = 0x80000182
+    def fake_tpdo1(self, make: Callable[[int, int], tuple[int, int, int, int]], *, replace: bool = True) -> None:
+        """FR's real TPDO1 off (COB-ID invalid, bit 31), a third party's in its place (or beside it)."""
+        if replace:
+            self.sensors["FR"].sdo[0x1800][1].raw = 0x80000182
         self.fake_bus = can.Bus(interface="virtual", channel=self.rig.channel)
         self.fake_notifier = can.Notifier(self.fake_bus, [Faker(self.fake_bus, make)])
 
@@ -276,6 +282,15 @@ class Bench:
             self.fake_bus.shutdown()
             self.fake_notifier = self.fake_bus = None
         self.sensors["FR"].sdo[0x1800][1].raw = 0x182
+
+    def refused(self) -> dict[int, int]:
+        """The master's bad-input counters 0x3006:09..13, read by SDO through the master's EDS."""
+        return {sub: int(self.plc.sdo[0x3006][sub].raw) for sub in range(0x09, 0x14)}
+
+    def wait_refused(self, before: dict[int, int], sub: int, timeout_s: float = 20.0) -> dict[int, int]:
+        """Wait until 0x3006 ``sub`` and FR's 0x3006:0A have gone up from ``before``; the counters then."""
+        return wait_until(lambda: (lambda now: now if now[sub] > before[sub] and now[FR_INVALID] > before[FR_INVALID]
+                                   else None)(self.refused()), f"0x3006:{sub:02X} and 0x3006:0A going up", timeout_s)
 
     def last_real_counts(self) -> tuple[int, int, int]:
         yaw, pitch, roll = struct.unpack_from("<hhh", self.real_fr[-1])
@@ -382,6 +397,11 @@ def events_for(bench: Bench, reason: str) -> list[Any]:
             and e.data.get("reason") == reason]
 
 
+FR_INVALID = 0x0A  # 0x3006:0A: FR's refused samples
+# 0x3006 sub-index counting each reason (the EDS's "Values out of range" ... "Impossible jumps")
+REASON_SUB = {"value out of range": 0x0D, "value not available": 0x0E, "IMU fault": 0x0F, "saturated": 0x10,
+              "bad status": 0x11, "conflicting frames": 0x12, "impossible jump": 0x13}
+
 BAD_STREAMS: dict[str, tuple[str, Callable[[Bench], Callable[[int, int], tuple[int, int, int, int]]]]] = {
     # the issue's stream: yaw −32768, pitch 0x7FFF, roll −32768 with the counter and status of its TPDO2
     "not available": ("value not available", lambda b: lambda ctr, st: (-32768, 0x7FFF, -32768, st)),
@@ -398,6 +418,7 @@ def test_a_bad_tpdo1_stream_is_never_published_valid(bench: Bench, name: str) ->
     reason, make = BAD_STREAMS[name]
     good = bench.fr_valid()
     events_before = len(events_for(bench, reason))
+    refused_before = bench.refused()
     with watching(bench) as w:
         bench.fake_tpdo1(make(bench))
         try:
@@ -415,11 +436,18 @@ def test_a_bad_tpdo1_stream_is_never_published_valid(bench: Bench, name: str) ->
     assert ev.node_id == 2 and reason in ev.message
     assert bench.master.reading().wheels["FR"].rejected[reason] >= 1
     assert bench.master.stats().ingest.wheels["FR"].invalid >= 1
+    # on the bus too: the lift controller reads the count per wheel and per reason (0x3006), nothing else moved
+    after = bench.wait_refused(refused_before, REASON_SUB[reason])
+    for sub in (0x09, 0x0B, 0x0C, *(s for s in REASON_SUB.values() if s != REASON_SUB[reason])):
+        assert after[sub] == refused_before[sub], (hex(sub), refused_before, after)
+    sub = REASON_SUB[reason]
+    assert after[FR_INVALID] - refused_before[FR_INVALID] >= after[sub] - refused_before[sub]  # FR's are all of them
 
 
 def test_an_imu_fault_is_never_published_valid(bench: Bench) -> None:
     fr = bench.sensors["FR"]
     good = bench.fr_valid()
+    refused_before = bench.refused()
     with watching(bench) as w:
         fr.sdo[0x5F00][1].raw = 7  # simulation: IMU fault on (samples flagged, values frozen)
         try:
@@ -432,11 +460,34 @@ def test_an_imu_fault_is_never_published_valid(bench: Bench) -> None:
         bench.fr_valid()
     assert_never_wrong(w, good, "IMU fault")
     assert events_for(bench, "IMU fault")
+    after = bench.wait_refused(refused_before, REASON_SUB["IMU fault"])
+    assert after[0x0D] == refused_before[0x0D] and after[0x0E] == refused_before[0x0E]
+
+
+def test_a_second_producer_on_a_cob_id_is_never_published_valid_and_is_counted(bench: Bench) -> None:
+    """FR's real TPDO1 stays on; a third party sends another TPDO1 with the same counter, 0.5° off in yaw."""
+    good = bench.fr_valid()
+    refused_before = bench.refused()
+    with watching(bench) as w:
+        y, p, r = bench.last_real_counts()
+        bench.fake_tpdo1(lambda ctr, st: (min(y + 91, 32767), p, r, st), replace=False)
+        try:
+            w.bad_seen("conflicting frames")
+            time.sleep(1.0)
+            wait_sets(bench, bench.results.count(), n=5)
+        finally:
+            w.restored()
+            bench.real_tpdo1()
+        bench.fr_valid()
+    assert_never_wrong(w, good, "conflicting frames")
+    after = bench.wait_refused(refused_before, REASON_SUB["conflicting frames"])
+    assert bench.master.stats().ingest.wheels["FR"].conflicts == after[0x12]  # the ingest's frames, all on FR
 
 
 def test_a_jump_that_stays_is_never_published_valid(bench: Bench) -> None:
     """Last: it loses FR's heading reference (the sensor's output moved under the master)."""
     good = bench.fr_valid()
+    refused_before = bench.refused()
     with watching(bench) as w:
         y, p, r = bench.last_real_counts()
         y90 = (y + 16384 + 32768) % 65536 - 32768  # +90° in 40 ms (2250°/s), and there it stays
@@ -454,6 +505,8 @@ def test_a_jump_that_stays_is_never_published_valid(bench: Bench) -> None:
                 bench.real_tpdo1()
     assert_never_wrong(w, good, "reference lost: zero again")
     assert events_for(bench, "impossible jump") and events_for(bench, "jump held")
+    after = bench.wait_refused(refused_before, REASON_SUB["impossible jump"])  # both kinds count as jumps
+    assert after[0x13] - refused_before[0x13] >= 2
     assert not bench.master.reading().wheels["FR"].valid  # until FR is zeroed again
 
 

@@ -112,6 +112,8 @@ MASTER_CONTRACT = [
     (0x2004, 0, UNSIGNED8, "ro", True, 0, None, None),
     *[(0x2010, i, INTEGER16, "ro", True, p.NOT_AVAILABLE, R, "deg") for i in range(1, 12)],
     *[(0x2011, i, INTEGER16, "ro", True, p.NOT_AVAILABLE, R, "deg") for i in (1, 2)],
+    (0x3006, 0, UNSIGNED8, "const", False, 0x13, None, None),
+    *[(0x3006, i, UNSIGNED32, "ro", False, 0, None, None) for i in range(1, 0x14)],  # 09..13: refused input
 ]
 MASTER_TPDO1 = [(0x2000, i, 16) for i in (1, 2, 3, 4)]
 MASTER_TPDO2 = [(0x2001, i, 16) for i in (1, 2, 3, 4)]
@@ -334,6 +336,7 @@ def test_object_index_constants_exist_with_their_subs() -> None:
         (sensor, p.SensorObject.CAL_RESULT, p.CalResultSub, None, "rw"),
         (master, p.MasterObject.TOTALS, p.MasterTotalsSub, INTEGER16, "ro"),
         (master, p.MasterObject.UNCERTAINTY, p.UncertaintySub, INTEGER16, "ro"),
+        (master, p.MasterObject.BUS_STATISTICS, p.BusStatisticsSub, UNSIGNED32, "ro"),
         (sim, p.SimObject.ACTION, p.SimActionSub, None, None),
         (sim, p.SimObject.WHEEL_TRUTH, p.WheelTruthSub, None, "rw"),
         (sim, p.SimObject.TRUE_MISALIGNMENT, p.TrueMisalignmentSub, REAL32, "ro"),

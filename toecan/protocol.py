@@ -351,7 +351,7 @@ class PromptSub(enum.IntEnum):
 
 
 class BusStatisticsSub(enum.IntEnum):
-    """Sub-indices of the master's 0x3006 (frame counters)."""
+    """Sub-indices of the master's 0x3006 (frame counters; from 9 on the bad input refused)."""
 
     FRAMES = 1
     SYNCS = 2
@@ -361,6 +361,18 @@ class BusStatisticsSub(enum.IntEnum):
     UNKNOWN = 6
     LOST = 7
     LISTENER_ERRORS = 8
+    # bad input refused by the master (issue 14): samples per wheel, then per reason over all wheels
+    INVALID_FL = 9
+    INVALID_FR = 10
+    INVALID_RL = 11
+    INVALID_RR = 12
+    OUT_OF_RANGE = 13
+    NOT_AVAILABLE = 14
+    IMU_FAULT = 15
+    SATURATED = 16
+    BAD_STATUS = 17
+    CONFLICTS = 18  # frames (the ingest's count), not samples
+    JUMPS = 19
 
 
 class SimActionSub(enum.IntEnum):

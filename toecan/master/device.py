@@ -40,7 +40,8 @@ EDS) reads the results and drives the procedure here, with no Python:
   (``toecan.master.liftcontroller.LiftControllerOperator``); without one it
   reads "no prompt" and an acknowledgement aborts 0x08000022.
 - Status 0x3002–0x3006: per wheel status bits, NMT state, lost and
-  malformed frames; bus counters.
+  malformed frames; bus counters, and from 0x3006:09 on the bad input the
+  master refused (samples per wheel, then per reason; conflicting frames).
 - CiA 301 (the services shared with the sensor node: ``toecan.nmt``,
   ``toecan.heartbeat``, ``toecan.sdoserver``, ``toecan.emcy``,
   ``toecan.commparams``): boot-up, PRE-OPERATIONAL, then OPERATIONAL by
@@ -145,6 +146,16 @@ _STRUCT_CODE = {
 }
 _U32_MAX = 0xFFFFFFFF
 _TPDOS = (0, 1, 2)  # TPDO1..3 as offsets from 0x1800 / 0x1A00
+# 0x3006:09..0C: refused samples per wheel; 0x3006:0D.. per reason, by the kind the ingest/readings name it
+_INVALID_SUB_WHEEL = {BusStatisticsSub.INVALID_FL + i: w for i, w in enumerate(WHEELS)}
+_REFUSED_KINDS: dict[int, frozenset[str]] = {
+    BusStatisticsSub.OUT_OF_RANGE: frozenset({"value out of range"}),
+    BusStatisticsSub.NOT_AVAILABLE: frozenset({"value not available"}),
+    BusStatisticsSub.IMU_FAULT: frozenset({"IMU fault"}),
+    BusStatisticsSub.SATURATED: frozenset({"saturated"}),
+    BusStatisticsSub.BAD_STATUS: frozenset({"bad status"}),
+    BusStatisticsSub.JUMPS: frozenset({"impossible jump", "jump held"}),
+}
 _RESULT_OBJECTS = frozenset((MasterObject.TOE, MasterObject.CAMBER, MasterObject.TOTALS, MasterObject.VALIDITY,
                              MasterObject.RESULT_COUNTER, MasterObject.UNCERTAINTY, MasterObject.FRONT_TOE_THRUST))
 _STEP_CODES = {s.name.lower(): s for s in ProcedureStep if s is not ProcedureStep.NONE}
@@ -1071,6 +1082,8 @@ class MasterDevice:
         return min(int(value), _U32_MAX)
 
     def _read_bus(self, sub: int) -> int:
+        if sub >= BusStatisticsSub.INVALID_FL:
+            return min(self._read_refused(BusStatisticsSub(sub)), _U32_MAX)
         st = self.master.stats().ingest
         value = {
             BusStatisticsSub.FRAMES: st.frames,
@@ -1083,6 +1096,24 @@ class MasterDevice:
             BusStatisticsSub.LISTENER_ERRORS: st.errors,
         }[BusStatisticsSub(sub)]
         return min(int(value), _U32_MAX)
+
+    def _read_refused(self, sub: BusStatisticsSub) -> int:
+        """Bad input the master refused: per wheel (every reason) or per reason (every wheel).
+
+        Samples as counted by the readings (``WheelLive.rejected``, as of the
+        latest live reading: one is published at once after a bad sample);
+        conflicting frames as counted by the ingest (frames, not samples).
+        """
+        if sub == BusStatisticsSub.CONFLICTS:
+            return sum(c.conflicts for c in self.master.stats().ingest.wheels.values())
+        reading = self.master.reading()
+        if reading is None:
+            return 0
+        wheel = _INVALID_SUB_WHEEL.get(sub)
+        if wheel is not None:
+            return sum(reading.wheels[wheel].rejected.values())
+        kinds = _REFUSED_KINDS[sub]
+        return sum(n for lw in reading.wheels.values() for kind, n in lw.rejected.items() if kind in kinds)
 
     # ================================================================ errors and EMCY
     def _error_register(self) -> int:
