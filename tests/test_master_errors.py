@@ -13,6 +13,7 @@ from toecan.master import (
     Action,
     CalibrationPlan,
     CaptureNotStillError,
+    ImuFaultError,
     Instruction,
     MasterEvent,
     NodeLostError,
@@ -21,7 +22,6 @@ from toecan.master import (
     ProcedureAborted,
     SdoError,
     SensorMovedError,
-    SettleTimeoutError,
     SimOperator,
     StepOrderError,
     TurnTooSmallError,
@@ -127,13 +127,14 @@ def test_an_sdo_abort_reaches_the_caller_with_its_text(rig: Rig) -> None:
     assert err.value.abort_code == 0x08000022 and err.value.index == 0x2200
     with pytest.raises(SdoError, match=r"0x06020000 object does not exist"):
         m.sdo_read("FL", 0x6000, 0, "B")
-    # an IMU fault: the master refuses the flagged samples (issue 14), so FL never counts as at rest and the
-    # calibration step fails naming the fault (it used to reach the sensor, which refused the capture)
+    # an IMU fault: the master refuses the flagged samples (issue 14), so the calibration step fails at once
+    # naming the wheel and the fault (it used to wait out the step timeout, then say "not at rest")
     m.sdo_write("FL", SimObject.ACTION, SimActionSub.ACTION, "B", SimAction.INJECT_FAULT)
     rig.wait_event("emcy", "FL")
-    with pytest.raises(SettleTimeoutError, match=r"FL: IMU fault"):
+    with pytest.raises(ImuFaultError, match=r"FL: IMU fault during the wait for sensors at rest") as fault:
         m.calibrate("FL")
-    assert failed(rig).data["code"] == "not-still"
+    assert fault.value.wheel == "FL" and "status bit 3" in str(fault.value)
+    assert failed(rig).data["code"] == "imu-fault"
     assert next(e for e in rig.events if e.kind.value == "emcy").data["code"] == 0x5000
     assert any(e.kind.value == "input-invalid" and e.wheel == "FL" and e.data["reason"] == "IMU fault"
                for e in rig.events)

@@ -525,6 +525,7 @@ class MasterErrorCode(enum.IntEnum):
     STEP_ORDER = 0x0107
     NOT_STILL = 0x0108
     MEASUREMENT = 0x0109
+    IMU_FAULT = 0x010A
     NODE_LOST = 0x0201
     NODE_NOT_FOUND = 0x0202
     SDO = 0x0300

@@ -46,6 +46,7 @@ from .device import MasterDevice
 from .errors import (
     CaptureNotStillError,
     ConfigError,
+    ImuFaultError,
     MasterError,
     MeasurementError,
     NodeLostError,
@@ -115,4 +116,5 @@ __all__ = [
     "NotCalibratedError",
     "StepOrderError",
     "MeasurementError",
+    "ImuFaultError",
 ]

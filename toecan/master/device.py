@@ -182,6 +182,7 @@ ERROR_CODES: Mapping[str, MasterErrorCode] = MappingProxyType({
     "step-order": MasterErrorCode.STEP_ORDER,
     "not-still": MasterErrorCode.NOT_STILL,
     "measurement": MasterErrorCode.MEASUREMENT,
+    "imu-fault": MasterErrorCode.IMU_FAULT,
     "node-lost": MasterErrorCode.NODE_LOST,
     "node-not-found": MasterErrorCode.NODE_NOT_FOUND,
     "sdo": MasterErrorCode.SDO,

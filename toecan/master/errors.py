@@ -25,6 +25,7 @@ __all__ = [
     "NotCalibratedError",
     "StepOrderError",
     "MeasurementError",
+    "ImuFaultError",
 ]
 
 
@@ -152,3 +153,9 @@ class MeasurementError(ProcedureError):
     """No valid measurement in time: some wheels stayed invalid (the message names them and why)."""
 
     code = "measurement"
+
+
+class ImuFaultError(ProcedureError):
+    """A sensor's status says IMU fault (bit 3) during a step: nothing it sends can be used until it clears."""
+
+    code = "imu-fault"

@@ -9,7 +9,12 @@ small, a sensor moved or a platform not level, a capture not still after its
 attempts, not at rest in time) is first offered to the operator for a redo
 of that pose, that sensor's calibration or that wait (``offer_retry``, see
 ``toecan.master.operator``); a redo keeps what is done. A wheel lost (or rebooted) during
-a step ends it with ``NodeLostError``.
+a step ends it with ``NodeLostError``. A sensor whose status says IMU fault
+(bit 3) fails the wait, dwell or capture it is in at once with
+``ImuFaultError`` naming the wheel (its samples are refused, so waiting out
+the step's timeout would only hide why), offered for a redo the same way:
+the redo goes on once the fault has cleared, and fails again at once while
+it lasts.
 
 Steps and what they need:
 
@@ -74,6 +79,7 @@ from .config import CalibrationPlan
 from .context import ProcedureContext
 from .errors import (
     CaptureNotStillError,
+    ImuFaultError,
     MeasurementError,
     NodeLostError,
     NotCalibratedError,
@@ -338,13 +344,36 @@ class Procedure:
                         code=error.code, retry=what)
         return redo
 
+    def _faulted(self, wheels: Iterable[str]) -> list[str]:
+        """The wheels whose latest sample says IMU fault (status bit 3): nothing they send is usable now."""
+        tracks = self.ctx.engine.tracks
+        return [w for w in wheels if tracks[w].fault]
+
+    def _fault_gate(self, wheels: Iterable[str], what: str, check: Callable[[], None]) -> None:
+        """Return at once when no wheel is faulted; else offer ``what`` for a redo (after the fault clears) or
+        raise ``ImuFaultError`` naming the wheel."""
+        while faulted := self._faulted(wheels):
+            also = f"; also {', '.join(faulted[1:])}" if len(faulted) > 1 else ""
+            error = ImuFaultError(
+                f"IMU fault during {what} in the {self.step} step: the sensor's status says its IMU failed "
+                f"(status bit 3, EMCY 0x5000), its samples are refused{also}",
+                wheel=faulted[0], hint="check the sensor; RETRY once its fault has cleared, or repeat the step",
+            )
+            if not self._offer_retry(error, what, check):
+                raise error
+
     def _wait(self, wheels: tuple[str, ...], predicate: Callable[[Any], bool], what: str,
               check: Callable[[], None], timeout_s: float | None = None) -> LiveReading:
         timeout = self.ctx.config.step_timeout_s if timeout_s is None else timeout_s
         while True:
+            self._fault_gate(wheels, f"the wait for {what}", check)
             try:
-                return self.ctx.engine.wait_for(lambda r: all(predicate(r.wheels[w]) for w in wheels), timeout,
-                                               check, fresh=True)
+                r = self.ctx.engine.wait_for(
+                    lambda r: bool(self._faulted(wheels)) or all(predicate(r.wheels[w]) for w in wheels), timeout,
+                    check, fresh=True)
+                if not self._faulted(wheels):
+                    return r
+                continue  # a fault ended the wait: the gate above offers it
             except TimeoutError:
                 latest = self.ctx.engine.latest
                 detail = ""
@@ -522,6 +551,7 @@ class Procedure:
         pending = list(wheels)
         capture_s = plan.samples_per_capture / 100.0
         while pending:
+            self._fault_gate(pending, f"the capture of pose {index}", check)  # the sensor refuses CAPTURE then
             t_start = time.time()
             for w in pending:
                 attempts[w] += 1
@@ -536,7 +566,10 @@ class Procedure:
                     out[w] = self._read_pose(w, index, slots[w], attempts[w], t_start, t_end)
                     slots[w] += 1
                 elif state == CalibrationState.NOT_STATIONARY:
-                    if attempts[w] >= plan.capture_attempts:
+                    if self._faulted((w,)):  # the fault spoiled the capture, not the technician
+                        self._fault_gate((w,), f"the capture of pose {index} of {w}", check)
+                        attempts[w] -= 1
+                    elif attempts[w] >= plan.capture_attempts:
                         error = CaptureNotStillError(
                             f"pose {index}: the sensor was not still during {attempts[w]} capture attempts (state 0x81)",
                             wheel=w, hint="make sure nothing touches the sensor or the platform during a capture",
@@ -711,6 +744,10 @@ class Procedure:
             shown = start
             while time.monotonic() < end:
                 check()
+                if self._faulted(wheels):  # the drift estimate gets no samples: the dwell starts again after it
+                    self._fault_gate(wheels, "the fixture dwell", check)
+                    start = shown = time.monotonic()
+                    end = start + dwell
                 time.sleep(min(0.05, max(end - time.monotonic(), 0.0)))
                 now = time.monotonic()
                 if now - shown >= 0.25:  # a progress bar's updates: events only, the operator heard it once
