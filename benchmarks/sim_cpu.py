@@ -41,9 +41,15 @@ CLK_TCK = os.sysconf("SC_CLK_TCK")
 
 def cpu_s(pid: int) -> float:
     """User + system CPU seconds of a process (all its threads) so far."""
+    return sum(cpu_split_s(pid))
+
+
+def cpu_split_s(pid: int) -> tuple[float, float]:
+    """User and system CPU seconds of a process (all its threads) so far (the system part is mostly the kernel
+    delivering each udp_multicast datagram to the host's sockets)."""
     with open(f"/proc/{pid}/stat") as f:
         fields = f.read().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / CLK_TCK
+    return int(fields[11]) / CLK_TCK, int(fields[12]) / CLK_TCK
 
 
 def own_cost_us(n_syncs: int = 3000, rate_hz: float = 100.0, sync_hz: float = 100.0) -> float:
@@ -119,9 +125,10 @@ def main() -> int:
             network.send_message(0x000, b"\x01\x00")  # NMT start all
             network.sync.start(1.0 / args.sync_hz)
         time.sleep(args.warmup)
-        c0, n0, t0 = cpu_s(child.pid), counts["tpdo"], time.monotonic()
+        (u0, s0), n0, t0 = cpu_split_s(child.pid), counts["tpdo"], time.monotonic()
         time.sleep(args.seconds)
-        c1, n1, t1 = cpu_s(child.pid), counts["tpdo"], time.monotonic()
+        (u1, s1), n1, t1 = cpu_split_s(child.pid), counts["tpdo"], time.monotonic()
+        c0, c1 = u0 + s0, u1 + s1
         if args.sdo_seconds > 0:
             remotes = [network.add_node(canopen.RemoteNode(i, canopen.ObjectDictionary())) for i in node_ids]
             for r in remotes:
@@ -154,7 +161,8 @@ def main() -> int:
     print(f"toecan sim --wheels {args.wheels} --rate-hz {args.rate_hz or 'default'}, SYNC {args.sync_hz:g} Hz, "
           f"{wall:.1f} s window")
     print(f"  CPU {c1 - c0:.2f} s = {100 * (c1 - c0) / wall:.1f} % of one core "
-          f"({1e3 * (c1 - c0) / wall / n_wheels:.2f} ms per second per sensor)")
+          f"({1e3 * (c1 - c0) / wall / n_wheels:.2f} ms per second per sensor; user {1e3 * (u1 - u0) / wall / n_wheels:.2f}, "
+          f"system {1e3 * (s1 - s0) / wall / n_wheels:.2f})")
     if syncs:
         print(f"  TPDOs received {n1 - n0} of {2 * n_wheels * syncs:.0f} expected "
               f"({(n1 - n0) / (2 * n_wheels * syncs):.1%}; udp_multicast may drop some)")

@@ -34,7 +34,8 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:
     import can
 
-__all__ = ["open_bus", "prepare_udp_multicast", "RECEIVE_BUFFER_BYTES", "IP_MULTICAST_ALL", "IPV6_MULTICAST_ALL"]
+__all__ = ["open_bus", "prepare_udp_multicast", "open_frame_sender", "UdpFrameSender", "RECEIVE_BUFFER_BYTES",
+           "IP_MULTICAST_ALL", "IPV6_MULTICAST_ALL"]
 
 log = logging.getLogger(__name__)
 
@@ -122,3 +123,145 @@ def _enlarge_receive_buffer(sock: socket.socket) -> None:
     except OSError as exc:  # macOS refuses sizes above kern.ipc.maxsockbuf: keep the default
         log.debug("udp_multicast: receive buffer left at %d bytes (%s)",
                   sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF), exc)
+
+
+# ----------------------------------------------------------------------------------------------------------
+#: Linux SO_ATTACH_FILTER / SO_DETACH_FILTER (asm-generic/socket.h).
+SO_ATTACH_FILTER = 26
+SO_DETACH_FILTER = 27
+
+
+class UdpFrameSender:
+    """Sends many CAN frames on a python-can ``udp_multicast`` bus cheaply, and keeps the bus from hearing them.
+
+    Why: on udp_multicast every datagram a process sends loops back to its
+    own socket, so a ``toecan sim`` of four sensors at 100 Hz SYNC received
+    its own 800 TPDOs a second, each unpacked, made a ``can.Message`` and
+    dispatched by the Notifier thread (about 65 µs of CPU each), and sending
+    each went through ``can.Message`` and a msgpack dict of its own (about
+    30 µs above the system call). This sender sends from a socket of its own
+    (an ephemeral port, same group, port, TTL and interface as the bus), puts
+    a socket filter on the bus's socket that drops the datagrams from that
+    port (the bus then behaves as every other interface with
+    ``receive_own_messages=False``), and builds each datagram from a template
+    python-can's own ``pack_message`` made for that CAN-ID and length: the
+    bytes on the wire are the ones ``bus.send`` would send (the receivers
+    overwrite the timestamp with their receive time).
+
+    Only the frames sent here are muted: what goes through ``bus.send``
+    (canopen's SDO answers, heartbeats) is heard as before. Another host
+    whose sender happens to use the same ephemeral port number is muted too;
+    such a sender sends only that process's PDOs and EMCYs, never what a
+    sensor has to answer (python-can sends from the group's port).
+    """
+
+    def __init__(self, bus: Any, destination: tuple[Any, ...]) -> None:
+        import can
+
+        self._bus = bus
+        self._destination = destination
+        self._templates: dict[tuple[int, int], tuple[bytes, bytes]] = {}
+        self._can = can
+        bus_sock = socket.socket(fileno=os.dup(bus.fileno()))
+        try:
+            family = bus_sock.family
+            tx = socket.socket(family, socket.SOCK_DGRAM)
+            try:
+                if family == socket.AF_INET6:
+                    for opt in (socket.IPV6_MULTICAST_HOPS, socket.IPV6_MULTICAST_IF):
+                        tx.setsockopt(socket.IPPROTO_IPV6, opt, bus_sock.getsockopt(socket.IPPROTO_IPV6, opt))
+                    tx.setsockopt(socket.IPPROTO_IPV6, socket.IPV6_MULTICAST_LOOP, 1)
+                    tx.bind(("::", 0))
+                else:
+                    tx.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL,
+                                  bus_sock.getsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL))
+                    tx.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_IF,
+                                  bus_sock.getsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_IF, 4))
+                    tx.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_LOOP, 1)
+                    tx.bind(("", 0))
+                self.port = int(tx.getsockname()[1])
+                _attach_source_port_filter(bus_sock, self.port)
+            except BaseException:
+                tx.close()
+                raise
+        finally:
+            bus_sock.close()
+        self._tx = tx
+
+    def _template(self, can_id: int, n: int) -> tuple[bytes, bytes]:
+        """What python-can's ``pack_message`` makes of a frame with this id and length, split around its data."""
+        import msgpack
+        from can.interfaces.udp_multicast.utils import pack_message
+
+        zeros = bytes(n)
+        packed = pack_message(self._can.Message(arbitration_id=can_id, data=zeros, is_extended_id=can_id > 0x7FF))
+        marker = msgpack.packb("data") + msgpack.packb(zeros, use_bin_type=True)
+        if packed.count(marker) != 1:
+            raise ValueError(f"python-can's udp_multicast format has no single data field for 0x{can_id:X}")
+        at = packed.index(marker) + len(marker) - n
+        pair = (packed[:at], packed[at + n:])
+        self._templates[(can_id, n)] = pair
+        return pair
+
+    def encode(self, can_id: int, data: bytes) -> bytes:
+        """The datagram of one frame (the bytes ``bus.send`` would send for canopen's ``can.Message``)."""
+        pair = self._templates.get((can_id, len(data))) or self._template(can_id, len(data))
+        return pair[0] + bytes(data) + pair[1]
+
+    def send(self, frames: Any) -> None:
+        """Send ``(can_id, data)`` frames in order; ``can.CanOperationError`` when the socket refuses one."""
+        sendto, dest, templates = self._tx.sendto, self._destination, self._templates
+        for can_id, data in frames:
+            pair = templates.get((can_id, len(data))) or self._template(can_id, len(data))
+            try:
+                sendto(pair[0] + bytes(data) + pair[1], dest)
+            except OSError as exc:
+                raise self._can.CanOperationError(f"udp_multicast: cannot send 0x{can_id:03X}: {exc}") from exc
+
+    def close(self) -> None:
+        """Let the bus hear everything again and close the sending socket."""
+        try:
+            if self._bus.fileno() >= 0:
+                with socket.socket(fileno=os.dup(self._bus.fileno())) as s:
+                    s.setsockopt(socket.SOL_SOCKET, SO_DETACH_FILTER, 0)
+        except (OSError, ValueError):
+            pass  # the bus is closed already
+        self._tx.close()
+
+
+def _attach_source_port_filter(sock: socket.socket, port: int) -> None:
+    """A classic BPF socket filter: drop UDP datagrams whose source port is ``port`` (offset 0 of the UDP
+    header, where a UDP socket's filter starts), accept every other."""
+    import ctypes
+    import struct
+
+    program = [
+        (0x28, 0, 0, 0),  # ldh [0]: the UDP source port
+        (0x15, 0, 1, port),  # jeq #port, then drop, else accept
+        (0x06, 0, 0, 0),  # ret #0: drop
+        (0x06, 0, 0, 0xFFFFFFFF),  # ret: the whole datagram
+    ]
+    code = ctypes.create_string_buffer(b"".join(struct.pack("HBBI", *ins) for ins in program))
+    sock.setsockopt(socket.SOL_SOCKET, SO_ATTACH_FILTER, struct.pack("@HP", len(program), ctypes.addressof(code)))
+
+
+def open_frame_sender(bus: Any) -> UdpFrameSender | None:
+    """A ``UdpFrameSender`` for a python-can ``udp_multicast`` bus on Linux; None for every other bus (send
+    with ``bus.send`` then), or when the bus does not expose what the sender needs (logged at debug)."""
+    if not sys.platform.startswith("linux"):
+        return None
+    try:
+        from can.interfaces.udp_multicast import UdpMulticastBus
+    except ImportError:  # pragma: no cover - python-can always ships it
+        return None
+    if not isinstance(bus, UdpMulticastBus):
+        return None
+    destination = getattr(getattr(bus, "_multicast", None), "_send_destination", None)  # python-can 4.x
+    if not (isinstance(destination, tuple) and len(destination) >= 2):
+        log.debug("udp_multicast: no send destination found on %r: frames go through bus.send", bus)
+        return None
+    try:
+        return UdpFrameSender(bus, destination)
+    except (OSError, ValueError) as exc:
+        log.debug("udp_multicast: no own sender (%s): frames go through bus.send", exc)
+        return None

@@ -270,13 +270,21 @@ class _Capture:
 
 
 class _Window:
-    """The last ``size`` Euler sets (n, 3) in a fixed array: appending a sample costs one copy, not a list."""
+    """The last ``size`` Euler sets (n, 3) in a fixed array: appending a sample costs one copy, not a list.
+
+    It also keeps each column's largest and smallest value and how many rows
+    hold it, in plain floats, while a sample at a time comes in (the outputs
+    are quantised to counts, so ties are the rule): ``widest()`` then costs no
+    array pass at the SYNC rate. Only when the last row holding an extreme
+    leaves (or a block comes in) are they computed from the array again.
+    """
 
     def __init__(self, size: int) -> None:
         self.size = size
         self._buf = np.zeros((size, 3))
         self._count = 0
         self._next = 0
+        self._ext: tuple[list[float], list[int], list[float], list[int]] | None = None  # hi, n hi, lo, n lo
 
     def __len__(self) -> int:
         return self._count
@@ -287,9 +295,14 @@ class _Window:
 
     def clear(self) -> None:
         self._count = self._next = 0
+        self._ext = None
 
     def extend(self, rows: Array) -> None:
         n = rows.shape[0]
+        if n == 1:
+            self._extend_one(rows[0])
+            return
+        self._ext = None
         if n >= self.size:
             self._buf[:] = rows[n - self.size:]
             self._count, self._next = self.size, 0
@@ -303,6 +316,51 @@ class _Window:
             self._buf[: n - k] = rows[k:]
         self._next = end % self.size
         self._count = min(self.size, self._count + n)
+
+    def _extend_one(self, row: Array) -> None:
+        i, ext = self._next, self._ext
+        if ext is not None:
+            hi, nhi, lo, nlo = ext
+            old = self._buf[i].tolist() if self._count == self.size else None
+            for k, v in enumerate(row.tolist()):
+                if old is not None:
+                    o = old[k]
+                    if o == hi[k]:
+                        nhi[k] -= 1
+                    if o == lo[k]:
+                        nlo[k] -= 1
+                if v > hi[k]:
+                    hi[k], nhi[k] = v, 1
+                elif v == hi[k]:
+                    nhi[k] += 1
+                elif not nhi[k]:
+                    ext = None  # the last row at the maximum left and the new one is below it
+                    break
+                if v < lo[k]:
+                    lo[k], nlo[k] = v, 1
+                elif v == lo[k]:
+                    nlo[k] += 1
+                elif not nlo[k]:
+                    ext = None
+                    break
+            self._ext = ext
+        self._buf[i] = row
+        self._next = (i + 1) % self.size
+        if self._count < self.size:
+            self._count += 1
+
+    def widest(self) -> float:
+        """The largest raw peak-to-peak spread of a column (0 when empty); no seam handling (see ``_within``)."""
+        ext = self._ext
+        if ext is None:
+            if not self._count:
+                return 0.0
+            a = self.array()
+            hi, lo = a.max(axis=0), a.min(axis=0)
+            ext = (hi.tolist(), (a == hi).sum(axis=0).tolist(), lo.tolist(), (a == lo).sum(axis=0).tolist())
+            self._ext = ext
+        hi, _, lo, _ = ext
+        return max(hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2])
 
     def array(self) -> Array:
         """The rows held, in no particular order (what the window is used for does not depend on it)."""
@@ -334,15 +392,15 @@ def _abort(code: SdoAbortCode) -> SdoAbortedError:
     return SdoAbortedError(int(code))
 
 
-def _euler_counts(euler_deg: Sequence[float]) -> tuple[int, int, int]:
+def _euler_counts(euler_deg: Sequence[float] | Array) -> tuple[int, int, int]:
     """INTEGER16 counts of an Euler set: yaw/roll wrap, pitch within ±16384.
 
     −32768 (0x8000) is "not available" on the bus, which the master refuses:
     ±180° goes out as ±32767 (the nearer of the two, half a count to one
     count off), never as −32768.
     """
-    e = [float(x) for x in euler_deg]  # plain floats: per tick, cheap
-    yaw, pitch, roll = (round(x / EULER_DEG_PER_LSB) for x in e)
+    e = euler_deg.tolist() if isinstance(euler_deg, np.ndarray) else [float(x) for x in euler_deg]  # plain floats
+    yaw, pitch, roll = round(e[0] / EULER_DEG_PER_LSB), round(e[1] / EULER_DEG_PER_LSB), round(e[2] / EULER_DEG_PER_LSB)
     yaw = yaw - 65536 if yaw >= 32768 else yaw
     roll = roll - 65536 if roll >= 32768 else roll
     if yaw <= -32768:
@@ -355,19 +413,22 @@ def _euler_counts(euler_deg: Sequence[float]) -> tuple[int, int, int]:
 
 def _accel_counts(accel_g: Sequence[float]) -> tuple[tuple[int, int, int], bool]:
     """INTEGER16 counts of an acceleration and whether any component is clipped at ±16 g."""
-    c = [round(float(x) / ACCEL_G_PER_LSB) for x in accel_g]
-    clipped = any(v >= 32767 or v <= -32768 for v in c)
-    x, y, z = (max(-32768, min(32767, v)) for v in c)
+    x, y, z = (round(float(accel_g[0]) / ACCEL_G_PER_LSB), round(float(accel_g[1]) / ACCEL_G_PER_LSB),
+               round(float(accel_g[2]) / ACCEL_G_PER_LSB))
+    clipped = not (-32768 < x < 32767 and -32768 < y < 32767 and -32768 < z < 32767)
+    if clipped:
+        x, y, z = max(-32768, min(32767, x)), max(-32768, min(32767, y)), max(-32768, min(32767, z))
     return (x, y, z), clipped
 
 
-def _within(euler: Array, ref: Array, limit_deg: float) -> bool:
-    """``all(_spread_deg(euler, ref) <= limit_deg)``, in three array operations unless an angle's raw spread
-    reaches 180° (only then can the ±180° seam matter: below it the wrap changes no difference)."""
-    widest = float((euler.max(axis=0) - euler.min(axis=0)).max())
+def _within(window: _Window, ref: Array, limit_deg: float) -> bool:
+    """``all(_spread_deg(window.array(), ref) <= limit_deg)``, from the window's running extremes unless an
+    angle's raw spread reaches 180° (only then can the ±180° seam matter: below it the wrap changes no
+    difference)."""
+    widest = window.widest()
     if widest < 180.0:
         return widest <= limit_deg
-    return bool(np.all(_spread_deg(euler, ref) <= limit_deg))
+    return bool(np.all(_spread_deg(window.array(), ref) <= limit_deg))
 
 
 def _spread_deg(euler: Array, ref: Array | None = None) -> Array:
@@ -428,6 +489,11 @@ class WheelSensorNode(LocalNode):
         self._rate_hz = float(rate)
         self._no_data_timeout_s = max(NO_DATA_TIMEOUT_S, 20.0 / self._rate_hz)
         self.sample_thread = bool(sample_thread)
+        #: Sends the node's own frames (TPDOs, EMCY) in one call when set (``toecan.canbus.UdpFrameSender.send``,
+        #: set by the owner of the bus); None: canopen's ``network.send_message`` per frame.
+        self.frame_sender: Callable[[Sequence[tuple[int, bytes]]], None] | None = None
+        # (index, sub) → (the data_store bytes it was decoded from, the value): parameters read at the SYNC rate
+        self._param_cache: dict[tuple[int, int], tuple[bytes | None, Any]] = {}
         self._lock = threading.RLock()
         self._read_lock = threading.Lock()  # one reader of the source at a time, blocks ingested in order
         self._source_failed = False
@@ -863,13 +929,17 @@ class WheelSensorNode(LocalNode):
 
     # ============================================================ parameters
     def _param(self, index: int, sub: int) -> int | float | str:
-        obj = self._find_object(index, sub)
         raw = self.data_store.get(index, {}).get(sub)
+        cached = self._param_cache.get((index, sub))
+        if cached is not None and cached[0] == raw:  # the same stored bytes (or still none): the same value
+            return cached[1]
+        obj = self._find_object(index, sub)
         if raw is not None:
-            return obj.decode_raw(raw)
-        if obj.value is not None:
-            return obj.value
-        return obj.default
+            value = obj.decode_raw(raw)
+        else:
+            value = obj.value if obj.value is not None else obj.default
+        self._param_cache[(index, sub)] = (None if raw is None else bytes(raw), value)
+        return value
 
     def _store_value(self, index: int, sub: int, value: int | float) -> None:
         obj = self._find_object(index, sub)
@@ -1198,10 +1268,16 @@ class WheelSensorNode(LocalNode):
         return t, euler, accel, fault
 
     def _ingest(self, t: Array, euler: Array, accel: Array, fault: NDArray[np.bool_], frames: list[tuple[int, bytes]]) -> None:
-        if t.shape[0] == 0:
+        n = t.shape[0]
+        if n == 0:
             return
+        if n == 1:  # one sample per SYNC is the common case: plain floats, no array pass for a single row
+            e, a = euler[0].tolist(), accel[0].tolist()
+            total = e[0] + e[1] + e[2] + a[0] + a[1] + a[2]
+        else:
+            total = float(euler.sum()) + float(accel.sum())
         # one sum finds a NaN or ±inf anywhere (or huge values whose sum overflows: then look row by row)
-        if not math.isfinite(float(euler.sum()) + float(accel.sum())) and not (
+        if not math.isfinite(total) and not (
                 good := np.isfinite(euler).all(axis=1) & np.isfinite(accel).all(axis=1)).all():
             self._raise_condition("imu", EmcyCode.IMU_FAULT, 0, ImuFaultReason.SOURCE_ERROR, frames)
             if self._capture is not None:
@@ -1209,33 +1285,44 @@ class WheelSensorNode(LocalNode):
             t, euler, accel, fault = t[good], euler[good], accel[good], fault[good]
             if t.shape[0] == 0:
                 return
+        n = t.shape[0]
         self._last_sample_t = float(t[-1])
         self._last_raw = euler[-1].copy()
         out = self._to_output(euler)
         self._publish_euler(out[-1])
-        self._accel, clipped = _accel_counts(accel[-1])
+        self._accel, clipped = _accel_counts(accel[-1].tolist())
         # a block of several samples raises (and clears) what any of them shows, as one at a time would
-        counts = np.rint(accel / ACCEL_G_PER_LSB) if t.shape[0] > 1 else None
+        counts = np.rint(accel / ACCEL_G_PER_LSB) if n > 1 else None
         clipped_any = clipped or (counts is not None and bool(((counts >= 32767) | (counts <= -32768)).any()))
         self._have_sample = True
         self._window.extend(out)
         self._raw_window.extend(euler)
         limit = int(self._param(SensorObject.CALIBRATION, CalibrationSub.STATIONARITY_LIMIT)) * STATIONARITY_DEG_PER_LSB
-        self._stationary = self._window.full and _within(self._window.array(), out[-1], limit)
+        self._stationary = self._window.full and _within(self._window, out[-1], limit)
         if clipped_any and not self._saturated:
             self._saturated = True
             self._raise_condition("saturation", EmcyCode.SATURATED, ErrorRegister.MANUFACTURER, 0, frames)
         if self._saturated and not clipped:
             self._saturated = False
             self._clear_condition("saturation", frames)
-        if bool(fault.any()):
+        last_fault = bool(fault[-1])
+        if last_fault or (n > 1 and bool(fault.any())):
             self._raise_condition("imu", EmcyCode.IMU_FAULT, 0, ImuFaultReason.FLAGGED, frames)
-        if not bool(fault[-1]) and "imu" in self._conditions:
+        if not last_fault and "imu" in self._conditions:
             self._clear_condition("imu", frames)
         self._feed_capture(t, out, fault)
 
     # ============================================================ sending
     def _send(self, frames: Sequence[tuple[int, bytes]]) -> None:
+        if not frames:
+            return
+        sender = self.frame_sender
+        if sender is not None:
+            try:
+                sender(frames)
+            except Exception as exc:
+                log.error("%s: cannot send %s: %s", self.name, ", ".join(f"0x{c:03X}" for c, _ in frames), exc)
+            return
         for cob_id, data in frames:
             try:
                 self.network.send_message(cob_id, data)

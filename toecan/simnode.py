@@ -93,8 +93,10 @@ _TRANSFERS = (SimAction.PLACE_ON_PLATFORM, SimAction.PLACE_IN_FIXTURE, SimAction
 #: for the tick thread instead of answered at once (an interface whose timestamps are not on the wall
 #: clock's epoch has every SYNC answered by the tick thread: correct, a thread switch dearer).
 SYNC_LATE_S = 0.02
-#: How far ahead of the node's clock ``SimSource`` reads the simulator (s).
-LOOKAHEAD_S = 0.25
+#: How far ahead of the node's clock ``SimSource`` reads the simulator (s): a read costs about the same for 25
+#: samples as for 100 (0.55 vs 0.64 ms), so a second ahead is a quarter of the cost per sample of 0.25 s; an
+#: action rewinds to the node's "now" and reads again, so the lookahead changes no sample.
+LOOKAHEAD_S = 1.0
 _EMPTY = SampleBlock.empty()  # shared, so read-only
 for _a in (_EMPTY.t_s, _EMPTY.euler_deg, _EMPTY.accel_g, _EMPTY.fault, _EMPTY.stationary_truth):
     _a.flags.writeable = False
@@ -118,8 +120,9 @@ class SimSource:
         self.lookahead_s = float(lookahead_s)
         self.lock = threading.Lock()
         self._pending: list[SampleBlock] = []
-        self._ahead = _EMPTY  # read from the simulator, not handed out yet
+        self._ahead = _EMPTY  # read from the simulator; from ``_pos`` on not handed out yet
         self._ahead_t: list[float] = []  # its times (bisect on a list: numpy's per-call cost is the point)
+        self._pos = 0  # the first sample of ``_ahead`` not handed out
         self._rewind: dict[str, Any] | None = None  # the simulator's sampling state before ``_ahead`` was read
         self.closed = False
 
@@ -128,10 +131,12 @@ class SimSource:
             if t_s <= self.sensor.time_s:  # within what was read ahead
                 block = self._take(t_s)
             else:
-                blocks = [self._ahead] if len(self._ahead) else []
+                rest = self._rest()
+                blocks = [rest] if len(rest) else []
                 self._rewind = self.sensor.sampling_state() if self.lookahead_s > 0 else None
                 self._ahead = self.sensor.read_until(t_s + self.lookahead_s)
                 self._ahead_t = self._ahead.t_s.tolist()
+                self._pos = 0
                 blocks.append(self._take(t_s))
                 block = blocks[0] if len(blocks) == 1 else SampleBlock.concat(blocks)
             if self._pending:
@@ -140,19 +145,24 @@ class SimSource:
             return block
 
     def _take(self, t_s: float) -> SampleBlock:
-        """The read-ahead samples up to ``t_s``, removed from it."""
-        ahead = self._ahead
-        i = bisect.bisect_right(self._ahead_t, t_s)
-        if i == 0:
+        """The read-ahead samples up to ``t_s``, handed out (views: one block per call, nothing copied)."""
+        ahead, p = self._ahead, self._pos
+        i = bisect.bisect_right(self._ahead_t, t_s, p)
+        if i == p:
             return _EMPTY
-        if i == len(self._ahead_t):
-            self._ahead, self._ahead_t = _EMPTY, []
+        self._pos = i
+        if p == 0 and i == len(self._ahead_t):
             return ahead
-        self._ahead = SampleBlock(ahead.t_s[i:], ahead.euler_deg[i:], ahead.accel_g[i:], ahead.fault[i:],
-                                  ahead.stationary_truth[i:])
-        del self._ahead_t[:i]
-        return SampleBlock(ahead.t_s[:i], ahead.euler_deg[:i], ahead.accel_g[:i], ahead.fault[:i],
-                           ahead.stationary_truth[:i])
+        return SampleBlock(ahead.t_s[p:i], ahead.euler_deg[p:i], ahead.accel_g[p:i], ahead.fault[p:i],
+                           ahead.stationary_truth[p:i])
+
+    def _rest(self) -> SampleBlock:
+        """The read-ahead samples not handed out yet."""
+        ahead, p = self._ahead, self._pos
+        if p == 0:
+            return ahead
+        return SampleBlock(ahead.t_s[p:], ahead.euler_deg[p:], ahead.accel_g[p:], ahead.fault[p:],
+                           ahead.stationary_truth[p:])
 
     def act(self, t_s: float, action: Callable[[SimulatedSensor], None]) -> None:
         """Run ``action`` on the sensor at simulated time ``t_s`` (samples before it are kept for the node)."""
@@ -162,8 +172,8 @@ class SimSource:
                 self.sensor.restore_sampling_state(self._rewind)
                 self.sensor.read_until(t_s)  # the same samples again, up to now: the node has them (or ``kept``)
             else:
-                kept = SampleBlock.concat([self._ahead, self.sensor.read_until(t_s)])
-            self._ahead, self._ahead_t, self._rewind = _EMPTY, [], None
+                kept = SampleBlock.concat([self._rest(), self.sensor.read_until(t_s)])
+            self._ahead, self._ahead_t, self._pos, self._rewind = _EMPTY, [], 0, None
             if len(kept):
                 self._pending.append(kept)
             action(self.sensor)
@@ -597,6 +607,7 @@ class SimulatedSensors:
         self._spec = _BusSpec(interface, channel, dict(bus_kwargs or {}))
         self._own_bus = False
         self._own_network = False
+        self._sender: Any = None  # toecan.canbus.UdpFrameSender on an own udp_multicast bus
         self.nodes: dict[str, SimulatedSensorNode] = {}
         self.bus_label = ""
 
@@ -646,7 +657,13 @@ class SimulatedSensors:
                 network.connect()
             self._network = network
             self.nodes = nodes
+            if self._own_bus:  # on udp_multicast: the nodes' TPDOs and EMCYs sent cheaply, and not heard back
+                from toecan.canbus import open_frame_sender
+
+                self._sender = open_frame_sender(network.bus)
             for node in nodes.values():
+                if self._sender is not None:
+                    node.frame_sender = self._sender.send
                 node.defer_syncs(self._tick_wake.set)
                 node.start()
             self._tick_stop.clear()
@@ -696,6 +713,9 @@ class SimulatedSensors:
                 except Exception:
                     log.exception("%s: leaving the network failed", node.name)
         self.nodes = {}
+        sender, self._sender = self._sender, None
+        if sender is not None:
+            sender.close()
         if network is not None and self._own_network:
             if self._own_bus:
                 network.disconnect()

@@ -1,0 +1,127 @@
+"""The simulator's cheap paths (issue 14, the sim's CPU): they change no byte on the wire and no status bit.
+
+- ``toecan.canbus.UdpFrameSender``: the datagrams are byte for byte what python-can's own ``bus.send``
+  sends for canopen's frames, a plain python-can bus on the group receives them, and the sending
+  process no longer hears its own TPDOs (it received and unpacked each of them before).
+- ``toecan.node._Window``: the running extremes behind the stationary bit equal a full pass over the window.
+"""
+
+from __future__ import annotations
+
+import os
+import random
+import time
+
+import can
+import numpy as np
+import pytest
+from can.interfaces.udp_multicast.utils import pack_message
+
+from toecan.canbus import UdpFrameSender, open_bus, open_frame_sender
+from toecan.node import _Window
+from toecan.simnode import SimulatedSensors
+from toecan.testing import wait_until
+
+
+def _group(family: str) -> tuple[str, int]:
+    r = random.Random(os.getpid() ^ int.from_bytes(os.urandom(4), "little"))
+    a, b = r.randrange(1, 255), r.randrange(1, 255)
+    group = f"239.74.{a}.{b}" if family == "ipv4" else f"ff15:7079:7468:6f6e:6465:6d6f:{a:x}:{b:x}"
+    return group, r.randrange(40000, 49000)
+
+
+@pytest.mark.parametrize("family", ["ipv4", "ipv6"])
+def test_the_datagrams_are_python_cans_own_and_a_plain_bus_receives_them(family: str) -> None:
+    group, port = _group(family)
+    bus = open_bus(interface="udp_multicast", channel=group, port=port)
+    plain = can.Bus(interface="udp_multicast", channel=group, port=port)  # a third party: python-can only
+    sender = open_frame_sender(bus)
+    try:
+        assert isinstance(sender, UdpFrameSender)
+        rng = random.Random(7)
+        frames = [(cob, bytes(rng.randrange(256) for _ in range(n)))
+                  for cob in (0x080, 0x181, 0x2FF, 0x701, 0x7FF) for n in range(9)]
+        for cob, data in frames:
+            assert sender.encode(cob, data) == pack_message(
+                can.Message(arbitration_id=cob, data=data, is_extended_id=False)), (hex(cob), data)
+        sender.send(frames)
+        got = []
+        deadline = time.monotonic() + 10
+        while len(got) < len(frames) and time.monotonic() < deadline:
+            m = plain.recv(0.2)
+            if m is not None:
+                got.append((m.arbitration_id, bytes(m.data)))
+        assert got == frames
+        assert bus.recv(0.3) is None  # the sending bus does not hear them back
+        plain.send(can.Message(arbitration_id=0x601, data=b"\x40\x00\x10\x00\x00\x00\x00\x00", is_extended_id=False))
+        m = bus.recv(5.0)
+        assert m is not None and m.arbitration_id == 0x601  # but it hears everyone else
+    finally:
+        if sender is not None:
+            sender.close()
+        plain.shutdown()
+        bus.shutdown()
+
+
+def test_every_other_bus_gets_no_sender() -> None:
+    with can.Bus(interface="virtual", channel=f"no-sender-{os.getpid()}") as bus:
+        assert open_frame_sender(bus) is None
+
+
+class _Heard:
+    """What a bus's socket delivers, before python-can's (software) filters drop what nobody subscribed to."""
+
+    def __init__(self, bus: can.BusABC) -> None:
+        self.ids: list[int] = []
+        self._recv = bus._recv_internal  # type: ignore[attr-defined]
+        bus._recv_internal = self  # type: ignore[attr-defined, method-assign]
+
+    def __call__(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        msg, filtered = self._recv(timeout)
+        if msg is not None:
+            self.ids.append(msg.arbitration_id)
+        return msg, filtered
+
+
+def test_toecan_sim_on_udp_multicast_does_not_hear_its_own_tpdos() -> None:
+    """Four sensors at 25 Hz SYNC: a plain python-can bus gets every TPDO; the sim's own socket none of them
+    (it received, unpacked and filtered out 800 a second at 100 Hz)."""
+    group, port = _group("ipv4")
+    sims = SimulatedSensors(interface="udp_multicast", channel=group, bus_kwargs={"port": port}).start()
+    plain = can.Bus(interface="udp_multicast", channel=group, port=port)
+    try:
+        assert sims.network is not None
+        heard = _Heard(sims.network.bus)
+        plain.send(can.Message(arbitration_id=0x000, data=b"\x01\x00", is_extended_id=False))  # NMT start all
+        wait_until(lambda: all(n.nmt_state == 0x05 for n in sims.nodes.values()), "the sensors OPERATIONAL", 20)
+        tpdos: list[int] = []
+        deadline = time.monotonic() + 60
+        while len(tpdos) < 200 and time.monotonic() < deadline:
+            plain.send(can.Message(arbitration_id=0x080, data=b"", is_extended_id=False))
+            t_end = time.monotonic() + 0.04
+            while (left := t_end - time.monotonic()) > 0:
+                m = plain.recv(left)
+                if m is not None and 0x181 <= m.arbitration_id <= 0x284:
+                    tpdos.append(m.arbitration_id)
+        assert len(tpdos) >= 200 and set(tpdos) == {0x181, 0x182, 0x183, 0x184, 0x281, 0x282, 0x283, 0x284}
+        assert 0x080 in heard.ids  # the sim hears the bus ...
+        assert not [i for i in heard.ids if 0x181 <= i <= 0x284], "the sim received its own TPDOs"  # ... not itself
+    finally:
+        plain.shutdown()
+        sims.stop()
+
+
+def test_the_windows_running_extremes_equal_a_full_pass() -> None:
+    rng = np.random.default_rng(1)
+    for trial in range(100):
+        w = _Window(int(rng.integers(2, 60)))
+        scale = rng.choice([0.5, 3.0])
+        for step in range(300):
+            n = 1 if rng.random() < 0.9 else int(rng.integers(0, 5))
+            if n:
+                w.extend(np.round(rng.normal(size=(n, 3)) * scale) * 0.0055)  # quantised: ties as on the bus
+            if rng.random() < 0.01:
+                w.clear()
+            if len(w) and rng.random() < 0.7:
+                a = w.array()
+                assert w.widest() == pytest.approx(float((a.max(0) - a.min(0)).max()), abs=1e-12), (trial, step)
