@@ -299,8 +299,9 @@ class _Window:
 
     def extend(self, rows: Array) -> None:
         n = rows.shape[0]
-        if n == 1:
-            self._extend_one(rows[0])
+        if n <= 8 and (n == 1 or self._ext is not None):  # a few samples (SYNCs answered together): one by one
+            for row in rows:
+                self._extend_one(row)
             return
         self._ext = None
         if n >= self.size:
@@ -1271,9 +1272,8 @@ class WheelSensorNode(LocalNode):
         n = t.shape[0]
         if n == 0:
             return
-        if n == 1:  # one sample per SYNC is the common case: plain floats, no array pass for a single row
-            e, a = euler[0].tolist(), accel[0].tolist()
-            total = e[0] + e[1] + e[2] + a[0] + a[1] + a[2]
+        if n <= 8:  # one sample per SYNC (or a few) is the common case: plain floats, no array pass
+            total = sum(euler.ravel().tolist()) + sum(accel.ravel().tolist())
         else:
             total = float(euler.sum()) + float(accel.sum())
         # one sum finds a NaN or ±inf anywhere (or huge values whose sum overflows: then look row by row)
