@@ -35,7 +35,6 @@ cannot be judged).
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -54,6 +53,7 @@ from toecan.alignment import (
     AlignmentResult,
     quantity_paths,
 )
+from toecan.jsonfile import JsonFileError, parse_json
 
 __all__ = ["SPEC_FORMAT", "STATUSES", "SpecError", "Limit", "SpecCheck", "VehicleSpec", "check_label"]
 
@@ -239,9 +239,9 @@ class VehicleSpec:
             text = res.read_text(encoding="utf-8")
             origin = f"toecan/specs/{text_name}.json"
         try:
-            data = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise SpecError(f"{origin}: not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}") from None
+            data = parse_json(text)  # bounded nesting: any content of the file is data (issue 14)
+        except JsonFileError as exc:
+            raise SpecError(f"{origin}: {exc}") from None
         return cls.from_dict(data, origin=origin)
 
     @classmethod

@@ -7,9 +7,10 @@ checks (VIN, date, one printable line) give the error messages.
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 from typing import Any
+
+from toecan.jsonfile import parse_json
 
 __all__ = ["add_job_arguments", "job_from_args", "add_before_argument", "before_from_args"]
 
@@ -51,7 +52,7 @@ def before_from_args(args: argparse.Namespace) -> Any:
     except (OSError, UnicodeDecodeError) as exc:
         raise ValueError(f"--before {path}: cannot read it ({exc})") from None
     try:
-        data = json.loads(text)
+        data = parse_json(text)  # bounded nesting: a RecursionError is no "bad report" (issue 14)
         if isinstance(data, dict) and data.get("type") == "report":  # the last line of master --live --json
             data = {k: v for k, v in data.items() if k != "type"}
         return AlignmentReport.from_dict(data).after
