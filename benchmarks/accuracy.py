@@ -121,7 +121,7 @@ class ZRow:
 def zaxis_rows(trials: int, seed: int, grades: list[str]) -> list[ZRow]:
     ss = np.random.SeedSequence([seed, 1])
     paper_seeds = ss.spawn(trials)
-    t1_single, t1_avg, est3, est_rec, sig3, sig_rec = [], [], [], [], [], []
+    t1_single, t1_avg, est3, sig3 = [], [], [], []
     for s in paper_seeds:
         # ±30° on the "paper" grade: white noise only; the same sensor run gives single and averaged poses.
         sen = SimulatedSensor("paper", seed=s)

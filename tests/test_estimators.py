@@ -328,7 +328,7 @@ def test_wheel_estimator_removes_drift_and_reads_toe_and_camber(wheel: str) -> N
     est.set_reference()
     # The transfer: 5 s of motion the detector must not take for stillness.
     t2 = np.arange(10.0, 15.0, 0.01)
-    for k, tk in enumerate(t2):
+    for tk in t2:
         W = rotation_about(E_Z, 40.0 * math.sin(math.pi * (tk - 10.0) / 5.0))
         est.push(*(x[0] for x in wheel_stream(W, np.array([tk]), G0_W, drift)))
     assert not est.stationary

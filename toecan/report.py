@@ -404,7 +404,9 @@ class AlignmentReport:
         return f"{value:+.{dec}f}°"
 
     def _spec_text(self, c: SpecCheck, units: str, d_mm: float | None) -> str:
-        f = lambda v: self._fmt(c.name, v, units, d_mm)
+        def f(v: float) -> str:
+            return self._fmt(c.name, v, units, d_mm)
+
         if c.nominal_deg is None and c.min_deg is None and c.max_deg is None:
             return ""
         if c.min_deg is not None and c.max_deg is not None:
@@ -747,7 +749,7 @@ def _top_view(checks: Mapping[str, SpecCheck], which: str, units: str, d_mm: flo
     parts.append(f'<rect x="{cx - 80}" y="60" width="160" height="440" rx="40" fill="#eef1f5" stroke="#b8c0cc"/>')
     parts.append(f'<text x="{cx}" y="48" text-anchor="middle" font-size="12" fill="#555">▲ front</text>')
     parts.append(f'<line x1="{cx}" y1="40" x2="{cx}" y2="{H - 20}" stroke="#999" stroke-dasharray="6 4"/>')
-    for a, y in y_axle.items():
+    for y in y_axle.values():
         parts.append(f'<line x1="{cx - track}" y1="{y}" x2="{cx + track}" y2="{y}" stroke="#b8c0cc" '
                      'stroke-width="4"/>')
 

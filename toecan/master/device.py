@@ -895,7 +895,7 @@ class MasterDevice:
             error: CommandFailure | None = None
             try:
                 plan = self._plan(cmd, wheels)
-                for i, (name, fn) in enumerate(plan):
+                for i, (_name, fn) in enumerate(plan):
                     if self._abort.is_set():
                         raise ProcedureAborted("aborted by the lift controller (0x3000 sub1 = 0x10)")
                     with self._lock:

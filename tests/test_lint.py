@@ -1,0 +1,32 @@
+"""ruff and mypy are part of the test suite, so the README's test command (and
+so CI) keeps the code lint- and type-clean; their settings are in pyproject.toml.
+
+Run them alone with ``.venv/bin/python -m pytest tests/test_lint.py``.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _run(*args: str) -> subprocess.CompletedProcess[str]:
+    # Generous timeout: mypy's first run (no cache) takes a minute or more on a loaded machine.
+    return subprocess.run(
+        [sys.executable, "-m", *args], cwd=ROOT, capture_output=True, text=True, timeout=900
+    )
+
+
+def test_ruff_is_clean() -> None:
+    proc = _run("ruff", "check", "--no-cache", "--output-format", "concise", ".")
+    assert proc.returncode == 0, f"ruff check found problems:\n{proc.stdout}{proc.stderr}"
+
+
+def test_mypy_is_clean() -> None:
+    # files, strictness and the per-module exceptions come from [tool.mypy]; the
+    # cache lives in .mypy_cache (git-ignored) so a second run is quick.
+    proc = _run("mypy", "--cache-dir", str(ROOT / ".mypy_cache"))
+    assert proc.returncode == 0, f"mypy found problems:\n{proc.stdout}{proc.stderr}"
