@@ -244,7 +244,7 @@ def _skew(v: Array) -> Array:
     return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
 
 
-def _exp(w: Array) -> Array:
+def _exp(w: NDArray[np.floating]) -> Array:
     """Rotation matrix of the rotation vector w (radians)."""
     angle = float(np.linalg.norm(w))
     if angle < 1e-300:

@@ -75,7 +75,7 @@ def rotation_between_deg(a: Rot9, b: Rot9) -> float:
 
 def rows_of(R: Array) -> Rot9:
     """A 3×3 matrix as a row-major 9-tuple (the form the twins take)."""
-    return tuple(np.asarray(R, dtype=float).reshape(9).tolist())  # type: ignore[return-value]
+    return tuple(np.asarray(R, dtype=float).reshape(9).tolist())
 
 
 def mat_vec(R: Rot9, v: Vec3) -> Vec3:

@@ -179,12 +179,16 @@ _COB_INVALID = 0x80000000
 
 @runtime_checkable
 class Samples(Protocol):
-    """A block of IMU samples (``toecan.sim.SampleBlock`` is one)."""
+    """A block of IMU samples (``toecan.sim.SampleBlock`` is one); the node only reads them."""
 
-    t_s: Any  # (n,) seconds on the source's clock
-    euler_deg: Any  # (n, 3) yaw, pitch, roll of G relative to the IMU's own G0 (eq. 1)
-    accel_g: Any  # (n, 3) specific force in G, g (+1 g upward when still)
-    fault: Any  # (n,) bool: the IMU flags the sample as bad
+    @property
+    def t_s(self) -> Any: ...  # (n,) seconds on the source's clock
+    @property
+    def euler_deg(self) -> Any: ...  # (n, 3) yaw, pitch, roll of G relative to the IMU's own G0 (eq. 1)
+    @property
+    def accel_g(self) -> Any: ...  # (n, 3) specific force in G, g (+1 g upward when still)
+    @property
+    def fault(self) -> Any: ...  # (n,) bool: the IMU flags the sample as bad
 
 
 @runtime_checkable
@@ -245,7 +249,9 @@ class _Tpdo:
     def __post_init__(self) -> None:
         types = objectdictionary.ODVariable.STRUCT_TYPES
         if self.mapping and all(v.data_type in types for v in self.mapping):
-            self.pack = struct.Struct("<" + "".join(types[v.data_type].format.lstrip("<") for v in self.mapping))
+            # data_type is Optional to mypy; the all() above found each one in types
+            self.pack = struct.Struct("<" + "".join(types[v.data_type].format.lstrip("<")  # type: ignore[index]
+                                                    for v in self.mapping))
 
     @property
     def valid(self) -> bool:
@@ -334,7 +340,7 @@ def _abort(code: SdoAbortCode) -> SdoAbortedError:
     return SdoAbortedError(int(code))
 
 
-def _euler_counts(euler_deg: Sequence[float]) -> tuple[int, int, int]:
+def _euler_counts(euler_deg: Sequence[float] | Array) -> tuple[int, int, int]:
     """INTEGER16 counts of an Euler set: yaw/roll wrap, pitch within ±16384.
 
     −32768 (0x8000) is "not available" on the bus, which the master refuses:
@@ -399,6 +405,16 @@ class WheelSensorNode(LocalNode):
         ...
         node.stop()
     """
+
+    # Typed here for mypy: canopen types a node's id Optional (this one always has
+    # one) and its sdo as canopen's server; _init_application_state sets the rest.
+    id: int
+    sdo: SdoServer
+    _counter: int
+    _have_sample: bool
+    _zero: Array | None
+    _window: _Window
+    _capture: _Capture | None
 
     def __init__(
         self,
@@ -866,9 +882,12 @@ class WheelSensorNode(LocalNode):
         obj = self._find_object(index, sub)
         raw = self.data_store.get(index, {}).get(sub)
         if raw is not None:
-            return obj.decode_raw(raw)
+            value = obj.decode_raw(raw)
+            assert not isinstance(value, (bytes, bytearray)), "parameters are numbers or text"
+            return value
         if obj.value is not None:
             return obj.value
+        assert obj.default is not None, f"0x{index:04X}:{sub} has no default in the EDS"
         return obj.default
 
     def _store_value(self, index: int, sub: int, value: int | float) -> None:
@@ -1106,7 +1125,7 @@ class WheelSensorNode(LocalNode):
         self._have_sample = False
         self._stationary = False
         self._saturated = False
-        self._zero: Array | None = None
+        self._zero = None
         self._last_raw: Array | None = None
         self._last_sample_t: float | None = None
         window = max(2, int(round(STATIONARY_WINDOW_S * self._rate_hz)))
@@ -1115,7 +1134,7 @@ class WheelSensorNode(LocalNode):
         self._cal_command = 0
         self._cal_state = CalibrationState.IDLE
         self._poses: list[Pose] = []
-        self._capture: _Capture | None = None
+        self._capture = None
         self._conditions: dict[str, _Condition] = {}
         self._emcy = EmcyProducer(self.id)  # 0x1003 starts empty after a reset
 

@@ -106,7 +106,7 @@ class Job:
                 continue
             if not isinstance(value, str):
                 raise ValueError(f"job {name} must be text, got {type(value).__name__}")
-            text = " ".join(value.split())
+            text: str | None = " ".join(value.split())
             if not text:
                 text = None
             elif len(text) > 100 or _XML_BAD.search(text) or any(ord(ch) < 32 or ord(ch) == 127 for ch in text):

@@ -83,6 +83,7 @@ def decode_number(obj: objectdictionary.ODVariable, data: bytes) -> int | float:
     if 8 * len(data) != len(obj):
         raise SdoAbortedError(SdoAbortCode.LENGTH_MISMATCH)
     value = obj.decode_raw(bytes(data))
+    assert isinstance(value, (int, float)), "decode_number takes numeric objects only"
     if isinstance(value, float) and not math.isfinite(value):
         raise SdoAbortedError(SdoAbortCode.VALUE_RANGE)
     if (obj.min is not None and value < obj.min) or (obj.max is not None and value > obj.max):
@@ -112,6 +113,8 @@ def crc16_ccitt(data: bytes | bytearray, crc: int = 0) -> int:
 
 def _fixed_length(obj: objectdictionary.ODVariable) -> int | None:
     """The object's length in bytes for a fixed-size type, None for strings and domains."""
+    if obj.data_type is None:
+        return None
     st = objectdictionary.ODVariable.STRUCT_TYPES.get(obj.data_type)
     return st.size if st is not None else None
 

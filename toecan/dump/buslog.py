@@ -224,7 +224,7 @@ def write_log(path: str | Path | TextIO, frames: int = 100_000, seed: int = 1, c
     lines = iter_lines(frames, seed, channel, drop_every, truth, keep_euler)
     if hasattr(path, "write"):
         for chunk in _chunks(lines):
-            path.write(chunk)  # type: ignore[union-attr]
+            path.write(chunk)
         return truth
     with open(path, "w", encoding="ascii", newline="\n") as f:
         for chunk in _chunks(lines):

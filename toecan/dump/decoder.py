@@ -126,11 +126,11 @@ def _struct_plan(sigs: list[_Sig], length: int) -> tuple[str, list[str], list[st
     chunk_of: dict[int, int] = {}  # byte -> first byte of its chunk
     b = 0
     while b < length:
-        i = owner[b]
-        if i is not None:
-            s = sigs[i]
+        o = owner[b]
+        if o is not None:
+            s = sigs[o]
             fmt += _FLOAT_CODES[s.length] if s.is_float else _STRUCT_CODES[(s.length, s.signed)]
-            targets.append(f"r{i}")
+            targets.append(f"r{o}")
             b += s.length // 8
         elif bits[b]:
             first = b

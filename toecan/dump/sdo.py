@@ -155,6 +155,8 @@ class SdoTracker:
 
     def request(self, node: int, data: bytes, t: float | None = None) -> SdoEvent:
         """A client→server frame (COB-ID 0x600 + node)."""
+        index: int | None  # None: a segment with no transfer to name
+        sub: int | None
         if len(data) < 1:
             return SdoEvent(node, "request", "empty SDO frame", problem="no command byte")
         if len(data) < 8:
@@ -271,6 +273,9 @@ class SdoTracker:
 
     def response(self, node: int, data: bytes, t: float | None = None) -> SdoEvent:
         """A server→client frame (COB-ID 0x580 + node)."""
+        index: int | None  # None: a segment with no transfer to name
+        sub: int | None
+        last: int  # the frame's c bit, or whether the transfer is complete
         if len(data) < 1:
             return SdoEvent(node, "response", "empty SDO frame", problem="no command byte")
         short = None

@@ -188,7 +188,8 @@ class MessageSource:
     kind = "messages"
     name = "?"
 
-    def frames(self) -> Iterator[Frame]:
+    def frames(self) -> Iterator[Frame | Damaged | None]:
+        """The frames in order; a log's unreadable record comes as Damaged in its place, a live bus's pause as None."""
         raise NotImplementedError
 
     def close(self) -> None:
@@ -279,7 +280,7 @@ class LogReaderSource(MessageSource):
                 f = open(self.name, encoding="utf-8", errors="replace")
         except OSError as exc:
             raise SourceError(f"{self.name}: {exc.strerror or exc}") from None
-        lines = _Lines(f)  # type: ignore[arg-type]
+        lines = _Lines(f)
         kwargs = {"relative_timestamp": False} if suffix == ".asc" else {}  # ASC: the header's date
         try:
             reader = getattr(can, _TEXT_READERS[suffix])(lines, **kwargs)
@@ -308,7 +309,7 @@ class LogReaderSource(MessageSource):
                     warnings.seen.append(Damaged(f"line {lines.lineno}", f"{type(exc).__name__}: {exc}",
                                                  not lines.line.endswith("\n")))
                     # a fresh pass over the same reader: its header is read, the file goes on
-                    reader._extract_header = lambda: None  # type: ignore[method-assign]  # ASC, TRC
+                    reader._extract_header = lambda: None  # ASC, TRC
                     if suffix == ".csv":
                         lines.pushed.append("header\n")  # CSVReader skips one header line
                     records = iter(reader)
@@ -444,7 +445,7 @@ class BusSource(MessageSource):
                 raise SourceError(f"cannot open bus {self.name}: {exc}") from None
         return self._bus
 
-    def frames(self) -> Iterator[Frame]:
+    def frames(self) -> Iterator[Frame | None]:
         bus = self.open()
         channel = self.channel if self.channel is not None else getattr(bus, "channel", None)
         channel = str(channel) if channel is not None else None
@@ -460,7 +461,7 @@ class BusSource(MessageSource):
                     return
                 if self.duration is not None and now - start >= self.duration:
                     return
-                yield None  # type: ignore[misc]  # a pause: the consumer flushes its output
+                yield None  # a pause: the consumer flushes its output
                 continue
             last = now
             yield frame_from_message(msg, channel if msg.channel is None else None)

@@ -153,7 +153,7 @@ class Dump:
             raise DumpError(str(exc)) from None
         names = default_node_names()
         names.update(o.node_names)
-        eds = default_eds()
+        eds: dict[int, str | Path] = dict(default_eds())
         for node, wheel in o.node_names.items():  # a renamed wheel keeps the sensor EDS
             if wheel in protocol.DEFAULT_NODE_IDS and node not in o.eds:
                 eds[node] = protocol.data_path(protocol.SENSOR_SIM_EDS)

@@ -156,7 +156,7 @@ class ViewWriter(Writer):
             if text_of is not None:
                 text = text_of(data, ts)
                 if text:
-                    return f"{line}{SEPARATOR}{paint(slot[4], text) if paint else text}\n"
+                    return f"{line}{SEPARATOR}{paint(slot[4], text) if paint and slot[4] is not None else text}\n"
             return line + "\n"
         return render_view
 

@@ -424,7 +424,7 @@ class DriftEstimator:
         stamp = (self._version, len(self.periods))
         hit = self._cache.get(key)
         if hit is not None and hit[0] == stamp:
-            return hit[1]  # type: ignore[no-any-return]
+            return hit[1]
         value = compute()
         self._cache[key] = (stamp, value)
         return value

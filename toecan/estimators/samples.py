@@ -58,8 +58,9 @@ def one_sample(t_s: float, euler_deg: ArrayLike, accel_g: ArrayLike) -> tuple[fl
     """One sample as plain floats, with ``check_samples``' checks and messages (its fast path for numbers)."""
     if isinstance(t_s, _SCALAR) and isinstance(euler_deg, Sequence | np.ndarray) \
             and isinstance(accel_g, Sequence | np.ndarray) and len(euler_deg) == 3 and len(accel_g) == 3:
-        y, p, r = euler_deg
-        ax, ay, az = accel_g
+        # a str passes the Sequence check but no element passes the scalar check below
+        y, p, r = euler_deg  # type: ignore[str-unpack]
+        ax, ay, az = accel_g  # type: ignore[str-unpack]
         if all(isinstance(v, _SCALAR) for v in (y, p, r, ax, ay, az)):
             t = float(t_s)
             e = (float(y), float(p), float(r))
@@ -68,6 +69,7 @@ def one_sample(t_s: float, euler_deg: ArrayLike, accel_g: ArrayLike) -> tuple[fl
                 if not all(math.isfinite(v) for v in vs):
                     raise EstimatorError(f"sample {name} is not finite (NaN or infinite)")
             return t, e, a
-    t_arr, e_arr, a_arr = check_samples([t_s], [euler_deg], [accel_g])  # raises the specific error
+    # numpy's ArrayLike cannot say "a list of array-likes", which check_samples takes
+    t_arr, e_arr, a_arr = check_samples([t_s], [euler_deg], [accel_g])  # type: ignore[arg-type]  # raises the specific error
     e0, a0 = e_arr[0].tolist(), a_arr[0].tolist()
     return float(t_arr[0]), (e0[0], e0[1], e0[2]), (a0[0], a0[1], a0[2])

@@ -206,7 +206,7 @@ class AlignmentMaster:
             guard_emcy_consumer(self.network, self._links[wheel].node)
         self._engine.start()
         if self.network.notifier is None:
-            self.network.listeners.append(self._ingest)
+            self.network.listeners.append(self._ingest)  # type: ignore[arg-type]  # canopen types it list[MessageListener]; any can.Listener serves
             self.network.connect()
             self._own_notifier = True
         else:
@@ -270,7 +270,7 @@ class AlignmentMaster:
                 notifier.stop(2.0)
             self.network.notifier = None
             if self._ingest in self.network.listeners:
-                self.network.listeners.remove(self._ingest)
+                self.network.listeners.remove(self._ingest)  # type: ignore[arg-type]  # see _start
         if self._own_bus:
             self.bus.shutdown()
 

@@ -240,6 +240,7 @@ def _empty_results() -> dict[tuple[int, int], int]:
     for index in _RESULT_OBJECTS - {MasterObject.RESULT_COUNTER}:
         obj = od[index]
         if isinstance(obj, objectdictionary.ODVariable):
+            assert obj.default is not None  # the master EDS gives every result object a default
             out[(index, 0)] = int(obj.default)
         else:
             for sub, var in obj.subindices.items():
@@ -323,6 +324,8 @@ class PromptSource(Protocol):
 # ------------------------------------------------------------------ the CANopen node
 class _DeviceNode(canopen.LocalNode):
     """canopen's LocalNode with the device's values and rules (canopen's ODArray invents sub-indices: not here)."""
+
+    sdo: SdoServer  # ours, not canopen's (typed here for mypy)
 
     def __init__(self, device: MasterDevice, node_id: int) -> None:
         super().__init__(node_id, master_od(node_id))
@@ -593,7 +596,10 @@ class MasterDevice:
         if value is not None:
             return value
         var = self.node.find(index, sub)
-        return var.value if var.value is not None else var.default
+        if var.value is not None:
+            return var.value
+        assert var.default is not None, f"0x{index:04X}:{sub} has no default in the EDS"
+        return var.default
 
     def _reset_communication_params(self) -> None:
         for key in [k for k in self._params if k[0] < 0x2000]:
@@ -606,6 +612,7 @@ class MasterDevice:
         for index, sub, _bits in mapping:
             obj = self.od[index]
             var = obj if isinstance(obj, objectdictionary.ODVariable) else obj[sub]
+            assert var.data_type is not None  # every mapped object has a type in the EDS
             codes.append(_STRUCT_CODE[var.data_type])
             keys.append((index, sub))
         return struct.Struct("<" + "".join(codes)), tuple(keys)

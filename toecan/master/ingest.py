@@ -56,6 +56,7 @@ import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
+from typing import Any
 
 import can
 
@@ -215,7 +216,8 @@ class _PdoCheck:
             offset += bits
             if k >= 3:
                 continue
-            var = od[index][sub]
+            var = od.get_variable(index, sub)
+            assert var is not None  # tpdo_mapping read the mapping from this same OD
             scale = codec.scales[k]
             lo = var.min if var.min is not None else -32768
             hi = var.max if var.max is not None else 32767
@@ -311,7 +313,7 @@ class Ingest(can.Listener):
         self.reorder_epochs = int(reorder_epochs)
         self._lock = threading.Lock()
         self._wheels: dict[str, _WheelState] = {}
-        self._dispatch: dict[int, tuple[int, _WheelState | None, object]] = {}
+        self._dispatch: dict[int, tuple[int, _WheelState | None, tuple[PdoCodec, _PdoCheck] | None]] = {}
         for wheel, nid in node_ids.items():
             ws = _WheelState(wheel, nid)
             self._wheels[wheel] = ws
@@ -496,7 +498,7 @@ class Ingest(can.Listener):
         if kind == _TPDO1 or kind == _TPDO2:
             decoder, check = codec  # type: ignore[misc]
             try:
-                v = decoder.decode(data)
+                v: tuple[Any, ...] = decoder.decode(data)  # the counter and status bits are ints
             except PdoLengthError:
                 with self._lock:
                     self._count(self._malformed, can_id)

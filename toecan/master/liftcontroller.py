@@ -211,11 +211,14 @@ class LiftControllerOperator:
             return self._sequence
         if sub == PromptSub.ACKNOWLEDGE:
             return self._acknowledged
+        values: dict[PromptSub, int | float | str]
         if p is None:
-            return {PromptSub.CODE: int(PromptCode.NONE), PromptSub.WHEELS: 0, PromptSub.ANGLE: 0.0,
-                    PromptSub.TEXT: _NO_PROMPT}[PromptSub(sub)]
-        return {PromptSub.CODE: int(p.code), PromptSub.WHEELS: p.wheel_mask, PromptSub.ANGLE: p.angle_deg,
-                PromptSub.TEXT: p.text}[PromptSub(sub)]
+            values = {PromptSub.CODE: int(PromptCode.NONE), PromptSub.WHEELS: 0, PromptSub.ANGLE: 0.0,
+                      PromptSub.TEXT: _NO_PROMPT}
+        else:
+            values = {PromptSub.CODE: int(p.code), PromptSub.WHEELS: p.wheel_mask, PromptSub.ANGLE: p.angle_deg,
+                      PromptSub.TEXT: p.text}
+        return values[PromptSub(sub)]
 
     def acknowledge(self, sequence: int) -> None:
         """The lift controller completed prompt ``sequence`` (``CommandRefused`` unless it is the open one)."""

@@ -502,7 +502,8 @@ class Procedure:
             self._store(w, results[w])
             results[w] = replace(results[w], stored=True)
             frame = sensor_frame(np.array(results[w].k))
-            eng.call(lambda w=w, frame=frame: eng.tracks[w].set_frame(frame, results[w].sigma_deg))
+            # mypy cannot infer a lambda with default arguments (they bind w and frame now)
+            eng.call(lambda w=w, frame=frame: eng.tracks[w].set_frame(frame, results[w].sigma_deg))  # type: ignore[misc]
             self.calibrations[w] = results[w]
             self.zeroed.discard(w)
             self.mounted.discard(w)
@@ -510,8 +511,8 @@ class Procedure:
             self._event(EventKind.CALIBRATION_STORED,
                         f"z-axis stored: σ {format_sigma(results[w].sigma_deg, minimum=4)}°, "
                         f"residual {format_sigma(results[w].residual_deg, minimum=4)}°"
-                        + (f", Theorem 1 differs by {format_sigma(results[w].theorem1_vs_estimate_deg, minimum=4)}°"
-                           if results[w].theorem1_vs_estimate_deg is not None else ""),
+                        + (f", Theorem 1 differs by {format_sigma(t1, minimum=4)}°"
+                           if (t1 := results[w].theorem1_vs_estimate_deg) is not None else ""),
                         wheel=w, result=results[w].to_dict())
         return results
 
@@ -717,7 +718,8 @@ class Procedure:
                     shown = now
                     self._event(EventKind.PROGRESS, text, step=self.step, fraction=min((now - start) / dwell, 1.0))
             self._event(EventKind.PROGRESS, text, step=self.step, fraction=1.0)  # the bar ends full
-        drift = self.ctx.engine.call(lambda: {w: self.ctx.engine.tracks[w].estimator.drift.estimate() for w in wheels})
+        drift = self.ctx.engine.call(lambda: {w: self.ctx.engine.tracks[w].estimator.drift.estimate()  # type: ignore[union-attr]
+                                              for w in wheels})
         result = ZeroResult(
             wheels=wheels,
             reference_sem_deg=MappingProxyType(sem),

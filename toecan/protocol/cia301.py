@@ -336,18 +336,26 @@ def cob_id(service: Service | str, node_id: int | None = None) -> int:
     return FunctionCode[service.name] + _check_node_id(node_id)
 
 
+def _default(od: canopen.ObjectDictionary, index: int, sub: int) -> int:
+    """The default value of index:sub; a missing entry or one without a default is a KeyError."""
+    var = od.get_variable(index, sub)
+    if var is None or var.default is None:
+        raise KeyError(f"0x{index:04X}:{sub} has no default value in the object dictionary")
+    return int(var.default)
+
+
 def tpdo_cob_id(od: canopen.ObjectDictionary, n: int) -> int:
     """COB-ID of TPDO n (1-based) as configured by default in an object dictionary (bit 31/30 stripped)."""
-    return int(od[StdObject.TPDO1_COMM + n - 1][1].default) & 0x1FFFFFFF
+    return _default(od, StdObject.TPDO1_COMM + n - 1, 1) & 0x1FFFFFFF
 
 
 def tpdo_mapping(od: canopen.ObjectDictionary, n: int) -> list[tuple[int, int, int]]:
     """Default mapping of TPDO n (1-based): ``[(index, subindex, bits), ...]`` in frame order."""
-    record = od[StdObject.TPDO1_MAPPING + n - 1]
-    count = int(record[0].default)
+    index = StdObject.TPDO1_MAPPING + n - 1
+    count = _default(od, index, 0)
     entries = []
     for sub in range(1, count + 1):
-        value = int(record[sub].default)
+        value = _default(od, index, sub)
         entries.append((value >> 16, (value >> 8) & 0xFF, value & 0xFF))
     return entries
 

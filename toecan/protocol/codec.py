@@ -96,8 +96,9 @@ class PdoCodec:
         for i, s in enumerate(self._signals):
             if i not in aligned:
                 for b in range(s.start // 8, (s.start + s.length - 1) // 8 + 1):
-                    if owner[b] is not None:
-                        raise ValueError(f"{self.name}.{s.name}: overlaps signal {self._signals[owner[b]].name}")
+                    o = owner[b]
+                    if o is not None:
+                        raise ValueError(f"{self.name}.{s.name}: overlaps signal {self._signals[o].name}")
                     bit_bytes[b] = True
         fmt = ["<"]
         fields: list[str] = []  # struct field variable names in byte order
@@ -106,12 +107,12 @@ class PdoCodec:
         chunks: list[tuple[str, int, int, str]] = []  # (var, first byte, n bytes, struct code)
         b = 0
         while b < self.length:
-            i = owner[b]
-            if i is not None:
-                s = self._signals[i]
+            o = owner[b]
+            if o is not None:
+                s = self._signals[o]
                 code = _FLOATS[s.length] if s.is_float else _ALIGNED[s.length]
                 fmt.append(code if s.is_signed or s.is_float else code.upper())
-                fields.append(f"s{i}")
+                fields.append(f"s{o}")
                 b += s.length // 8
             elif bit_bytes[b]:
                 first = b
@@ -183,7 +184,7 @@ class PdoCodec:
         """Generate ``encode``: the fast path of ``_encode_checked`` (same results, errors found by the latter)."""
         n = len(self._signals)
         if n == 0:  # e.g. SYNC: nothing to be fast about
-            self.encode = self._encode_checked  # type: ignore[method-assign]
+            self.encode = self._encode_checked
             self._encode_source = ""
             return
         lines = ["def encode(values):"]
@@ -253,10 +254,10 @@ class PdoCodec:
             else:
                 var, first = self._chunk_of_byte[s.start // 8]
                 field_values[var] |= (raw & ((1 << s.length) - 1)) << (s.start - 8 * first)  # type: ignore[operator]
-        packed = []
+        packed: list[float | int | bytes] = []
         sizes = {var: (size, code) for var, _, size, code in self._chunks}
         for var in self._fields:
-            value = field_values[var]
+            value: float | int | bytes = field_values[var]
             if var in sizes and sizes[var][1].endswith("s"):
                 value = int(value).to_bytes(sizes[var][0], "little")
             packed.append(value)

@@ -67,4 +67,6 @@ def dbc() -> cantools.database.can.Database:
     """The project DBC, loaded once in strict mode (treat it as read-only)."""
     import cantools
 
-    return cantools.database.load_file(str(data_path(DBC_FILE)), strict=True)
+    db = cantools.database.load_file(str(data_path(DBC_FILE)), strict=True)
+    assert isinstance(db, cantools.database.can.Database)  # a .dbc file loads as a CAN database
+    return db

@@ -509,7 +509,8 @@ class SimulatedSensor:
         else:
             delta = axis * math.radians(mag)
             off = matrix_to_rotvec(rotvec_to_matrix(np.deg2rad(p.offset_rotvec_deg)) @ rotvec_to_matrix(delta))
-            new = replace(p, offset_rotvec_deg=tuple(float(x) for x in np.rad2deg(off)))
+            ox, oy, oz = (float(x) for x in np.rad2deg(off))
+            new = replace(p, offset_rotvec_deg=(ox, oy, oz))
         R_start = p.pose()
 
         def path(u: Array) -> Array:
@@ -814,6 +815,7 @@ class SimulatedSensor:
         R_rest = self._rest_pose(float(all_t[0]), float(all_t[-1]))
         rest = R_rest is not None
         if rest:
+            assert R_rest is not None
             R_WG_all, R_G0G_all = self._rest_frames(R_rest)
             R_G0G_start = R_G0G_all
         else:

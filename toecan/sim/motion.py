@@ -65,14 +65,14 @@ def matrix_to_rotvec(R: ArrayLike) -> Array:
 
 def smooth_step(u: ArrayLike) -> Array:
     """Minimum-jerk profile 10u³ − 15u⁴ + 6u⁵: 0 → 1 with zero rate and acceleration at both ends."""
-    u = np.clip(np.asarray(u, dtype=float), 0.0, 1.0)
-    return u * u * u * (10.0 + u * (-15.0 + 6.0 * u))
+    x: Array = np.clip(np.asarray(u, dtype=float), 0.0, 1.0)
+    return x * x * x * (10.0 + x * (-15.0 + 6.0 * x))
 
 
 def smooth_step_accel(u: ArrayLike) -> Array:
     """Second derivative of ``smooth_step`` with respect to u (peak ≈ 5.77)."""
-    u = np.clip(np.asarray(u, dtype=float), 0.0, 1.0)
-    return u * (60.0 + u * (-180.0 + 120.0 * u))
+    x: Array = np.clip(np.asarray(u, dtype=float), 0.0, 1.0)
+    return x * (60.0 + x * (-180.0 + 120.0 * x))
 
 
 def heading_deg_of(R_WS: ArrayLike) -> Array:
@@ -280,7 +280,7 @@ class MotionSegment:
             return np.where(t_s >= self.t0_s, 1.0, 0.0)
         return np.clip((t_s - self.t0_s) / self.duration_s, 0.0, 1.0)
 
-    def moving(self, t_s: Array) -> Array:
+    def moving(self, t_s: Array) -> NDArray[np.bool_]:
         """True strictly inside the motion (the end points are at rest)."""
         return (t_s > self.t0_s) & (t_s < self.t_end_s)
 
@@ -299,6 +299,7 @@ class MotionSegment:
         """Cumulative world-frame scale-factor vector at times within or after this motion."""
         if self.sf_table is None:
             return np.broadcast_to(self.sf_start, np.shape(t_s) + (3,)).copy()
+        assert self.sf_u is not None  # filled together with sf_table
         u = self.u_of(t_s)
         out = np.empty(np.shape(t_s) + (3,))
         for i in range(3):

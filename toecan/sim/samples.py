@@ -67,7 +67,7 @@ class SampleBlock:
     def __len__(self) -> int:
         return int(self.t_s.shape[0])
 
-    def __getitem__(self, index: int | slice | ArrayLike) -> "Sample | SampleBlock":
+    def __getitem__(self, index: int | slice | Sequence[int] | NDArray[np.integer] | NDArray[np.bool_]) -> "Sample | SampleBlock":
         if isinstance(index, (int, np.integer)):
             i = int(index)
             return Sample(
