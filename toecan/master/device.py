@@ -252,6 +252,7 @@ def _empty_results() -> dict[tuple[int, int], int]:
     for index in _RESULT_OBJECTS - {MasterObject.RESULT_COUNTER}:
         obj = od[index]
         if isinstance(obj, objectdictionary.ODVariable):
+            assert obj.default is not None  # the master EDS gives every result object a default
             out[(index, 0)] = int(obj.default)
         else:
             for sub, var in obj.subindices.items():
@@ -335,6 +336,8 @@ class PromptSource(Protocol):
 # ------------------------------------------------------------------ the CANopen node
 class _DeviceNode(canopen.LocalNode):
     """canopen's LocalNode with the device's values and rules (canopen's ODArray invents sub-indices: not here)."""
+
+    sdo: SdoServer  # ours, not canopen's (typed here for mypy)
 
     def __init__(self, device: MasterDevice, node_id: int) -> None:
         super().__init__(node_id, master_od(node_id))
@@ -605,7 +608,10 @@ class MasterDevice:
         if value is not None:
             return value
         var = self.node.find(index, sub)
-        return var.value if var.value is not None else var.default
+        if var.value is not None:
+            return var.value
+        assert var.default is not None, f"0x{index:04X}:{sub} has no default in the EDS"
+        return var.default
 
     def _reset_communication_params(self) -> None:
         for key in [k for k in self._params if k[0] < 0x2000]:
@@ -618,6 +624,7 @@ class MasterDevice:
         for index, sub, _bits in mapping:
             obj = self.od[index]
             var = obj if isinstance(obj, objectdictionary.ODVariable) else obj[sub]
+            assert var.data_type is not None  # every mapped object has a type in the EDS
             codes.append(_STRUCT_CODE[var.data_type])
             keys.append((index, sub))
         return struct.Struct("<" + "".join(codes)), tuple(keys)
@@ -907,7 +914,7 @@ class MasterDevice:
             error: CommandFailure | None = None
             try:
                 plan = self._plan(cmd, wheels)
-                for i, (name, fn) in enumerate(plan):
+                for i, (_name, fn) in enumerate(plan):
                     if self._abort.is_set():
                         raise ProcedureAborted("aborted by the lift controller (0x3000 sub1 = 0x10)")
                     with self._lock:
