@@ -16,6 +16,7 @@ its own way; nothing here prints.
 
 from __future__ import annotations
 
+import threading
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -29,7 +30,7 @@ if TYPE_CHECKING:
     from toecan.report import AlignmentReport, Job
     from toecan.spec import VehicleSpec
 
-__all__ = ["run_master", "MasterRun", "BusOpenError", "CalibrationMissing", "BUS_COUNTERS"]
+__all__ = ["run_master", "run_service", "MasterRun", "BusOpenError", "CalibrationMissing", "BUS_COUNTERS"]
 
 #: The bus counters a report's ``meta.bus`` carries (``AlignmentMaster.stats()`` has more).
 BUS_COUNTERS = ("frames", "sample_sets", "lost_frames", "malformed_frames", "unknown_frames", "unknown_ids",
@@ -228,3 +229,78 @@ def _live(master: AlignmentMaster, live_s: float | None, interval_s: float,
                     on_live(time.monotonic() - t0, r)
         except stops_on:
             pass
+
+
+def run_service(
+    interface: str | None = None,
+    channel: str | None = None,
+    *,
+    config: MasterConfig | None = None,
+    bus_kwargs: Mapping[str, Any] | None = None,
+    stop: threading.Event,
+    on_event: Callable[[MasterEvent], None] | None = None,
+    on_line: Callable[[str], None] | None = None,
+    on_ready: Callable[[Any], None] | None = None,
+) -> None:
+    """The master as a standing device on a lift (``toecan master --operator lift-controller``), until ``stop``.
+
+    Opens the bus, stands as node 0x10 (``MasterDevice``; OPERATIONAL by itself only as NMT master,
+    ``config.nmt_master``) with the lift-controller operator serving 0x3001, consumes the PLC's
+    heartbeat when ``config.plc_heartbeat_ms`` is set, boots and configures the sensors (as they
+    come: a sensor that is not there yet is waited for, never a failure), then runs each command the
+    lift controller gives for as long as ``stop`` is not set. A bus that goes away is reopened with
+    backoff by the master (``AlignmentMaster.reopen``); a sensor that boots again is configured again.
+
+    ``on_line`` gets one line per prompt/answer (the operator's log); ``on_ready(device)`` is called
+    once all four sensors are configured the first time. On ``stop``: a running command is ended
+    (at its next abort point: nothing half stored), the device leaves the bus, the master closes;
+    the sensors stay as they are (configured; no SYNC, so no PDOs) and a restarted service adopts
+    them. Raises ``BusOpenError`` when the bus cannot be opened at all at the start.
+    """
+    import can
+
+    from toecan.master import AlignmentMaster, MasterConfig, NodeNotFoundError
+    from toecan.master.device import MasterDevice
+    from toecan.master.liftcontroller import LiftControllerHeartbeat, LiftControllerOperator
+
+    cfg = config if config is not None else MasterConfig()
+    try:
+        master = AlignmentMaster.open(interface, channel, config=cfg, **dict(bus_kwargs or {}))
+    except (can.CanError, OSError, ValueError, ImportError) as exc:
+        raise BusOpenError(f"cannot open the CAN bus ({interface or 'from config'}:{channel or ''}): {exc}") from exc
+    device = MasterDevice(master, auto_start=cfg.nmt_master)
+    watch: LiftControllerHeartbeat | None = None
+
+    class _Lines:
+        def write(self, text: str) -> None:
+            if on_line is not None and text.strip():
+                on_line(text.rstrip("\n"))
+
+    try:
+        if on_event is not None:
+            master.on_event(on_event)
+        master.operator = LiftControllerOperator(device, log=_Lines())  # type: ignore[arg-type]
+        master.start(wait=False)
+        device.start()
+        if cfg.plc_heartbeat_ms:
+            watch = LiftControllerHeartbeat(device, cfg.plc_node_id, cfg.plc_heartbeat_ms).start()
+        ready = False
+        noticed = -1e9
+        while not stop.is_set():
+            if not ready:
+                try:
+                    master.wait_for_nodes(timeout_s=min(cfg.boot_timeout_s, 2.0))
+                except NodeNotFoundError as exc:
+                    if on_line is not None and time.monotonic() - noticed >= 30.0:
+                        noticed = time.monotonic()
+                        on_line(f"waiting for the sensors ({exc}); node 0x10 serves the lift controller meanwhile")
+                    continue
+                ready = True
+                if on_ready is not None:
+                    on_ready(device)
+            stop.wait(0.5)
+    finally:
+        if watch is not None:
+            watch.stop()
+        device.stop()  # ends a running command at its next abort point, then leaves the bus
+        master.close()

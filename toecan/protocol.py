@@ -58,6 +58,9 @@ __all__ = [
     "ProcedureSub",
     "PromptSub",
     "BusStatisticsSub",
+    "ServiceSub",
+    "BusState",
+    "PlcState",
     "SimActionSub",
     "WheelTruthSub",
     "TrueMisalignmentSub",
@@ -205,6 +208,7 @@ class StdObject(enum.IntEnum):
     TPDO1_MAPPING = 0x1A00
     TPDO2_MAPPING = 0x1A01
     TPDO3_MAPPING = 0x1A02  # master only
+    NMT_STARTUP = 0x1F80  # master only (CiA 302-2): bit 0 = 1 NMT master, 0 managed device
 
 
 class SensorObject(enum.IntEnum):
@@ -222,7 +226,7 @@ class SensorObject(enum.IntEnum):
 class MasterObject(enum.IntEnum):
     """Result and procedure-control objects of the alignment master (eds/toe_master.eds).
 
-    Reserved: 0x2012..0x201F further results, 0x3007..0x30FF further procedure objects.
+    Reserved: 0x2012..0x201F further results, 0x3008..0x30FF further procedure objects.
     """
 
     TOE = 0x2000
@@ -239,6 +243,7 @@ class MasterObject(enum.IntEnum):
     WHEEL_LOST_FRAMES = 0x3004  # sub = MASTER_WHEEL_SUB[wheel]
     WHEEL_MALFORMED = 0x3005  # sub = MASTER_WHEEL_SUB[wheel]
     BUS_STATISTICS = 0x3006
+    SERVICE = 0x3007  # ServiceSub: bus state, reconnections, lift controller, NMT requests
 
 
 class SimObject(enum.IntEnum):
@@ -348,6 +353,32 @@ class PromptSub(enum.IntEnum):
     ACKNOWLEDGE = 5  # write the sequence number completed
     TEXT = 6  # VISIBLE_STRING
     TIMEOUT = 7  # s, 0 = forever
+
+
+class ServiceSub(enum.IntEnum):
+    """Sub-indices of the master's 0x3007 (the master as a service on a lift)."""
+
+    BUS_STATE = 1  # BusState
+    RECONNECTIONS = 2  # times the bus was reopened after a loss
+    PLC_STATE = 3  # PlcState
+    NMT_REQUEST_PRE_OPERATIONAL = 4  # managed: wheel bits the master needs in PRE-OPERATIONAL (set them)
+    NMT_REQUEST_OPERATIONAL = 5  # managed: wheel bits the master has configured and would start
+
+
+class BusState(enum.IntEnum):
+    """Master 0x3007 sub1."""
+
+    OK = 0
+    RECONNECTING = 1  # the bus is gone and being reopened (over CAN only readable once it is back: see sub2)
+
+
+class PlcState(enum.IntEnum):
+    """Master 0x3007 sub3: the lift controller's heartbeat as the master consumes it (0x1016 sub5)."""
+
+    NOT_SUPERVISED = 0
+    NOT_HEARD = 1  # supervised, no heartbeat yet
+    ALIVE = 2
+    LOST = 3
 
 
 class BusStatisticsSub(enum.IntEnum):
@@ -515,6 +546,9 @@ class MasterErrorCode(enum.IntEnum):
     MEASUREMENT = 0x0109
     NODE_LOST = 0x0201
     NODE_NOT_FOUND = 0x0202
+    BUS_LOST = 0x0203  # the CAN bus went away (the master reconnects by itself)
+    PLC_LOST = 0x0204  # the lift controller's heartbeat (0x1016 sub5) stopped during the command
+    NMT_NOT_GRANTED = 0x0205  # managed (0x1F80 bit 0 = 0): the NMT master did not set a sensor's state in time
     SDO = 0x0300
     CONFIG = 0x0400
     INTERNAL = 0x0F00

@@ -9,6 +9,16 @@ procedure failed (the message says why), 2 for bad arguments (checked before
 the bus is opened, output files included), 130 when interrupted (Ctrl-C, SIGTERM).
 On a terminal the current step and its progress show on stderr.
 
+``--operator lift-controller`` makes it a service (a standing device on the
+lift): it configures the sensors, then stands as node 0x10 serving the
+lift controller's commands (0x3000/0x3001) until SIGTERM or SIGINT, which end
+it cleanly with exit status 0; it reconnects when the bus goes away, prints
+one plain line per event (no colour, no status line when stdout is not a
+terminal: the journal), and never reads the terminal. ``--nmt managed``
+makes it a managed device (CiA 302-2 0x1F80 bit 0 = 0: the PLC is NMT master);
+``--plc-node-id``/``--plc-heartbeat-ms`` consume the PLC's heartbeat.
+``--bitrate`` checks the SYNC rate against the bus budget (``toecan.busload``).
+
 ``--json`` prints the report as one JSON object (``measured``; with
 ``--operator sim`` also ``truth``, read from the simulated sensors' 0x5F01
 objects) and the bus counters under ``meta.bus``. ``--live`` keeps showing
@@ -61,6 +71,9 @@ examples:
   toecan master --interface socketcan --channel vcan0 --operator sim --json
   toecan master --interface socketcan --channel can0                 # a technician at the terminal
   toecan master -i socketcan -c vcan0 --operator sim --sync-hz 25 --live --duration 30
+  toecan master -i socketcan -c can0 --operator lift-controller --bitrate 250000        # the service on a lift
+  toecan master -i socketcan -c can0 --operator lift-controller --nmt managed --sync-hz 0 \
+      --plc-node-id 1 --plc-heartbeat-ms 500   # the PLC is NMT master and SYNC producer
 
 Without --interface/--channel python-can's configuration applies (~/.canrc,
 CAN_INTERFACE, CAN_CHANNEL).
@@ -80,8 +93,21 @@ def register(subparsers: Any) -> None:
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--operator", choices=("terminal", "sim"), default="terminal",
-                   help="who carries out the technician's actions (default terminal)")
+    p.add_argument("--operator", choices=("terminal", "sim", "lift-controller"), default="terminal",
+                   help="who carries out the technician's actions (default terminal); lift-controller: run as a "
+                        "service serving the PLC's commands on node 0x10 until SIGTERM")
+    p.add_argument("--nmt", choices=("master", "managed"), default="master",
+                   help="NMT role (CiA 302-2 0x1F80 bit 0): master = toecan starts the sensors (default); "
+                        "managed = the PLC is NMT master, toecan sends no NMT command")
+    p.add_argument("--plc-node-id", type=int, default=0,
+                   help="with --operator lift-controller: the PLC's node id, for --plc-heartbeat-ms")
+    p.add_argument("--plc-heartbeat-ms", type=int, default=0,
+                   help="consume the PLC's heartbeat (0x1016 sub5) with this timeout; lost during a command: "
+                        "the command ends (error 0x0204). 0 = not supervised (default)")
+    p.add_argument("--bus-share", type=float, default=None,
+                   help="with --bitrate: the share of the bit rate toecan's periodic frames may take "
+                        "(default 0.5); a SYNC rate whose worst-case load exceeds it is refused, with the rate "
+                        "that fits")
     p.add_argument("--json", action="store_true", help="print the report as one JSON object (JSON lines with --live)")
     p.add_argument("--live", action="store_true", help="after the procedure, show live readings until interrupted")
     p.add_argument("--duration", type=float, help="with --live: stop after this many seconds")
@@ -123,10 +149,48 @@ def _check(args: argparse.Namespace) -> tuple[dict[str, int] | None, Any]:
     check_number(args.boot_timeout, "--boot-timeout", minimum=0, strict_minimum=True, unit=" seconds")
     check_interface(args.interface)
     check_output_file(args.html, "--html")
+    _check_service(args)
     spec = None
     if args.spec:
         spec = load_spec(args.spec)
     return node_ids, spec
+
+
+def _check_service(args: argparse.Namespace) -> None:
+    """The lift-controller options and the bus budget (``UsageError``)."""
+    from toecan.busload import DEFAULT_SHARE, bus_load, max_sync_hz
+
+    service = args.operator == "lift-controller"
+    if service:
+        for flag, given in (("--json", args.json), ("--live", args.live), ("--html", args.html is not None),
+                            ("--before", getattr(args, "before", None) is not None)):
+            if given:
+                raise UsageError(f"{flag} does not apply to --operator lift-controller (the lift controller "
+                                 "reads the results from node 0x10)")
+    elif args.nmt != "master" or args.plc_node_id or args.plc_heartbeat_ms:
+        raise UsageError("--nmt managed, --plc-node-id and --plc-heartbeat-ms apply to --operator lift-controller")
+    if not 0 <= args.plc_node_id <= 127:
+        raise UsageError(f"--plc-node-id must be 1..127, got {args.plc_node_id}")
+    if not 0 <= args.plc_heartbeat_ms <= 0xFFFF:
+        raise UsageError(f"--plc-heartbeat-ms must be 0..65535, got {args.plc_heartbeat_ms}")
+    if args.plc_heartbeat_ms and not args.plc_node_id:
+        raise UsageError("--plc-heartbeat-ms needs --plc-node-id (whose heartbeat to consume)")
+    share = DEFAULT_SHARE if args.bus_share is None else args.bus_share
+    if args.bus_share is not None and args.bitrate is None:
+        raise UsageError("--bus-share applies only with --bitrate")
+    if not 0.05 <= share <= 1.0:
+        raise UsageError(f"--bus-share must be 0.05..1, got {share:g}")
+    if args.bitrate is not None:
+        if not 10_000 <= args.bitrate <= 1_000_000:
+            raise UsageError(f"--bitrate must be 10000..1000000 bit/s (classical CAN), got {args.bitrate}")
+        if args.sync_hz:
+            load = bus_load(args.sync_hz, args.bitrate, heartbeat_ms=args.heartbeat_ms)
+            if load.share > share:
+                fits = max_sync_hz(args.bitrate, share, heartbeat_ms=args.heartbeat_ms)
+                raise UsageError(
+                    f"--sync-hz {args.sync_hz:g} takes {load.share:.0%} of {args.bitrate / 1000:g} kbit/s "
+                    f"(worst case, {load.bits_per_s / 1000:.1f} kbit/s), more than the {share:.0%} allowed: "
+                    + (f"--sync-hz {fits:g} fits" if fits >= 1 else "no SYNC rate fits; use a faster bus"))
 
 
 def run(args: argparse.Namespace) -> int:
@@ -147,10 +211,15 @@ def run(args: argparse.Namespace) -> int:
                               "boot_timeout_s": args.boot_timeout}
         if node_ids is not None:
             kw["node_ids"] = node_ids
+        if args.operator == "lift-controller":
+            kw.update(nmt_startup=1 if args.nmt == "master" else 0, plc_node_id=args.plc_node_id,
+                      plc_heartbeat_ms=args.plc_heartbeat_ms)
         config = MasterConfig.quick(**kw) if args.quick else MasterConfig(**kw)
     except MasterError as exc:
         return _fail(str(exc))
 
+    if args.operator == "lift-controller":
+        return _serve(args, config, bus_kwargs)
     out = PipeGuard()  # `toecan master … | head`: stop the work, exit quietly
     jsonl = args.json and args.live
     log = sys.stderr if args.json else sys.stdout
@@ -229,3 +298,55 @@ def run(args: argparse.Namespace) -> int:
     else:
         print(report.to_text(), end="", flush=True)
     return status
+
+
+def _one_line(text: str) -> str:
+    """A journal line: no newlines, no control characters (colour codes included)."""
+    return "".join(ch if ch.isprintable() else " " for ch in text.replace("\n", " | "))
+
+
+def _serve(args: argparse.Namespace, config: Any, bus_kwargs: dict[str, Any]) -> int:
+    """``--operator lift-controller``: the service until SIGTERM/SIGINT (exit 0), one plain line per event."""
+    import signal
+    import threading
+
+    from toecan.master import EventKind, MasterError, MasterEvent
+    from toecan.masterrun import BusOpenError, run_service
+
+    out = PipeGuard()
+    stop = threading.Event()
+    signalled: list[str] = []
+
+    def say(text: str) -> None:
+        out.print(f"toecan master: {_one_line(text)}")
+
+    def on_event(ev: MasterEvent) -> None:
+        if ev.kind is EventKind.PROGRESS and ev.data.get("fraction") is not None:
+            return  # the updates of a known-length wait: 0x3000 sub5 carries them
+        who = f"{ev.wheel} " if ev.wheel else ""
+        say(f"[{ev.kind.value}] {who}{ev.message}")
+
+    def on_ready(device: Any) -> None:
+        cfg = device.master.config
+        role = "NMT master" if cfg.nmt_master else "managed device (0x1F80 bit 0 = 0)"
+        say(f"ready: node 0x{device.node_id:02X} serves the lift controller on {args.interface or 'the configured bus'}:{args.channel or ''}, "
+            f"sensors {', '.join(f'{w}={n}' for w, n in cfg.node_ids.items())}, {role}, "
+            f"SYNC {'%g Hz' % cfg.sync_hz if cfg.sync_hz else 'external'}")
+
+    def on_signal(name: str) -> None:
+        signalled.append(name)
+        stop.set()
+
+    say(f"starting on {args.interface or 'python-can config'}:{args.channel or ''}")
+    try:
+        with stop_on_signals((signal.SIGTERM, signal.SIGINT), on_signal=on_signal):
+            run_service(args.interface, args.channel, config=config, bus_kwargs=bus_kwargs, stop=stop,
+                        on_event=on_event, on_line=say, on_ready=on_ready)
+    except BusOpenError as exc:
+        return _fail(str(exc), EXIT_FAILURE)
+    except MasterError as exc:
+        return _fail(str(exc), EXIT_FAILURE)
+    except OSError as exc:
+        return _fail(str(exc), EXIT_FAILURE)
+    say(f"stopped ({signalled[0] if signalled else 'done'}): node 0x10 left the bus")
+    return EXIT_OK

@@ -116,6 +116,18 @@ class MasterConfig:
       the fastest a sensor's orientation can change between two samples
       (faster than any hand or wheel turns it, and than a MEMS gyro's range):
       a bigger step is an impossible jump, the sample is refused.
+
+    On a lift (``toecan master --operator lift-controller``):
+      ``nmt_startup`` CiA 302-2's 0x1F80 (NMT start-up); toecan acts on bit 0
+      only: 1 = toecan is the NMT master (starts and stops the sensors), 0 =
+      a managed device (another NMT master, the PLC, starts the nodes; toecan
+      never sends an NMT command, configures sensors by SDO in
+      PRE-OPERATIONAL when they are, and supervises heartbeats);
+      ``plc_node_id`` / ``plc_heartbeat_ms`` the lift controller's heartbeat
+      consumed by the master device (its 0x1016 sub5; 0 ms = not supervised):
+      when it is missing that long, a running command ends (error 0x0204);
+      ``reconnect_min_s`` / ``reconnect_max_s`` the backoff between attempts
+      to reopen a bus that went away (doubling from min to max).
     """
 
     node_ids: Mapping[str, int] = field(default_factory=lambda: dict(DEFAULT_NODE_IDS))
@@ -144,6 +156,11 @@ class MasterConfig:
     step_timeout_s: float = 60.0
     reanchor_sigma_deg: float = 0.02
     max_rate_deg_per_s: float = 1000.0
+    nmt_startup: int = 0x00000001
+    plc_node_id: int = 0
+    plc_heartbeat_ms: int = 0
+    reconnect_min_s: float = 0.5
+    reconnect_max_s: float = 10.0
 
     def __post_init__(self) -> None:
         ids = dict(self.node_ids)
@@ -175,6 +192,19 @@ class MasterConfig:
         for name in ("arw_deg_per_rt_h", "bias_prior_deg_per_h"):
             if getattr(self, name) is not None:
                 _positive(name, getattr(self, name), allow_zero=True)
+        if isinstance(self.nmt_startup, bool) or not isinstance(self.nmt_startup, int) \
+                or self.nmt_startup not in (0, 1):
+            raise ConfigError(f"nmt_startup (0x1F80) must be 0 (managed device) or 1 (NMT master): toecan acts on "
+                              f"bit 0 only and refuses the other bits rather than ignore them, got {self.nmt_startup!r}")
+        _int("plc_node_id", self.plc_node_id, 0, 127)
+        _int("plc_heartbeat_ms", self.plc_heartbeat_ms, 0, 0xFFFF)
+        if self.plc_heartbeat_ms and not self.plc_node_id:
+            raise ConfigError("plc_heartbeat_ms needs plc_node_id (the lift controller's node id)")
+        if self.plc_node_id and (self.plc_node_id in ids.values() or self.plc_node_id == 0x10):
+            raise ConfigError(f"plc_node_id {self.plc_node_id} is a wheel sensor's or the master's own")
+        if not 0 < _positive("reconnect_min_s", self.reconnect_min_s) <= _positive("reconnect_max_s",
+                                                                                  self.reconnect_max_s):
+            raise ConfigError("reconnect_min_s must not exceed reconnect_max_s")
         if self.camber_source not in ("gyro", "accel"):
             raise ConfigError(f"camber_source must be 'gyro' or 'accel', got {self.camber_source!r}")
         if not isinstance(self.calibration, CalibrationPlan):
@@ -202,6 +232,11 @@ class MasterConfig:
     @property
     def lost_after_s(self) -> float:
         return self.lost_after_periods * self.heartbeat_s
+
+    @property
+    def nmt_master(self) -> bool:
+        """0x1F80 bit 0: toecan sends NMT commands (True) or is a managed device (False)."""
+        return bool(self.nmt_startup & 0x1)
 
     @property
     def stale_s(self) -> float:

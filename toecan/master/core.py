@@ -53,6 +53,8 @@ class NodeInfo:
     bogus_boots: int
     losses: int
     calibration: StoredCalibration | None
+    #: managed device: the NMT state the master asks the network's NMT master to set (0x3007 sub4/5), or None
+    nmt_request: int | None = None
 
 
 @dataclass(frozen=True)
@@ -103,6 +105,7 @@ class AlignmentMaster:
         operator: Operator | None = None,
         sync_mode: Literal["auto", "observed", "marked"] = "auto",
         own_bus: bool = False,
+        reopen: Callable[[], can.BusABC] | None = None,
     ) -> None:
         if (bus is None) == (network is None):
             raise ConfigError("give either a python-can bus or a canopen Network (exactly one)")
@@ -114,6 +117,13 @@ class AlignmentMaster:
         self.network: canopen.Network = network if network is not None else canopen.Network(bus)
         self.bus: can.BusABC = self.network.bus  # type: ignore[assignment]
         self._own_bus = own_bus
+        #: Opens the bus again after it went away (``open`` sets it; None: a lost bus stays lost).
+        self.reopen = reopen
+        self.reconnections = 0
+        self._bus_ok = True
+        self._reconnect_wanted = threading.Event()
+        self._reconnect_thread: threading.Thread | None = None
+        self._sync_on = True  # the master device's NMT state allows SYNC
         self._own_notifier = False
         self.operator = operator
         if sync_mode == "auto":
@@ -179,7 +189,7 @@ class AlignmentMaster:
 
         bus = open_bus(**kwargs)  # udp_multicast: only this channel's group (toecan.canbus)
         try:
-            return cls(bus, config=config, operator=operator, own_bus=True)
+            return cls(bus, config=config, operator=operator, own_bus=True, reopen=lambda: open_bus(**kwargs))
         except Exception:
             bus.shutdown()
             raise
@@ -217,8 +227,13 @@ class AlignmentMaster:
             marker = self._ingest.mark_sync if self.sync_mode == "marked" else None
             self._sync = SyncProducer(self.bus, cfg.sync_hz, on_sync=marker)
             self._sync.start()
-        log.info("alignment master started: nodes %s, SYNC %s Hz (%s epochs)",
-                 dict(cfg.node_ids), cfg.sync_hz or "external", self.sync_mode)
+        if self.reopen is not None:
+            self._reconnect_thread = threading.Thread(target=self._run_reconnect, name="toecan-master-reconnect",
+                                                      daemon=True)
+            self._reconnect_thread.start()
+        log.info("alignment master started: nodes %s, SYNC %s Hz (%s epochs), %s",
+                 dict(cfg.node_ids), cfg.sync_hz or "external", self.sync_mode,
+                 "NMT master" if cfg.nmt_master else "managed device (another NMT master starts the nodes)")
 
     def wait_for_nodes(self, wheels: Iterable[str] | None = None, timeout_s: float | None = None) -> None:
         """Block until the wheels' sensors are configured and alive (``NodeNotFoundError`` on timeout).
@@ -250,6 +265,9 @@ class AlignmentMaster:
             if self._closed:
                 return
             self._closed = True
+        self._reconnect_wanted.set()
+        if self._reconnect_thread is not None and self._reconnect_thread is not threading.current_thread():
+            self._reconnect_thread.join(timeout=5)
         if self._sync is not None:
             self._sync.stop()
         if self._supervisor is not None:
@@ -285,7 +303,7 @@ class AlignmentMaster:
     def node(self, wheel: str) -> NodeInfo:
         link = self._link(wheel)
         return NodeInfo(wheel, link.node_id, link.alive, link.configured, link.last_hb_state, link.boots,
-                        link.bogus_boots, link.losses, link.calibration)
+                        link.bogus_boots, link.losses, link.calibration, link.nmt_request)
 
     @property
     def nodes(self) -> Mapping[str, NodeInfo]:
@@ -300,6 +318,9 @@ class AlignmentMaster:
             raise ConfigError(f"unknown wheel {wheel!r}; wheels are {', '.join(WHEELS)}") from None
 
     def _nmt(self, command: NmtCommand, wheels: str | Iterable[str] | None) -> None:
+        if not self.config.nmt_master:
+            raise ConfigError(f"NMT {command.name}: this master is a managed device (0x1F80 bit 0 = 0); "
+                              "the NMT master of the network sends NMT commands")
         ws = WHEELS if wheels is None else ((wheels,) if isinstance(wheels, str) else tuple(wheels))
         for w in ws:
             self._link(w).nmt(command)
@@ -323,8 +344,9 @@ class AlignmentMaster:
     def produce_sync(self, on: bool) -> None:
         """Pause (False) or resume (True) the SYNC producer; the master device calls it on its NMT state
         (CiA 301: no SYNC in STOPPED). Without a producer (``sync_hz=0``) it does nothing."""
+        self._sync_on = on
         sync = self._sync
-        if sync is None or self._closed:
+        if sync is None or self._closed or not self._bus_ok:
             return
         if on:
             sync.start()
@@ -441,12 +463,95 @@ class AlignmentMaster:
 
     def _on_bus_lost(self, exc: Exception) -> None:
         """The receive path found the bus gone (Notifier thread, once): the event; no frame can come, so the
-        heartbeat supervision loses every wheel (its readings invalid) as a dead bus does."""
-        self._emit(EventKind.BUS_LOST, f"the CAN bus is gone ({exc}): no frames, every reading invalid",
+        heartbeat supervision loses every wheel (its readings invalid) as a dead bus does. With ``reopen``
+        the reconnect thread takes over."""
+        with self._lock:
+            if not self._bus_ok:
+                return  # reported already (a send and the receive path may both find it)
+            self._bus_ok = False
+        again = " (reconnecting)" if self.reopen is not None else ""
+        self._emit(EventKind.BUS_LOST, f"the CAN bus is gone ({exc}): no frames, every reading invalid{again}",
                    error=f"{type(exc).__name__}: {exc}")
+        self._reconnect_wanted.set()
+
+    @property
+    def bus_ok(self) -> bool:
+        """False from the moment the bus was found gone until it is reopened."""
+        return self._bus_ok
+
+    def bus_failed(self, exc: Exception) -> None:
+        """A send found the bus gone (any thread): handled as a failing receive path is (once per loss)."""
+        if self._bus_ok and not self._closed and Ingest._bus_gone(exc):
+            self._on_bus_lost(exc)
+
+    # -- reconnecting ------------------------------------------------------------------------
+
+    def _run_reconnect(self) -> None:
+        """Reconnect thread: on each loss, reopen the bus with backoff and put the master back on it."""
+        while True:
+            self._reconnect_wanted.wait()
+            if self._closed:
+                return
+            self._reconnect_wanted.clear()
+            if self._bus_ok:
+                continue
+            try:
+                self._reconnect()
+            except Exception:
+                log.exception("reconnecting failed; the bus stays lost")
+
+    def _reconnect(self) -> None:
+        assert self.reopen is not None
+        t0 = time.monotonic()
+        sync = self._sync
+        if sync is not None:
+            sync.stop()
+        old_notifier, old_bus = self.network.notifier, self.bus
+        listeners = list(old_notifier.listeners) if old_notifier is not None else [self._ingest]
+        if old_notifier is not None:
+            old_notifier.stop(2.0)
+        try:
+            old_bus.shutdown()
+        except Exception:
+            log.debug("shutting down the lost bus failed", exc_info=True)
+        delay, attempts = self.config.reconnect_min_s, 0
+        while not self._closed:
+            attempts += 1
+            try:
+                bus = self.reopen()
+                break
+            except Exception as exc:  # python-can raises many kinds (CanError, OSError, ValueError, …)
+                log.warning("reconnect attempt %d failed (%s: %s); next in %.1f s", attempts, type(exc).__name__,
+                            exc, delay)
+            self._reconnect_wanted.wait(delay)
+            self._reconnect_wanted.clear()
+            delay = min(delay * 2.0, self.config.reconnect_max_s)
+        else:
+            return
+        self.network.bus = bus
+        self.bus = bus
+        self._ingest.bus_lost = None
+        self._ingest._errors_in_row = 0
+        notifier = can.Notifier(bus, listeners, getattr(self.network, "NOTIFIER_CYCLE", 1.0))
+        self.network.notifier = notifier
+        if self._supervisor is not None:
+            self._supervisor.notifier_replaced(notifier)
+        if sync is not None:
+            sync.bus = bus
+            if self._sync_on:
+                sync.start()
+        self._bus_ok = True
+        self.reconnections += 1
+        down = time.monotonic() - t0
+        self._emit(EventKind.BUS_RESTORED, f"the CAN bus is back after {down:.1f} s ({attempts} attempts): "
+                   "waiting for the sensors' heartbeats", attempts=attempts, down_s=down)
 
     def on_event(self, callback: Callable[[MasterEvent], None]) -> Callable[[], None]:
         return self.events.add_callback(callback)
+
+    def emit(self, kind: EventKind, message: str, wheel: str | None = None, **data: Any) -> None:
+        """Publish an event of a service beside the master (the lift controller's heartbeat, the device)."""
+        self._emit(kind, message, wheel, **data)
 
     def _emit(self, kind: EventKind, message: str, wheel: str | None = None, **data: Any) -> None:
         nid = self.config.node_ids.get(wheel) if wheel else None

@@ -108,6 +108,7 @@ from toecan.protocol import (
     ProcedureSub,
     PromptSub,
     SdoAbortCode,
+    ServiceSub,
     StdObject,
     UncertaintySub,
     ValidityFlag,
@@ -117,7 +118,7 @@ from toecan.protocol import (
 )
 from toecan.sdoserver import SdoServer, decode_number, od_entry
 
-from .errors import ConfigError, MasterError, ProcedureAborted
+from .errors import BusLostError, ConfigError, MasterError, ProcedureAborted
 from .events import EventKind, MasterEvent
 from .readings import LiveReading
 
@@ -168,6 +169,9 @@ ERROR_CODES: Mapping[str, MasterErrorCode] = MappingProxyType({
     "capture-not-still": MasterErrorCode.CAPTURE_NOT_STILL,
     "pose-table-full": MasterErrorCode.POSE_TABLE_FULL,
     "not-calibrated": MasterErrorCode.NOT_CALIBRATED,
+    "bus-lost": MasterErrorCode.BUS_LOST,
+    "plc-lost": MasterErrorCode.PLC_LOST,
+    "nmt-not-granted": MasterErrorCode.NMT_NOT_GRANTED,
     "step-order": MasterErrorCode.STEP_ORDER,
     "not-still": MasterErrorCode.NOT_STILL,
     "measurement": MasterErrorCode.MEASUREMENT,
@@ -428,6 +432,10 @@ class MasterDevice:
         self._plan_pos = (0, 1)
         self._prompts_in_step = 0
         self._abort = threading.Event()
+        self._forced_error: DeviceError | None = None  # why the running command is being ended (fail_command)
+        self._bus_down = False  # between the master's BUS_LOST and BUS_RESTORED: no reading is taken over
+        #: the lift controller's heartbeat consumer (liftcontroller.LiftControllerHeartbeat), for 0x3007 sub3
+        self.plc_heartbeat: Any = None
         self._idle = threading.Condition(self._lock)
         self._prompts: PromptSource | None = None
         self._jobs: queue.SimpleQueue[Any] = queue.SimpleQueue()
@@ -562,6 +570,31 @@ class MasterDevice:
     def attach_prompts(self, source: PromptSource | None) -> None:
         """Serve 0x3001 from ``source`` (the lift-controller operator), or from nothing (None)."""
         self._prompts = source
+
+    def fail_command(self, exc: MasterError, *, when_idle: bool = False) -> bool:
+        """End the running command with ``exc``'s error code (the bus or the lift controller lost).
+
+        The step stops at its next abort point (a prompt, a progress message, between wheels when
+        storing calibrations: a calibration is stored whole or not at all); the "measuring" bit goes.
+        ``when_idle``: with no command running, enter the error state anyway (the PLC must RESET and
+        so learns of it). True when a command was running.
+        """
+        err = DeviceError.from_exception(exc)
+        with self._lock:
+            self._measuring = False
+            running = self._running
+            if running:
+                self._forced_error = err
+                self._abort.set()
+                self._progress_text = f"ending: {err.text}"
+            elif when_idle:
+                self._state = ProcedureState.ERROR
+                self._error = err
+                self._progress_text = "error"
+        if running:
+            self._wake_prompts()
+            self.master.abort(str(exc))
+        return running
 
     def wait(self, timeout_s: float | None = None) -> ProcedureState:
         """Block until no command runs; the state then (``TimeoutError`` after ``timeout_s``)."""
@@ -703,6 +736,10 @@ class MasterDevice:
             return self._read_wheel(index, WHEELS[sub - 1])
         if index == MasterObject.BUS_STATISTICS and sub:
             return self._read_bus(sub)
+        if index == MasterObject.SERVICE and sub:
+            return self._read_service(sub)
+        if index == StdObject.NMT_STARTUP:
+            return self.master.config.nmt_startup
         if index == StdObject.ERROR_REGISTER:
             return self._error_register()
         if index == StdObject.ERROR_FIELD:
@@ -713,6 +750,8 @@ class MasterDevice:
             return COB_SYNC | (_SYNC_PRODUCER if cfg.sync_hz else 0)
         if index == StdObject.COMM_CYCLE_PERIOD:
             return int(round(1e6 / cfg.sync_hz)) if cfg.sync_hz else 0
+        if index == StdObject.CONSUMER_HEARTBEAT and sub > len(WHEELS):  # sub5: the lift controller
+            return cfg.plc_node_id << 16 | cfg.plc_heartbeat_ms if cfg.plc_heartbeat_ms else 0
         if index == StdObject.CONSUMER_HEARTBEAT and sub:
             nid = cfg.node_ids[WHEELS[sub - 1]]
             return nid << 16 | min(int(round(cfg.lost_after_s * 1000)), 0xFFFF)
@@ -743,7 +782,8 @@ class MasterDevice:
             return
         if index == StdObject.COB_ID_SYNC:
             check_sync_cob_id(int(value), self._cob_ids_in_use(exclude=index), producer=True)
-        if index in (StdObject.COB_ID_SYNC, StdObject.COMM_CYCLE_PERIOD, StdObject.CONSUMER_HEARTBEAT):
+        if index in (StdObject.COB_ID_SYNC, StdObject.COMM_CYCLE_PERIOD, StdObject.CONSUMER_HEARTBEAT,
+                     StdObject.NMT_STARTUP):
             if value != self._read(index, sub):
                 raise CommandRefused(f"0x{index:04X} follows the master's configuration (MasterConfig)",
                                      SdoAbortCode.LOCAL_CONTROL)
@@ -845,6 +885,7 @@ class MasterDevice:
                 wheels = None if sel == 0 or cmd in (ProcedureCommand.MEASURE, ProcedureCommand.FULL,
                                                      ProcedureCommand.FULL_WITH_CALIBRATION) else (WHEELS[sel - 1],)
                 self._abort.clear()
+                self._forced_error = None
                 self._command = cmd
                 self._running = True
                 self._state = ProcedureState.BUSY
@@ -902,13 +943,15 @@ class MasterDevice:
                 if self._abort.is_set():
                     raise ProcedureAborted("aborted by the lift controller (0x3000 sub1 = 0x10) at the end of the step")
             except BaseException as exc:  # every failure becomes the device's error state
-                error = DeviceError.from_exception(exc)
+                error = self._forced_error or DeviceError.from_exception(exc)
                 if error.code is MasterErrorCode.INTERNAL:
                     log.exception("master device: %s failed", cmd.name)
                 else:
                     log.info("master device: %s failed: %s", cmd.name, exc)
             with self._idle:
                 self._running = False
+                if error is None and self._forced_error is not None:
+                    error = self._forced_error  # the step returned before it saw the abort
                 if error is None:
                     self._state = ProcedureState.DONE
                     self._progress = 100
@@ -923,6 +966,15 @@ class MasterDevice:
     def _on_event(self, ev: MasterEvent) -> None:
         """Steps, prompts and progress (on the thread that runs the step)."""
         step = ev.data.get("step")
+        if ev.kind is EventKind.BUS_LOST:
+            self._on_bus_lost(ev)
+            return
+        if ev.kind is EventKind.BUS_RESTORED:
+            with self._lock:
+                self._bus_down = False
+                if self._started:
+                    self._start_heartbeat()  # its periodic task went with the old bus
+            return
         with self._lock:
             if ev.kind is EventKind.STEP_STARTED and step in _STEP_CODES:
                 self._step = _STEP_CODES[step]
@@ -944,6 +996,15 @@ class MasterDevice:
             elif ev.kind is EventKind.PROGRESS:
                 self._progress_text = ev.message
                 self._update_progress()
+
+    def _on_bus_lost(self, ev: MasterEvent) -> None:
+        """The bus is gone: results not available at once (never a stale valid value), the command ended
+        with 0x0203; idle, the error state too, so the PLC learns of it once the bus is back."""
+        with self._lock:
+            self._bus_down = True
+            self._encoded = None
+            self._latch(synced=False)
+        self.fail_command(BusLostError(ev.message), when_idle=True)
 
     def _update_progress(self) -> None:
         if not self._running:
@@ -986,6 +1047,8 @@ class MasterDevice:
         try:
             raw = encode_results(reading.result)
             with self._lock:
+                if self._bus_down:
+                    return  # the bus is gone: the results stay "not available"
                 self._encoded = (raw, reading)
                 if not self._transmitting():
                     self._latch(synced=False)
@@ -1069,6 +1132,22 @@ class MasterDevice:
         counters = self.master.stats().ingest.wheels[wheel]
         value = counters.lost_frames if index == MasterObject.WHEEL_LOST_FRAMES else counters.malformed
         return min(int(value), _U32_MAX)
+
+    def _read_service(self, sub: int) -> int:
+        m = self.master
+        if sub == ServiceSub.BUS_STATE:
+            return 0 if m.bus_ok else 1
+        if sub == ServiceSub.RECONNECTIONS:
+            return min(m.reconnections, _U32_MAX)
+        if sub == ServiceSub.PLC_STATE:
+            watch = self.plc_heartbeat
+            return int(watch.state) if watch is not None else 0
+        want = NmtState.PRE_OPERATIONAL if sub == ServiceSub.NMT_REQUEST_PRE_OPERATIONAL else NmtState.OPERATIONAL
+        mask = 0
+        for wheel, wsub in MASTER_WHEEL_SUB.items():
+            if m.node(wheel).nmt_request == want:
+                mask |= 1 << (wsub - 1)
+        return mask
 
     def _read_bus(self, sub: int) -> int:
         st = self.master.stats().ingest

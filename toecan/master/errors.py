@@ -61,6 +61,24 @@ class NodeLostError(MasterError):
     code = "node-lost"
 
 
+class BusLostError(MasterError):
+    """The CAN bus went away (adapter unplugged, interface down, bus closed): nothing can be sent or received."""
+
+    code = "bus-lost"
+
+
+class LiftControllerLostError(MasterError):
+    """The lift controller's heartbeat (0x1016 sub5) stopped while a command ran: the command was ended."""
+
+    code = "plc-lost"
+
+
+class NmtNotGrantedError(MasterError):
+    """A managed master (0x1F80 bit 0 = 0) needed a sensor in an NMT state its NMT master did not set in time."""
+
+    code = "nmt-not-granted"
+
+
 class SdoError(MasterError):
     """An SDO transfer failed: aborted by the node (``abort_code`` and its CiA 301 text) or timed out."""
 

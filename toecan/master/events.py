@@ -37,6 +37,9 @@ class EventKind(str, enum.Enum):
     INPUT_INVALID = "input-invalid"  # a wheel's sample refused (data: reason, detail, count): readings invalid
     WARNING = "warning"
     BUS_LOST = "bus-lost"  # the receive path found the bus gone (closed, interface down): data: error
+    BUS_RESTORED = "bus-restored"  # the bus was reopened after a loss (data: attempts, down_s)
+    PLC_LOST = "plc-lost"  # the lift controller's heartbeat stopped (0x1016 sub5)
+    PLC_RETURNED = "plc-returned"  # its heartbeat is back
 
 
 @dataclass(frozen=True)

@@ -40,13 +40,15 @@ from dataclasses import dataclass
 from typing import IO
 
 from toecan.alignment import WHEELS
-from toecan.protocol import MASTER_WHEEL_SUB, PromptCode, PromptSub, SdoAbortCode
+from toecan.protocol import MASTER_WHEEL_SUB, FunctionCode, PlcState, PromptCode, PromptSub, SdoAbortCode
 
 from .device import CommandRefused, MasterDevice
-from .errors import OperatorError, ProcedureAborted, ProcedureError
+from .errors import LiftControllerLostError, OperatorError, ProcedureAborted, ProcedureError
+from .events import EventKind
 from .operator import Action, Instruction
 
-__all__ = ["Prompt", "PromptTimeoutError", "LiftControllerOperator", "PROMPT_CODES", "wheel_mask"]
+__all__ = ["Prompt", "PromptTimeoutError", "LiftControllerOperator", "LiftControllerHeartbeat", "PROMPT_CODES",
+           "wheel_mask"]
 
 #: ``Action`` → the prompt code in 0x3001 sub1.
 PROMPT_CODES: dict[Action, PromptCode] = {
@@ -240,3 +242,77 @@ class LiftControllerOperator:
     def _write_log(self, line: str) -> None:
         if self.log is not None:
             self.log.write(line + "\n")
+
+
+class LiftControllerHeartbeat:
+    """The master device's consumer of the lift controller's heartbeat (0x1016 sub5, CiA 301 semantics).
+
+    Supervision starts with the first heartbeat heard (a PLC that boots later is not "lost"). When none
+    came for ``timeout_ms`` the PLC is lost: a running command ends with 0x0204
+    (``MasterDevice.fail_command``: at its next abort point, so a calibration is stored whole or not at
+    all; the "measuring" bit goes), one log line and a ``plc-lost`` event; the master then waits for
+    the next command. Its heartbeat back: ``plc-returned``. ``state`` is 0x3007 sub3. The heartbeat
+    frame is taken on the Notifier thread (recorded only); a thread of its own checks the time.
+    """
+
+    def __init__(self, device: MasterDevice, node_id: int, timeout_ms: int) -> None:
+        if not 1 <= node_id <= 127 or not 0 < timeout_ms <= 0xFFFF:
+            raise ValueError(f"lift controller node id 1..127 and timeout 1..65535 ms, got {node_id}, {timeout_ms}")
+        self.device = device
+        self.node_id = node_id
+        self.timeout_s = timeout_ms / 1000.0
+        self.state = PlcState.NOT_HEARD
+        self.losses = 0
+        self._last: float | None = None
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="toecan-plc-heartbeat", daemon=True)
+        self._cob = FunctionCode.HEARTBEAT + node_id
+
+    def start(self) -> LiftControllerHeartbeat:
+        self.device.master.network.subscribe(self._cob, self._on_heartbeat)
+        self.device.plc_heartbeat = self
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        try:
+            self.device.master.network.unsubscribe(self._cob, self._on_heartbeat)
+        except (KeyError, ValueError):
+            pass
+        if self._thread.is_alive() and self._thread is not threading.current_thread():
+            self._thread.join(timeout=2)
+
+    def __enter__(self) -> LiftControllerHeartbeat:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def _on_heartbeat(self, can_id: int, data: bytearray, timestamp: float) -> None:
+        if len(data) == 1:  # a heartbeat is one byte (CiA 301); anything else is no sign of life
+            self._last = time.monotonic()
+
+    def _run(self) -> None:
+        tick = max(min(self.timeout_s / 10.0, 0.1), 0.01)
+        master = self.device.master
+        while not self._stop.wait(tick):
+            last = self._last
+            if last is None:
+                continue
+            silent = time.monotonic() - last
+            if self.state is not PlcState.LOST and silent >= self.timeout_s:
+                self.state = PlcState.LOST
+                self.losses += 1
+                ended = self.device.fail_command(LiftControllerLostError(
+                    f"the lift controller (node {self.node_id}) is lost: no heartbeat for {silent:.2f} s",
+                    hint="the command was ended safely; give it again once the lift controller is back"))
+                master.emit(EventKind.PLC_LOST, f"lift controller (node {self.node_id}) heartbeat missing for "
+                            f"{silent:.2f} s" + ("; the running command was ended (0x0204)" if ended else ""),
+                            node=self.node_id, command_ended=ended)
+            elif self.state is not PlcState.ALIVE and silent < self.timeout_s:
+                back = self.state is PlcState.LOST
+                self.state = PlcState.ALIVE
+                if back:
+                    master.emit(EventKind.PLC_RETURNED, f"lift controller (node {self.node_id}) heartbeat back",
+                                node=self.node_id)

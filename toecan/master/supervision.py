@@ -73,7 +73,7 @@ from toecan.protocol import (
 )
 
 from .config import MasterConfig
-from .errors import NodeLostError, NodeNotFoundError, SdoError
+from .errors import BusLostError, NmtNotGrantedError, NodeLostError, NodeNotFoundError, SdoError
 
 __all__ = ["SILENCE_MARGIN_S", "BusClock", "StoredCalibration", "NodeLink", "NodeSupervisor"]
 
@@ -210,6 +210,8 @@ class NodeLink:
         self.bogus_boots = 0
         self.losses = 0
         self.calibration: StoredCalibration | None = None
+        #: managed device (0x1F80 bit 0 = 0): the NMT state the master needs the NMT master to set, or None
+        self.nmt_request: int | None = None
 
     def __repr__(self) -> str:
         return f"NodeLink({self.wheel}, id {self.node_id}, alive={self.alive}, configured={self.configured})"
@@ -306,6 +308,10 @@ class NodeLink:
                         f"0x{code:08X} {sdo_abort_text(code)}",
                         wheel=self.wheel, index=index, subindex=subindex, abort_code=code,
                     ) from None
+                except (can.CanError, OSError) as exc:  # the send itself failed: the bus is gone
+                    raise BusLostError(f"{what} 0x{index:04X} sub{subindex} of node {self.node_id}: the CAN bus "
+                                       f"is gone ({exc})", wheel=self.wheel,
+                                       hint="check the CAN adapter and cable; the master reconnects by itself") from None
                 except SdoCommunicationError as exc:
                     last = exc
                     if self.lost:
@@ -322,14 +328,54 @@ class NodeLink:
     # -- NMT ---------------------------------------------------------------
 
     def nmt(self, command: NmtCommand) -> None:
-        self.node.nmt.send_command(int(command))
+        """Send an NMT command to this node; as a managed device (0x1F80 bit 0 = 0) ask for it instead.
+
+        Managed: nothing is sent. ENTER_PRE_OPERATIONAL waits (``step_timeout_s``) until the node's
+        heartbeat shows PRE-OPERATIONAL, set by the network's NMT master, which sees the request in
+        0x3007 sub4 (``NmtNotGrantedError`` otherwise); START only records the request (0x3007 sub5).
+        """
+        if self.config.nmt_master:
+            try:
+                self.node.nmt.send_command(int(command))
+            except (can.CanError, OSError) as exc:
+                raise BusLostError(f"NMT {command.name} to node {self.node_id}: the CAN bus is gone ({exc})",
+                                   wheel=self.wheel) from None
+            return
+        if command == NmtCommand.ENTER_PRE_OPERATIONAL:
+            self.await_state(NmtState.PRE_OPERATIONAL, self.config.step_timeout_s)
+        elif command == NmtCommand.START:
+            with self.hb_cond:
+                self.nmt_request = None if self.last_hb_state == NmtState.OPERATIONAL else int(NmtState.OPERATIONAL)
+        else:
+            log.info("%s: NMT %s not sent: a managed device sends no NMT commands", self.wheel, command.name)
+
+    def await_state(self, state: NmtState, timeout_s: float) -> None:
+        """Managed: request ``state`` (0x3007) and wait until the node's heartbeat shows it."""
+        deadline = time.monotonic() + timeout_s
+        with self.hb_cond:
+            if self.last_hb_state == state:
+                self.nmt_request = None
+                return
+            self.nmt_request = int(state)
+            log.info("%s: waiting for the NMT master to set node %d %s (0x3007)", self.wheel, self.node_id,
+                     state.name)
+            while self.last_hb_state != state:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    self.nmt_request = None
+                    raise NmtNotGrantedError(
+                        f"the NMT master did not set node {self.node_id} {state.name} within {timeout_s:g} s",
+                        wheel=self.wheel, hint="the lift controller sends NMT to the wheels 0x3007 sub4/sub5 name")
+                self.hb_cond.wait(min(left, 0.25))
+            self.nmt_request = None
 
     # -- configuration (manager thread or procedure thread) ----------------
 
     def configure(self, heartbeat_ms: int, samples_per_capture: int, stationarity_limit_deg: float) -> StoredCalibration:
         """PRE-OPERATIONAL, heartbeat, TPDOs on every SYNC, capture settings; returns 0x2200."""
         kw = {"check_alive": False}
-        self.nmt(NmtCommand.ENTER_PRE_OPERATIONAL)
+        if self.config.nmt_master:
+            self.nmt(NmtCommand.ENTER_PRE_OPERATIONAL)
         self.write(StdObject.PRODUCER_HEARTBEAT, 0, "H", heartbeat_ms, **kw)
         for n in (1, 2):
             comm = StdObject.TPDO1_COMM + n - 1
@@ -422,6 +468,10 @@ class NodeSupervisor:
             for wheel in self.links:
                 self._jobs.put(("adopt", wheel))
 
+    def notifier_replaced(self, notifier: can.Notifier) -> None:
+        """The master reopened the bus: the clock's listener is on the new Notifier (carried over by the master)."""
+        self._notifier = notifier
+
     def stop(self) -> None:
         self._stop.set()
         self._jobs.put(None)
@@ -454,11 +504,16 @@ class NodeSupervisor:
                 link.post_boot_state = None
             elif link.boot_mono is not None and link.post_boot_state is None:
                 link.post_boot_state = state
+            granted = link.nmt_request is not None and state == link.nmt_request
+            if granted and state == NmtState.OPERATIONAL:
+                link.nmt_request = None
             link.hb_cond.notify_all()
             was_alive = link.alive
         if state == NmtState.BOOT_UP:
             self.on_event("boot-frame", wheel)  # Notifier thread: the handler only marks the wheel suspect
             self._jobs.put(("boot", wheel))
+        elif granted and state == NmtState.PRE_OPERATIONAL and not link.configured:
+            self._jobs.put(("configure", wheel))  # managed: the NMT master let it be configured now
         elif not was_alive and link.configured:
             self._jobs.put(("resume", wheel))
         elif previous is not None and state != previous and previous != NmtState.BOOT_UP:
@@ -503,6 +558,8 @@ class NodeSupervisor:
         if not link.probe():
             log.info("%s: node %d does not answer yet; waiting for its boot-up", link.wheel, link.node_id)
             return
+        if not self._may_configure(link):
+            return
         self._configure(link, reboot=False)
 
     def _job_boot(self, link: NodeLink) -> None:
@@ -530,7 +587,8 @@ class NodeSupervisor:
         was_configured = link.configured
         link.configured = False
         self.on_event("boot", link.wheel, bogus=False)
-        self._configure(link, reboot=was_configured or link.boots > 1)
+        if self._may_configure(link):
+            self._configure(link, reboot=was_configured or link.boots > 1)
 
     def _job_resume(self, link: NodeLink) -> None:
         if link.alive or not link.configured:
@@ -545,9 +603,23 @@ class NodeSupervisor:
         self.on_event("state", link.wheel, state=link.last_hb_state)
 
     def _job_configure(self, link: NodeLink) -> None:
-        """A retry after a failed configuration (the node may have been busy or briefly unreachable)."""
-        if not link.configured:
+        """A retry after a failed configuration (the node may have been busy or briefly unreachable), or a
+        managed node its NMT master just set PRE-OPERATIONAL."""
+        if not link.configured and self._may_configure(link):
             self._configure(link, reboot=link.boots > 1)
+
+    def _may_configure(self, link: NodeLink) -> bool:
+        """As NMT master always; managed only while the node is PRE-OPERATIONAL (else ask for it, 0x3007 sub4)."""
+        if self.config.nmt_master:
+            return True
+        with link.hb_cond:
+            state = link.last_hb_state
+            if state in (None, NmtState.PRE_OPERATIONAL, NmtState.BOOT_UP):
+                return True  # just booted (PRE-OPERATIONAL by itself) or not heard yet: SDO will tell
+            link.nmt_request = int(NmtState.PRE_OPERATIONAL)
+        log.info("%s: node %d is %s; configuring when its NMT master sets it PRE-OPERATIONAL (0x3007 sub4)",
+                 link.wheel, link.node_id, NmtState(state).name if state in NmtState._value2member_map_ else state)
+        return False
 
     def _configure(self, link: NodeLink, reboot: bool) -> None:
         plan = self.config.calibration
@@ -562,7 +634,7 @@ class NodeSupervisor:
             raise
         link.configure_failures = 0
         link.calibration = cal
-        link.nmt(NmtCommand.START)
+        link.nmt(NmtCommand.START)  # managed: only the request (0x3007 sub5)
         with link.hb_cond:
             # supervision starts now, with the configured period (a heartbeat handled meanwhile may be newer)
             t_now = self.clock.now()
