@@ -598,7 +598,8 @@ class AlignmentMaster:
                 self._handed[wheel] = self._links[wheel].configured_mono or 0.0
                 self._handed_cond.notify_all()
             what = "stored calibration restored" if cal.valid else "no stored calibration"
-            self._emit(EventKind.NODE_CONFIGURED, f"configured and started ({what})", wheel=wheel,
+            started = "started" if self.config.nmt_master else "left to the NMT master to start"
+            self._emit(EventKind.NODE_CONFIGURED, f"configured and {started} ({what})", wheel=wheel,
                        calibrated=cal.valid, k=list(cal.k) if cal.valid else None)
             if data.get("reboot"):
                 self._emit(EventKind.NODE_RETURNED, f"back after a reboot ({what})", wheel=wheel, reboot=True)

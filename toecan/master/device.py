@@ -1003,6 +1003,7 @@ class MasterDevice:
         with self._lock:
             self._bus_down = True
             self._encoded = None
+            self._measuring = False
             self._latch(synced=False)
         self.fail_command(BusLostError(ev.message), when_idle=True)
 

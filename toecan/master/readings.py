@@ -685,6 +685,10 @@ class ReadingsEngine:
             track.suspended = False
             track.alive = True
             frame = data.get("frame")
+            if frame is None and track.frame is not None:  # it holds none now (a new sensor in its place)
+                track.frame = None
+                track.restart(track.discard_until_epoch)  # no estimator without a calibration
+                track.referenced = track.needs_anchor = False
             if frame is not None and (track.frame is None or not np.allclose(track.frame.k, frame.k, atol=1e-7)):
                 keep = track.needs_anchor, track._old_R, track._old_up, track.last_valid
                 track.set_frame(frame, float(data.get("sigma_deg", 0.0)))
