@@ -342,3 +342,38 @@ def test_a_replaced_sensor_is_configured_again_and_counts_as_not_calibrated() ->
         assert plc.run(FULL, Technician(plc.network)) == DONE, plc.sdo(PROC, 9)
         place = [mask for _, code, mask, _, _ in plc.prompts if code == 1]
         assert place == [0x01], plc.prompts
+
+
+def test_a_socketcan_reconnect_waits_for_the_interface_to_exist_and_be_up(tmp_path: Any) -> None:
+    import errno
+
+    from toecan.master.core import require_link_up
+
+    with pytest.raises(OSError) as exc:
+        require_link_up("can9", str(tmp_path))
+    assert exc.value.errno == errno.ENODEV
+    (tmp_path / "can0").mkdir()
+    (tmp_path / "can0" / "flags").write_text("0x80\n")  # IFF_NOARP, not IFF_UP
+    with pytest.raises(OSError) as exc:
+        require_link_up("can0", str(tmp_path))
+    assert exc.value.errno == errno.ENETDOWN
+    (tmp_path / "can0" / "flags").write_text("0xc1\n")  # IFF_UP | IFF_RUNNING | IFF_NOARP
+    require_link_up("can0", str(tmp_path))
+
+
+def test_a_send_that_finds_the_bus_gone_reports_it_once() -> None:
+    from toecan.master import AlignmentMaster
+
+    bus = can.Bus(interface="virtual", channel=f"test-send-lost-{time.monotonic_ns()}")
+    master = AlignmentMaster(bus, config=fast_config(), own_bus=True)
+    events: list[MasterEvent] = []
+    master.on_event(events.append)
+    try:
+        master.bus_failed(can.CanOperationError("transmit buffer full"))  # a passing error: not a lost bus
+        assert master.bus_ok
+        master.bus_failed(can.CanOperationError("Cannot operate on a closed bus"))
+        master.bus_failed(OSError(19, "No such device"))
+        assert not master.bus_ok
+        assert [e.kind for e in events] == [EventKind.BUS_LOST]
+    finally:
+        master.close()

@@ -33,11 +33,31 @@ from .stream import Stream, Subscription
 from .supervision import NodeLink, NodeSupervisor, StoredCalibration
 from .sync import SyncProducer, bus_echoes_own_frames
 
-__all__ = ["NodeInfo", "MasterStats", "AlignmentMaster"]
+__all__ = ["NodeInfo", "MasterStats", "AlignmentMaster", "require_link_up"]
 
 log = logging.getLogger("toecan.master")
 
 _STRUCT = {"B", "H", "I", "b", "h", "i", "f", "Q", "q", "d"}
+
+
+def require_link_up(channel: str, sys_net: str = "/sys/class/net") -> None:
+    """A SocketCAN interface must exist and be up before a reconnect counts (``OSError`` otherwise).
+
+    Binding a CAN socket to an interface that is down succeeds, but nothing is received and every send
+    fails: without this check a reconnect would be reported while the adapter is still down.
+    """
+    import errno
+    from pathlib import Path
+
+    flags = Path(sys_net) / channel / "flags"
+    try:
+        value = int(flags.read_text().strip(), 16)
+    except FileNotFoundError:
+        raise OSError(errno.ENODEV, f"{channel}: no such network interface") from None
+    except (OSError, ValueError):
+        return  # unreadable (not Linux sysfs): let the bus open decide
+    if not value & 0x1:  # IFF_UP
+        raise OSError(errno.ENETDOWN, f"{channel} is down")
 
 
 @dataclass(frozen=True)
@@ -188,8 +208,14 @@ class AlignmentMaster:
         from toecan.canbus import open_bus
 
         bus = open_bus(**kwargs)  # udp_multicast: only this channel's group (toecan.canbus)
+
+        def reopen() -> can.BusABC:
+            if kwargs.get("interface") == "socketcan" and kwargs.get("channel"):
+                require_link_up(str(kwargs["channel"]))
+            return open_bus(**kwargs)
+
         try:
-            return cls(bus, config=config, operator=operator, own_bus=True, reopen=lambda: open_bus(**kwargs))
+            return cls(bus, config=config, operator=operator, own_bus=True, reopen=reopen)
         except Exception:
             bus.shutdown()
             raise

@@ -1201,5 +1201,10 @@ class MasterDevice:
         for cob, data in frames:
             try:
                 self.master.network.send_message(cob, data)
-            except Exception:
-                log.exception("master device: sending 0x%03X failed", cob)
+            except Exception as exc:
+                if not self.master.bus_ok:
+                    return  # the bus is gone (reported once by the master); nothing to send until it is back
+                self.master.bus_failed(exc)
+                if self.master.bus_ok:
+                    log.exception("master device: sending 0x%03X failed", cob)
+                return
