@@ -377,3 +377,15 @@ def test_a_send_that_finds_the_bus_gone_reports_it_once() -> None:
         assert [e.kind for e in events] == [EventKind.BUS_LOST]
     finally:
         master.close()
+
+
+@pytest.mark.parametrize("exc,gone", [
+    (can.CanOperationError("Failed to receive: Network is down", 100), True),  # socketcan, interface down
+    (can.CanOperationError("Failed to transmit: No such device", 19), True),  # adapter unplugged
+    (can.CanOperationError("Failed to transmit: No buffer space available", 105), False),  # a full queue
+    (can.CanOperationError("Cannot operate on a closed bus"), True),
+])
+def test_python_cans_wrapped_socket_errors_say_whether_the_bus_is_gone(exc: Exception, gone: bool) -> None:
+    from toecan.master.ingest import Ingest
+
+    assert Ingest._bus_gone(exc) is gone

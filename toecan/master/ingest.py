@@ -463,8 +463,11 @@ class Ingest(can.Listener):
         text = str(exc).lower()
         if isinstance(exc, can.CanOperationError) and ("closed" in text or "shut down" in text):
             return True
-        if isinstance(exc, OSError) and exc.errno in (errno.EBADF, errno.ENODEV, errno.ENXIO, errno.ENETDOWN):
+        gone = (errno.EBADF, errno.ENODEV, errno.ENXIO, errno.ENETDOWN)
+        if isinstance(exc, OSError) and exc.errno in gone:
             return True
+        if isinstance(exc, can.CanError) and getattr(exc, "error_code", None) in gone:
+            return True  # python-can's SocketCAN wraps the OSError: "Failed to receive: Network is down"
         return isinstance(exc, ValueError) and ("closed" in text or "file descriptor" in text)
 
     def stop(self) -> None:
