@@ -505,7 +505,7 @@ def test_only_the_eds_objects_exist_and_read_only_ones_refuse_writes() -> None:
                 plc.master.sdo.upload(index, sub)
             assert exc.value.code == NO_SUB, (hex(index), sub)
         with pytest.raises(SdoAbortedError) as exc:
-            plc.master.sdo.upload(0x3007, 0)
+            plc.master.sdo.upload(0x3008, 0)  # 0x3007 is the service status (issue 13)
         assert exc.value.code == NO_OBJECT
         assert plc.abort_code(0x3001, P_CODE, 1) == READ_ONLY
         assert plc.abort_code(0x1003, 0, 1) == VALUE_RANGE
