@@ -142,10 +142,12 @@ class LiftController:
                     raise RuntimeError(f"node 0x10 did not answer within {timeout_s:g} s: {exc}") from None
                 time.sleep(0.5)
 
-    def wait_for_sensors(self, timeout_s: float) -> None:
-        """0x3002 sub1-4: bit0 alive and bit1 configured for all four wheels."""
+    def wait_for_sensors(self, timeout_s: float, while_waiting: Any = None) -> None:
+        """0x3002 sub1-4: bit0 alive and bit1 configured for all four wheels (``while_waiting()`` each poll)."""
         deadline = time.monotonic() + timeout_s
         while not all(self.read(0x3002, s) & 0x03 == 0x03 for s in (1, 2, 3, 4)):
+            if while_waiting is not None:
+                while_waiting()
             if time.monotonic() > deadline:
                 raise RuntimeError(f"the sensors were not all configured within {timeout_s:g} s "
                                    f"(0x3002: {[self.read(0x3002, s) for s in (1, 2, 3, 4)]})")
@@ -173,16 +175,26 @@ class LiftController:
         raise RuntimeError("the result counter kept changing during the reads")
 
 
+_sent: dict[tuple[int, int], float] = {}
+
+
 def grant_nmt_requests(lc: LiftController, sensor_ids: list[int]) -> None:
-    """As the network's NMT master: answer a managed toecan master's requests (0x3007 sub4/sub5)."""
+    """As the network's NMT master: answer a managed toecan master's requests (0x3007 sub4/sub5).
+
+    A request stays until the node's next heartbeat shows the state: the same command to the same node
+    is repeated at most once a second."""
     pre, start = lc.read(SERVICE, 4), lc.read(SERVICE, 5)
     for i, nid in enumerate(sensor_ids):
         if pre & (1 << i):
-            log(f"NMT enter PRE-OPERATIONAL to node {nid} (asked by 0x3007 sub4)")
-            lc.network.send_message(0, bytes([NMT_PRE_OPERATIONAL, nid]))
+            command, what = NMT_PRE_OPERATIONAL, f"NMT enter PRE-OPERATIONAL to node {nid} (asked by 0x3007 sub4)"
         elif start & (1 << i):
-            log(f"NMT start to node {nid} (asked by 0x3007 sub5)")
-            lc.network.send_message(0, bytes([NMT_START, nid]))
+            command, what = NMT_START, f"NMT start to node {nid} (asked by 0x3007 sub5)"
+        else:
+            continue
+        if time.monotonic() - _sent.get((command, nid), -1e9) >= 1.0:
+            _sent[(command, nid)] = time.monotonic()
+            log(what)
+            lc.network.send_message(0, bytes([command, nid]))
 
 
 def run(args: argparse.Namespace) -> int:
@@ -209,7 +221,8 @@ def run(args: argparse.Namespace) -> int:
             log("NMT start all nodes")
             network.send_message(0, bytes([NMT_START, 0]))
         lc.wait_for_master(args.timeout)
-        lc.wait_for_sensors(args.timeout)
+        # managed: a sensor started before toecan could configure it is asked back to PRE-OPERATIONAL
+        lc.wait_for_sensors(args.timeout, (lambda: grant_nmt_requests(lc, sensor_ids)) if args.nmt_master else None)
         t0 = time.monotonic()
         if lc.read(PROC, STATE) == ERROR:
             log(f"node 0x10 is in error from before: {lc.error()}; RESET")

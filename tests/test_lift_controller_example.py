@@ -54,7 +54,7 @@ def _check_results(d: dict, vehicle: Vehicle) -> None:
 
 
 def run_three(bus_args: list[str], env: dict[str, str], tmp_path: Path, extra_master: tuple[str, ...] = (),
-              extra_sim: tuple[str, ...] = ()) -> float:
+              extra_sim: tuple[str, ...] = (), extra_plc: tuple[str, ...] = ()) -> float:
     """sim, the service and the example on one bus; checks the results, the clean stop; the example's time (s)."""
     vehicle = Vehicle.from_json(CAR)
     sim = CanProcess([sys.executable, "-m", "toecan", "sim", *bus_args, "--vehicle", str(CAR), "--seed", "7",
@@ -64,7 +64,7 @@ def run_three(bus_args: list[str], env: dict[str, str], tmp_path: Path, extra_ma
                          "--quick", *extra_master],
                         name="toecan master", env=env, ready=r"toecan master: ready", ready_timeout_s=120.0,
                         stop_timeout_s=30.0)
-    plc = CanProcess([sys.executable, str(EXAMPLE), *bus_args, "--simulate", "--timeout", "400"],
+    plc = CanProcess([sys.executable, str(EXAMPLE), *bus_args, "--simulate", "--timeout", "400", *extra_plc],
                      name="lift_controller.py", env=env)
     with sim:
         with master:
@@ -89,6 +89,17 @@ def test_the_example_plc_runs_a_whole_alignment_across_processes_over_udp_multic
     group, port = _group_and_port()
     env = {"CAN_CONFIG": json.dumps({"port": port})}
     run_three(["-i", "udp_multicast", "-c", group], env, tmp_path, LOAD_TOLERANT)
+
+
+@pytest.mark.slow
+def test_the_example_plc_as_nmt_master_of_a_managed_toecan_with_its_heartbeat_consumed(tmp_path: Path) -> None:
+    """The other set-up: the PLC (the example, --nmt-master) starts the nodes and grants 0x3007's requests;
+    toecan (--nmt managed) sends no NMT and consumes the PLC's heartbeat."""
+    group, port = _group_and_port()
+    env = {"CAN_CONFIG": json.dumps({"port": port})}
+    run_three(["-i", "udp_multicast", "-c", group], env, tmp_path,
+              (*LOAD_TOLERANT, "--nmt", "managed", "--plc-node-id", "32", "--plc-heartbeat-ms", "2000"),
+              extra_plc=("--nmt-master", "--heartbeat-node-id", "32"))
 
 
 def test_sigterm_while_waiting_for_sensors_exits_0_and_says_so(tmp_path: Path) -> None:
