@@ -82,6 +82,11 @@ At the terminal a recoverable slip (a turn too small, a sensor moved, a capture
 not still, not at rest in time) asks whether to redo that pose or step: Enter
 redoes it and keeps what is done, q + Enter aborts.
 
+--operator lift-controller runs until SIGTERM or SIGINT and then exits 0 (a
+clean stop of a service, not an interruption); 1 if the bus cannot be opened.
+--bitrate (also passed to the interface) refuses a --sync-hz whose worst-case
+load exceeds --bus-share (default 0.5) of it, naming the rate that fits.
+
 """ + EXIT_STATUS_HELP
 
 
