@@ -72,8 +72,8 @@ examples:
   toecan master --interface socketcan --channel can0                 # a technician at the terminal
   toecan master -i socketcan -c vcan0 --operator sim --sync-hz 25 --live --duration 30
   toecan master -i socketcan -c can0 --operator lift-controller --bitrate 250000        # the service on a lift
-  toecan master -i socketcan -c can0 --operator lift-controller --nmt managed --sync-hz 0 \
-      --plc-node-id 1 --plc-heartbeat-ms 500   # the PLC is NMT master and SYNC producer
+  toecan master -i socketcan -c can0 --operator lift-controller --nmt managed --sync-hz 0 --plc-node-id 1 \\
+      --plc-heartbeat-ms 500                                   # the PLC is NMT master and SYNC producer
 
 Without --interface/--channel python-can's configuration applies (~/.canrc,
 CAN_INTERFACE, CAN_CHANNEL).
