@@ -389,3 +389,16 @@ def test_python_cans_wrapped_socket_errors_say_whether_the_bus_is_gone(exc: Exce
     from toecan.master.ingest import Ingest
 
     assert Ingest._bus_gone(exc) is gone
+
+
+@pytest.mark.parametrize("changes,text", [
+    ({"plc_heartbeat_ms": 500}, "needs plc_node_id"),
+    ({"plc_node_id": 1, "plc_heartbeat_ms": 500}, "wheel sensor's or the master's"),
+    ({"plc_node_id": 0x10, "plc_heartbeat_ms": 500}, "wheel sensor's or the master's"),
+    ({"reconnect_min_s": 5.0, "reconnect_max_s": 1.0}, "must not exceed"),
+])
+def test_service_settings_are_checked(changes: dict[str, Any], text: str) -> None:
+    from toecan.master.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=text):
+        MasterConfig(**changes)
