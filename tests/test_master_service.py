@@ -402,3 +402,24 @@ def test_service_settings_are_checked(changes: dict[str, Any], text: str) -> Non
 
     with pytest.raises(ConfigError, match=text):
         MasterConfig(**changes)
+
+
+def test_sensors_running_before_the_master_are_adopted_even_when_the_first_probe_goes_unanswered(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """A service started after the sensors gets no boot-up from them; an SDO probe answered late (UML, a loaded
+    machine) used to leave them unconfigured for good. Their heartbeats now bring the adoption back."""
+    from toecan.master import AlignmentMaster
+    from toecan.master.supervision import NodeLink
+
+    channel = f"test-adopt-{time.monotonic_ns()}"
+    with SimulatedSensors(interface="virtual", channel=channel, grade="navigation", seed=1):
+        time.sleep(0.5)  # booted and heard before the master exists
+        probes: list[str] = []
+        monkeypatch.setattr(NodeLink, "probe", lambda self, timeout_s=0.3: probes.append(self.wheel) or False)
+        master = AlignmentMaster(can.Bus(interface="virtual", channel=channel), config=fast_config(), own_bus=True)
+        try:
+            master.start(wait=True, timeout_s=30)  # NodeNotFoundError before: no boot-up was coming
+            assert len(probes) <= len(WHEELS)  # at most one unanswered probe each (heard: no probe at all)
+            assert all(master.node(w).configured for w in WHEELS)
+        finally:
+            master.close()

@@ -81,6 +81,8 @@ log = logging.getLogger("toecan.master.supervision")
 
 _CONFIGURE_RETRIES = 5
 _CONFIGURE_RETRY_S = 1.0
+#: A node heard (heartbeat) but not configured, with no boot-up to come: adopted again at most this often (s).
+ADOPT_RETRY_S = 2.0
 
 #: Seconds without any frame after which bus time runs on with the wall clock (s).
 SILENCE_MARGIN_S = 1.0
@@ -212,6 +214,8 @@ class NodeLink:
         self.calibration: StoredCalibration | None = None
         #: managed device (0x1F80 bit 0 = 0): the NMT state the master needs the NMT master to set, or None
         self.nmt_request: int | None = None
+        self.adopt_mono = -math.inf  # when an adoption was last queued (heartbeat-driven retries)
+        self.adopt_every = ADOPT_RETRY_S  # doubles after each failed adoption, up to 60 s
 
     def __repr__(self) -> str:
         return f"NodeLink({self.wheel}, id {self.node_id}, alive={self.alive}, configured={self.configured})"
@@ -514,6 +518,11 @@ class NodeSupervisor:
             self._jobs.put(("boot", wheel))
         elif granted and state == NmtState.PRE_OPERATIONAL and not link.configured:
             self._jobs.put(("configure", wheel))  # managed: the NMT master let it be configured now
+        elif not link.configured and now - link.adopt_mono >= link.adopt_every:
+            # heard but not configured and no boot-up coming (running since before the master, its first
+            # SDO answer late, a configuration that failed): try again while it is heard, backing off
+            link.adopt_mono = now
+            self._jobs.put(("adopt", wheel))
         elif not was_alive and link.configured:
             self._jobs.put(("resume", wheel))
         elif previous is not None and state != previous and previous != NmtState.BOOT_UP:
@@ -555,12 +564,20 @@ class NodeSupervisor:
         """A node that is already running when the master starts (no boot-up will come)."""
         if link.configured:
             return
-        if not link.probe():
-            log.info("%s: node %d does not answer yet; waiting for its boot-up", link.wheel, link.node_id)
+        link.adopt_mono = time.monotonic()
+        heard = link.last_hb_mono is not None and time.monotonic() - link.last_hb_mono < 2 * ADOPT_RETRY_S
+        if not heard and not link.probe():  # heard by its heartbeat: configure straight away
+            log.info("%s: node %d does not answer yet; waiting for its boot-up or heartbeat", link.wheel,
+                     link.node_id)
             return
         if not self._may_configure(link):
             return
-        self._configure(link, reboot=False)
+        try:
+            self._configure(link, reboot=False)
+        except Exception:
+            link.adopt_every = min(2 * link.adopt_every, 60.0)
+            raise
+        link.adopt_every = ADOPT_RETRY_S
 
     def _job_boot(self, link: NodeLink) -> None:
         t_boot, mono_boot = link.boot_t, link.boot_mono
