@@ -8,29 +8,21 @@ import numpy as np
 import pytest
 
 from toecan.alignment import WheelReading
-from toecan.calibration import CalibrationError, SensorFrame, camber_deg, heading_deg, sensor_frame
+from toecan.calibration import SensorFrame, camber_deg, heading_deg, sensor_frame
 from toecan.estimators import (
-    EULER_BUS_LSB_DEG,
     AveragingWindow,
     DriftEstimator,
     EstimatorError,
     RunoutCompensator,
     StationarityDetector,
+    WheelBank,
     WheelEstimator,
-    _camber_of,
-    _deviations_deg,
-    _euler_of,
-    _euler_rows,
-    _HeadingPlane,
-    _mean_rotation_of,
-    _OpenPeriod,
-    _rows,
-    _RunningLine,
-    _wrap,
     fit_drift_period,
     window_estimate,
 )
+from toecan.estimators.drift import _OpenPeriod, _RunningLine
 from toecan.geometry import axis_angle, euler_to_matrix, matrix_to_euler, mean_rotation, rotation_about, wrap_deg
+from toecan.protocol import EULER_DEG_PER_LSB
 
 E_X, E_Y, E_Z = np.eye(3)
 RATE_HZ = 100.0
@@ -494,73 +486,12 @@ def test_wheel_estimator_camber_from_the_accelerometer() -> None:
 # samples the obvious way, on seeded streams.
 
 
-def random_rotations(rng: np.random.Generator, n: int) -> np.ndarray:
-    e = np.column_stack([rng.uniform(-180, 180, n), rng.uniform(-89.9, 89.9, n), rng.uniform(-180, 180, n)])
-    return euler_to_matrix(*e.T)
-
-
-def test_scalar_eq1_twin_equals_geometry_on_random_inputs() -> None:
-    rng = np.random.default_rng(31)
-    e = np.column_stack([rng.uniform(-180, 180, 2000), rng.uniform(-90, 90, 2000), rng.uniform(-180, 180, 2000)])
-    e[:4] = [[180.0, 90.0, -180.0], [-180.0, -90.0, 0.0], [0.0, 0.0, 0.0], [1e-9, -1e-9, 359.0]]
-    want = euler_to_matrix(*e.T)
-    got = np.array([_euler_rows(*row) for row in e.tolist()]).reshape(-1, 3, 3)
-    np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
-
-
-def test_scalar_heading_twin_equals_calibration_on_random_inputs() -> None:
-    rng = np.random.default_rng(32)
-    for _ in range(300):
-        frame = sensor_frame(np.array([0.0, 0.0, 1.0]) + rng.normal(0.0, 0.05, 3))
-        R_ref, R_now = random_rotations(rng, 2)
-        # mostly small turns (a wheel's heading), some of any size, the vertical tilted a little or not given
-        if rng.random() < 0.7:
-            R_now = R_ref @ rotation_about(frame.k + rng.normal(0, 0.02, 3), rng.normal(0.0, 5.0))
-        up = R_ref @ frame.k if rng.random() < 0.5 else R_ref @ frame.k + rng.normal(0.0, 0.03, 3)
-        want = heading_deg(frame, R_ref, R_now, up)
-        got = _HeadingPlane(frame, _rows(R_ref), tuple(up)).heading_deg(_rows(R_now))
-        assert abs(float(wrap_deg(got - want))) < 1e-12
-        assert -180.0 < got <= 180.0
-    with pytest.raises(CalibrationError, match="vertical"):  # the same refusal as heading_deg
-        _HeadingPlane(FRAME, _rows(np.eye(3)), tuple(FRAME.i))
+# (the scalar twins of toecan.geometry / toecan.calibration are held equal to them in test_geometry_twins.py)
 
 
 def reference_deviations_deg(R_mean: np.ndarray, Rs: np.ndarray) -> np.ndarray:
     axis, angle = axis_angle(np.swapaxes(R_mean, -1, -2) @ Rs, degrees=True)
     return axis * np.asarray(angle)[..., None]
-
-
-@pytest.mark.parametrize("spread_deg", [0.0, 1e-14, 0.01, 30.0, 120.0])
-def test_window_deviation_twin_equals_axis_angle(spread_deg: float) -> None:
-    rng = np.random.default_rng(33)
-    R_mean = random_rotations(rng, 1)[0]
-    axes = rng.normal(size=(500, 3))
-    Rs = R_mean @ rotation_about(axes, rng.normal(0.0, spread_deg, 500))
-    Rs[0] = R_mean  # a sample exactly at the mean
-    np.testing.assert_allclose(_deviations_deg(R_mean, Rs), reference_deviations_deg(R_mean, Rs), rtol=0, atol=1e-12)
-
-
-def test_scalar_mean_rotation_camber_and_wrap_twins_equal_the_pure_modules() -> None:
-    rng = np.random.default_rng(38)
-    for _ in range(200):
-        R0 = random_rotations(rng, 1)[0]
-        spread = rng.choice([1e-3, 1.0, 60.0])
-        Rs = R0 @ rotation_about(rng.normal(size=(20, 3)), rng.normal(0.0, spread, 20))
-        np.testing.assert_allclose(_mean_rotation_of(Rs.mean(axis=0)), mean_rotation(Rs), rtol=0, atol=1e-12)
-        frame = sensor_frame(np.array([0.0, 0.0, 1.0]) + rng.normal(0.0, 0.05, 3))
-        up = rng.normal(size=3) + [0.0, 0.0, 3.0]
-        for side in ("left", "right"):
-            assert _camber_of(frame, tuple(up), side) == pytest.approx(camber_deg(frame, up, side), abs=1e-12)
-    for h in [-540.0, -180.0, -179.999, 0.0, 179.999, 180.0, 359.0, 1e-17, *rng.uniform(-1000, 1000, 100)]:
-        assert _wrap(h) == pytest.approx(float(wrap_deg(h)), abs=1e-12)
-        assert -180.0 < _wrap(h) <= 180.0
-
-
-def test_scalar_inverse_eq1_twin_equals_geometry() -> None:
-    rng = np.random.default_rng(36)
-    Rs = np.concatenate([random_rotations(rng, 500), euler_to_matrix([30.0, -70.0], [90.0, -90.0], [10.0, 5.0])])
-    for R in Rs:
-        np.testing.assert_allclose(_euler_of(R), matrix_to_euler(R), rtol=0, atol=1e-12)
 
 
 @pytest.mark.parametrize("kind", ["still", "constant", "sweep", "tumble", "short"])
@@ -783,7 +714,7 @@ class ReferenceWheel:
         self.R_ref, self.t_ref, self.up, self.ref = w["R_mean"], w["t_mean_s"], up, w
 
     def reading(self) -> WheelReading:
-        w, ref, res, f = self.window(), self.ref, EULER_BUS_LSB_DEG, self.frame
+        w, ref, res, f = self.window(), self.ref, EULER_DEG_PER_LSB, self.frame
         dt = w["t_mean_s"] - self.t_ref
         h = float(heading_deg(f, self.R_ref, w["R_mean"], self.up))
         rate, rate_sigma = self.drift()
@@ -826,7 +757,7 @@ def seeded_stream(rng: np.random.Generator, quantise: bool) -> tuple[np.ndarray,
     e[:, 0] += yaw
     e += rng.normal(0.0, 0.003, e.shape)
     if quantise:
-        e = np.rint(e / EULER_BUS_LSB_DEG) * EULER_BUS_LSB_DEG
+        e = np.rint(e / EULER_DEG_PER_LSB) * EULER_DEG_PER_LSB
     up_G = np.einsum("nji,j->ni", W @ FRAME.R_GS.T, E_Z)
     a = up_G + rng.normal(0.0, 0.0005, up_G.shape)
     return t, e, a, int(np.argmax(s >= 5.0))
@@ -871,8 +802,8 @@ def test_streaming_wheel_estimator_equals_the_slow_reference(arw: float | None, 
 
 
 def test_wheels_streamed_together_equal_each_streamed_alone() -> None:
-    # The master pushes the four wheels of a SYNC with push_begin, runs their due stationarity checks in one
-    # batch and computes the windows together before a reading: the same answers as wheel by wheel.
+    # The master pushes the four wheels of a SYNC through a WheelBank, which runs their due stationarity checks
+    # in one batch and computes the windows together before a reading: the same answers as wheel by wheel.
     rng = np.random.default_rng(39)
     streams = [seeded_stream(rng, quantise=True) for _ in range(4)]
     for k in (1, 2):  # three wheels on the same SYNC times (equal window lengths), one on times of its own
@@ -880,23 +811,25 @@ def test_wheels_streamed_together_equal_each_streamed_alone() -> None:
     wheels = ("FL", "FR", "RL", "RR")
     alone = [WheelEstimator(w, FRAME, window_samples=150, settle_s=1.5) for w in wheels]
     together = [WheelEstimator(w, FRAME, window_samples=150, settle_s=1.5) for w in wheels]
+    bank = WheelBank(wheels)
+    for w, est in zip(wheels, together):
+        bank.install(w, est)
     batches = 0
     for k in range(len(streams[0][0])):
         for est, (t, e, a, _) in zip(alone, streams):
             est.push(float(t[k]), tuple(e[k].tolist()), tuple(a[k].tolist()))
-        due = [est.push_begin(float(t[k]), tuple(e[k].tolist()), tuple(a[k].tolist()))
-               for est, (t, e, a, _) in zip(together, streams)]
-        StationarityDetector.check_all([d for d in due if d is not None])
-        batches += sum(d is not None for d in due) > 1
-        for est in together:
-            est.push_end()
+        judged = [est.detector.last for est in together]
+        refused = bank.push({w: (float(t[k]), tuple(e[k].tolist()), tuple(a[k].tolist()))
+                             for w, (t, e, a, _) in zip(wheels, streams)})
+        assert refused == {}
+        batches += sum(est.detector.last is not j for est, j in zip(together, judged)) > 1
         for i, (*_, at_ref) in enumerate(streams):
             if k == at_ref:
                 alone[i].set_reference()
                 together[i].set_reference()
         assert [e.stationary for e in together] == [e.stationary for e in alone], k
         if k % 31 == 0:
-            AveragingWindow.estimate_all([e.window for e in together])
+            bank.refresh()
             for x, y in zip(together, alone):
                 got, want = x.reading(), y.reading()
                 assert got.valid == want.valid
@@ -907,5 +840,21 @@ def test_wheels_streamed_together_equal_each_streamed_alone() -> None:
                 assert wx.spread_deg == pytest.approx(wy.spread_deg, rel=1e-9, abs=1e-15)
                 np.testing.assert_allclose(wx.cov_deg2, wy.cov_deg2, rtol=1e-9, atol=1e-15)
     assert batches > 100  # checks did fall due together
-    with pytest.raises(EstimatorError, match="without push_begin"):
-        together[0].push_end()
+    # a sample the estimators refuse costs its wheel that sample only: the others are taken
+    n = [len(est.window) for est in together]
+    t_next = float(streams[0][0][-1]) + 1.0
+    refused = bank.push({"FL": (t_next, (math.nan, 0.0, 0.0), (0.0, 0.0, 1.0)),
+                         "FR": (t_next, (0.0, 0.0, 0.0), (0.0, 0.0, 1.0))})
+    assert set(refused) == {"FL"} and "not finite" in str(refused["FL"])
+    assert len(together[0].window) == n[0] and together[1].window.rows()[-1, 0] == t_next
+
+
+def test_the_estimators_and_their_twins_import_no_can_library() -> None:
+    # Pure math, free of CAN: the estimators take one constant from toecan.protocol (the bus LSB), not its codecs.
+    import subprocess
+    import sys
+
+    code = ("import sys, toecan.estimators, toecan.geometry_twins; "
+            "print(sorted(m for m in ('can', 'canopen', 'cantools', 'toecan.master', 'toecan.node') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
+    assert out.stdout.strip() == "[]", out.stdout + out.stderr

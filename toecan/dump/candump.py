@@ -19,6 +19,8 @@ from __future__ import annotations
 import time
 from typing import NamedTuple
 
+from toecan.errors import ToecanError
+
 __all__ = [
     "EXTENDED",
     "REMOTE",
@@ -88,10 +90,6 @@ class Frame(NamedTuple):
         return bool(self.flags & EXTENDED)
 
     @property
-    def is_remote(self) -> bool:
-        return bool(self.flags & REMOTE)
-
-    @property
     def is_error(self) -> bool:
         return bool(self.flags & ERROR)
 
@@ -100,7 +98,7 @@ class Frame(NamedTuple):
         return bool(self.flags & FD)
 
 
-class LineError(ValueError):
+class LineError(ToecanError, ValueError):
     """A line that is not a well-formed candump line; the message says why."""
 
 
