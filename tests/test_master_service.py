@@ -121,10 +121,23 @@ def _results(plc: Plc) -> dict[str, float | None]:
     return out
 
 
+def _valid_snapshot(plc: Plc, timeout_s: float = 30.0) -> dict[str, float | None]:
+    """One result set read whole (0x2004 the same before and after) with every value valid (0x2003 = 0xFF):
+    under load a wheel may turn invalid for a moment (a late sample), which is right, but not what is checked."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        c0 = plc.sdo(0x2004, 0)
+        got, validity = _results(plc), plc.sdo(0x2003, 0)
+        if plc.sdo(0x2004, 0) == c0 and validity == 0xFF:
+            return got
+        assert time.monotonic() < deadline, f"no whole valid result set within {timeout_s} s: {validity:#x} {got}"
+        time.sleep(0.05)
+
+
 def _assert_truth(plc: Plc, master: Any) -> None:
     truth = sim_truth(master)
     assert truth is not None
-    got = _results(plc)
+    got = _valid_snapshot(plc)
     for w in WHEELS:
         assert got[f"toe {w}"] == pytest.approx(truth.toe_deg[w], abs=0.02), got
         assert got[f"camber {w}"] == pytest.approx(truth.camber_deg[w], abs=0.02), got
