@@ -28,6 +28,10 @@ SIMULATION ONLY: with ``--simulate`` it also plays the technician on
 *simulated* sensors (``toecan sim``) through their simulation objects
 0x5F00 (code, angle, duration; poll the state). Real sensors have no 0x5F00:
 there a person does what the prompt text says and the HMI acknowledges.
+The simulated technician uses the sensors' default SDO channel, which is
+the master's too: it does so only while a prompt is open, when the master
+waits for the acknowledgement and leaves the sensors alone (it retries a
+transfer that timed out: a loaded simulation answers late).
 
 Prints the results as one JSON object on stdout (``sdo``, ``pdo``, the
 elapsed time); exit 0 done, 1 the command failed, 2 bad arguments.
@@ -80,17 +84,28 @@ class SimulatedTechnician:
             network.add_node(node)
             self.nodes.append(node)
 
+    @staticmethod
+    def _sdo(fn: Any, *args: Any, attempts: int = 4) -> Any:
+        """One SDO transfer, again on a timeout (a loaded simulation answers late; the writes are idempotent)."""
+        for attempt in range(attempts):
+            try:
+                return fn(*args)
+            except canopen.SdoCommunicationError:
+                if attempt == attempts - 1:
+                    raise
+                time.sleep(0.2)
+
     def do(self, code: int, mask: int, angle_deg: float) -> None:
         nodes = [n for i, n in enumerate(self.nodes) if mask & (1 << i)]
         for node in nodes:  # sub2 angle, sub3 duration, sub5 wobble (REAL32), then sub1 the code (UNSIGNED8)
-            node.sdo.download(SIM_ACTION, 2, struct.pack("<f", angle_deg))
-            node.sdo.download(SIM_ACTION, 3, struct.pack("<f", SIM_DURATION_S.get(code, 1.0)))
-            node.sdo.download(SIM_ACTION, 5, struct.pack("<f", 0.0))
+            self._sdo(node.sdo.download, SIM_ACTION, 2, struct.pack("<f", angle_deg))
+            self._sdo(node.sdo.download, SIM_ACTION, 3, struct.pack("<f", SIM_DURATION_S.get(code, 1.0)))
+            self._sdo(node.sdo.download, SIM_ACTION, 5, struct.pack("<f", 0.0))
         for node in nodes:
-            node.sdo.download(SIM_ACTION, 1, bytes([code]))
+            self._sdo(node.sdo.download, SIM_ACTION, 1, bytes([code]))
         deadline = time.monotonic() + SIM_DURATION_S.get(code, 1.0) + 30.0
         for node in nodes:
-            while (state := node.sdo.upload(SIM_ACTION, 4)[0]) != 0:
+            while (state := self._sdo(node.sdo.upload, SIM_ACTION, 4)[0]) != 0:
                 if state >= 0x80:
                     raise RuntimeError(f"simulated action {code} refused by node {node.id}: 0x{state:02X}")
                 if time.monotonic() > deadline:

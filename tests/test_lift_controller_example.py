@@ -64,7 +64,8 @@ def run_three(bus_args: list[str], env: dict[str, str], tmp_path: Path, extra_ma
                          "--quick", *extra_master],
                         name="toecan master", env=env, ready=r"toecan master: ready", ready_timeout_s=120.0,
                         stop_timeout_s=30.0)
-    plc = CanProcess([sys.executable, str(EXAMPLE), *bus_args, "--simulate", "--timeout", "400", *extra_plc],
+    plc = CanProcess([sys.executable, str(EXAMPLE), *bus_args, "--simulate", "--timeout", "400",
+                      *extra_plc],
                      name="lift_controller.py", env=env)
     with sim:
         with master:

@@ -21,7 +21,7 @@ def test_the_example_plc_runs_a_whole_alignment_across_processes_on_vcan(can_bus
     assert can_bus_config.crosses_processes
     bus = ["-i", can_bus_config.interface, "-c", can_bus_config.channel]
     run_three(bus, can_bus_config.env(), tmp_path, ("--sync-hz", "10", "--heartbeat-ms", "250"),
-              ("--rate-hz", "25"))
+              ("--rate-hz", "25"), ("--sdo-timeout", "10"))  # one UML CPU for every process: SDO answers late
 
 
 def _ip(*args: str) -> None:
