@@ -10,7 +10,6 @@ thread as ``toecan master --operator lift-controller`` does.
 from __future__ import annotations
 
 import contextlib
-import struct
 import threading
 import time
 from collections.abc import Iterator
