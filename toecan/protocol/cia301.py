@@ -75,6 +75,7 @@ class StdObject(enum.IntEnum):
     TPDO1_MAPPING = 0x1A00
     TPDO2_MAPPING = 0x1A01
     TPDO3_MAPPING = 0x1A02  # master only
+    NMT_STARTUP = 0x1F80  # master only (CiA 302-2): bit 0 = 1 NMT master, 0 managed device
 
 
 # ------------------------------------------------------------------- NMT
