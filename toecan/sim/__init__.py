@@ -2,7 +2,10 @@
 
 - ``grades``: named IMU error figures (``ImuGrade``, ``GRADES``) with sources;
 - ``motion``: places (platform, fixture, wheel) and the smooth motions between them;
-- ``imu``: ``SimulatedSensor`` (technician actions, ``read``/``read_until``/``advance``);
+- ``world``: where a sensor's housing is and the technician's actions that move it (``World``);
+- ``imu``: the IMU's error model (``ImuModel``: misalignment, biases, ARW, scale factor, accelerometer,
+  quantisation, faults);
+- ``sensor``: ``SimulatedSensor``, a world and an IMU on one clock (``read``/``read_until``/``advance``);
 - ``samples``: ``Sample``/``SampleBlock`` and the bus quantisation;
 - ``vehicle``: the ``Vehicle`` truth and its JSON vehicle file.
 
@@ -10,10 +13,12 @@ Pure numpy; nothing here knows about CAN.
 """
 
 from toecan.sim.grades import GRADES, ImuGrade, get_grade
-from toecan.sim.imu import EARTH_RATE_DEG_PER_H, SimStateError, SimulatedSensor, WheelTruth
+from toecan.sim.imu import EARTH_RATE_DEG_PER_H
 from toecan.sim.motion import WHEELS, PlatformPlace, WheelPlace
 from toecan.sim.samples import ACCEL_LSB_G, EULER_LSB_DEG, Sample, SampleBlock, quantize_accel_g, quantize_euler_deg
+from toecan.sim.sensor import SimulatedSensor
 from toecan.sim.vehicle import Vehicle, VehicleFileError
+from toecan.sim.world import SimStateError, WheelTruth
 
 __all__ = [
     "GRADES",

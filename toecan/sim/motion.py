@@ -115,11 +115,6 @@ class PlatformPlace:
         az = self.tilt_azimuth_deg
         return T_psi(az) @ T_theta(self.tilt_deg) @ T_psi(-az)
 
-    @property
-    def normal_W(self) -> Array:
-        """Upward platform normal in W."""
-        return self.R_WP[:, 2]
-
     def poses(self, heading_deg: ArrayLike, wobble_deg: ArrayLike) -> Array:
         """R_WS for arrays of headings (n,) and wobble vectors (n, 2), degrees."""
         h = np.asarray(heading_deg, dtype=float)

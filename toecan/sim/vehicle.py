@@ -28,7 +28,7 @@ from toecan.sim.grades import GRADES
 from toecan.sim.motion import WHEELS
 
 if TYPE_CHECKING:
-    from toecan.sim.imu import SimulatedSensor
+    from toecan.sim.sensor import SimulatedSensor
 
 __all__ = ["Vehicle", "VehicleFileError"]
 
