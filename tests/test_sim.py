@@ -156,7 +156,8 @@ def test_noisy_still_accelerometer_averages_to_gravity_plus_bias() -> None:
     s = SimulatedSensor("consumer", seed=21, quantize=False)
     n = 4000
     b = s.read(n)
-    expected = (s.R_WS @ s.R_SG).T @ [0.0, 0.0, 1.0] + s.accel_bias_g
+    # the accelerometer's own scale-factor/cross-axis matrix M_a (fixed at manufacture) acts on the specific force
+    expected = (np.eye(3) + s.accel_matrix) @ (s.R_WS @ s.R_SG).T @ [0.0, 0.0, 1.0] + s.accel_bias_g
     se = GRADES["consumer"].accel_noise_g / math.sqrt(n)
     np.testing.assert_allclose(b.accel_g.mean(axis=0), expected, atol=5 * se)
 

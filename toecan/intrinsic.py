@@ -165,7 +165,9 @@ class StillPose:
 
     ``R`` is the mean reported orientation (G relative to G0), ``t_s`` the
     mean sample time, ``accel_sem_g`` and ``rot_sem_rad`` the standard errors
-    of the means (per axis).
+    of the means (per axis). ``drift_rad_per_s`` is the orientation's drift
+    rate while still (body frame: the gyro bias), ``drift_sem_rad_per_s`` its
+    standard error from the scatter about the line (0: not used).
     """
 
     accel_g: Array
@@ -174,6 +176,9 @@ class StillPose:
     rot_sem_rad: float
     t_s: float
     samples: int
+    drift_rad_per_s: Array = field(default_factory=lambda: np.zeros(3))
+    drift_sem_rad_per_s: float = 0.0
+    duration_s: float = 0.0
 
 
 def _quantisation_sem(std: float, lsb: float) -> float:
@@ -223,7 +228,10 @@ def still_pose(
     sem_r = float(np.sqrt(np.mean(std_r**2) / n
                           + _quantisation_sem(float(np.degrees(np.mean(std_r))), euler_lsb_deg) ** 2 * (math.pi / 180) ** 2))
     # floors: noiseless data (tests) must not weigh one kind of residual a million times the other
-    return StillPose(a.mean(axis=0), max(sem_a, _SEM_FLOOR), R_mean, max(sem_r, _SEM_FLOOR), float(t.mean()), n)
+    sxx = max(float(tc @ tc), 1e-300)
+    sem_drift = float(np.sqrt(np.mean(std_r**2) / sxx))
+    return StillPose(a.mean(axis=0), max(sem_a, _SEM_FLOOR), R_mean, max(sem_r, _SEM_FLOOR), float(t.mean()), n,
+                     slope, max(sem_drift, _SEM_FLOOR), float(t[-1] - t[0]))
 
 
 # ------------------------------------------------------------------ result
@@ -347,6 +355,8 @@ class _Problem:
     sig_dir: Array  # (K,) rad
     sig_clo: Array  # (C,) rad
     gravity: float
+    drift: Array  # (N, 3) rad/s, the still poses' drift rates
+    sig_drift: Array  # (N,) rad/s; inf: not used
 
 
 def _unpack(p: Array) -> tuple[Array, Array, Array, Array]:
@@ -378,6 +388,9 @@ def _residuals(prob: _Problem, p: Array, dR: Array | None = None) -> Array:
     parts = [r_norm, r_dir.reshape(-1)]
     for c, (i, j) in enumerate(prob.closures):
         parts.append(_log(_chain(dR[i:j])) / prob.sig_clo[c])
+    # still poses drift at the bias alone (in the measured frame, as C_g·(drift − b_g) = 0)
+    b_g = p[18:21] * _DEG_PER_H
+    parts.append(((prob.drift - b_g) / prob.sig_drift[:, None]).reshape(-1))
     return np.concatenate(parts)
 
 
@@ -473,7 +486,11 @@ def fit_intrinsic(
     sig_dir = np.sqrt((sem_a[:-1] ** 2 + sem_a[1:] ** 2) / gravity_g**2 + sem_r[:-1] ** 2 + sem_r[1:] ** 2
                       + q * q * span)
     sig_clo = np.array([math.sqrt(sem_r[i] ** 2 + sem_r[j] ** 2 + q * q * span[i:j].sum()) for i, j in clo])
-    prob = _Problem(accel, sem_a, sem_r, inc_arr, dt_arr, clo, sig_dir, sig_clo, float(gravity_g))
+    drift = np.array([np.asarray(p.drift_rad_per_s, dtype=float) for p in poses])
+    # the least-squares slope of a random walk (ARW q) over T seconds scatters by q·√(6/(5T))
+    sig_drift = np.array([math.sqrt(p.drift_sem_rad_per_s**2 + 1.2 * q * q / p.duration_s)
+                          if p.drift_sem_rad_per_s > 0 and p.duration_s > 0 else np.inf for p in poses])
+    prob = _Problem(accel, sem_a, sem_r, inc_arr, dt_arr, clo, sig_dir, sig_clo, float(gravity_g), drift, sig_drift)
 
     # start: identity matrices, zero accelerometer bias, gyro bias from the drift of the whole run
     p = np.zeros(N_PARAMS)
@@ -514,7 +531,7 @@ def fit_intrinsic(
     if w[0] <= w[-1] * 1e-10:
         raise IntrinsicCalibrationError("the poses do not make every parameter observable (too few distinct "
                                         "orientations or rotations); use the faces procedure")
-    n_res = n + 2 * (n - 1) + 3 * len(clo)
+    n_res = n + 2 * (n - 1) + 3 * len(clo) + 3 * int(np.isfinite(sig_drift).sum())
     dof = n_res - N_PARAMS
     if dof <= 0:
         raise IntrinsicCalibrationError(f"{n} poses give {n_res} constraints for {N_PARAMS} parameters")

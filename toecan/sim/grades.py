@@ -20,6 +20,10 @@ How the figures enter the model (``toecan.sim.imu``):
   increment Δθ adds M·Δθ of error.
 - ``accel_noise_g`` / ``accel_bias_g``: accelerometer white noise per sample
   and turn-on bias per axis (redrawn at power-on).
+- ``accel_scale_ppm`` / ``accel_cross_axis_ppm``: the accelerometer's
+  matrix M_a (diagonal / off-diagonal), fixed at manufacture: it reports
+  ``(I + M_a)·f`` for a specific force f. What the intrinsic calibration
+  (``toecan.intrinsic``) estimates, with the bias and the gyro's M.
 - ``misalignment_deg``: 1σ per axis of the small rotation between housing
   and gyro axes (R_SG), which the paper's calibration exists to remove: typically up to a
   few degrees for a sensor in its housing.
@@ -51,6 +55,8 @@ class ImuGrade:
     rate_hz: float = 100.0
     bias_tau_s: float = 500.0
     source: str = ""
+    accel_scale_ppm: float = 0.0
+    accel_cross_axis_ppm: float = 0.0
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -125,6 +131,8 @@ GRADES: dict[str, ImuGrade] = {
         accel_noise_g=0.0028,
         accel_bias_g=0.017,
         misalignment_deg=1.5,
+        accel_scale_ppm=10_000.0,
+        accel_cross_axis_ppm=6_700.0,
         source=(
             "InvenSense MPU-6000 class, uncalibrated chip. ARW 0.30 °/√h and bias stability 4.6 °/h with τ = 500 s: "
             "AirSim ImuSimpleParams (Greenheck 2009), = datasheet rate noise 0.005 °/s/√Hz × 60. "
@@ -134,7 +142,8 @@ GRADES: dict[str, ImuGrade] = {
             "estimator of k from Euler sets can beat. "
             "Euler noise 0.01°: accelerometer tilt noise 400 µg/√Hz through a ~1 s complementary filter "
             "(0.023 °/√Hz / √(4·1 s) ≈ 0.011°). Accel noise 400 µg/√Hz × √50 Hz ≈ 2.8 mg; zero-g offset ±50 mg "
-            "(datasheet, as 3σ). Misalignment 1.5°: breakout board in a plastic housing, 'up to a few degrees'."
+            "(datasheet, as 3σ). Misalignment 1.5°: breakout board in a plastic housing, 'up to a few degrees'. "
+            "Accelerometer sensitivity ±3 % and cross-axis ±2 % (datasheet initial tolerance, as 3σ)."
         ),
     ),
     "industrial": ImuGrade(
@@ -148,12 +157,15 @@ GRADES: dict[str, ImuGrade] = {
         accel_noise_g=0.0005,
         accel_bias_g=0.001,
         misalignment_deg=0.5,
+        accel_scale_ppm=500.0,
+        accel_cross_axis_ppm=290.0,
         source=(
             "Analog Devices ADIS16495-1 class, factory calibrated (ADI calls it tactical grade): ARW 0.09 °/√h, "
             "in-run bias stability 0.8 °/h, axis-to-axis misalignment ±0.05° (→ cross-axis 290 ppm 1σ), "
             "axis-to-package ±0.25° (datasheet Rev. C). Turn-on bias: ARW/√3 s = 3.1 °/h. Assumed (no datasheet "
             "figure quoted here): scale factor 1000 ppm, Euler noise 0.003° (below the 0.0055° output LSB), "
-            "accel noise 0.5 mg and bias 1 mg. Misalignment 0.5°: package figure plus mounting in the housing."
+            "accel noise 0.5 mg and bias 1 mg, accel scale factor 500 ppm and cross-axis 290 ppm (the gyro's axis-to-axis figure). "
+            "Misalignment 0.5°: package figure plus mounting in the housing."
         ),
     ),
     "navigation": ImuGrade(
@@ -167,11 +179,13 @@ GRADES: dict[str, ImuGrade] = {
         accel_noise_g=0.0001,
         accel_bias_g=0.000025,
         misalignment_deg=0.5,
+        accel_scale_ppm=50.0,
+        accel_cross_axis_ppm=20.0,
         source=(
             "Honeywell HG9900 ring-laser-gyro IMU, openly published brochure figures (as quoted by IS4S NavToolkit "
             "hg9900_model): gyro bias 0.0035 °/h, ARW 0.002 °/√h, gyro scale factor 5 ppm, accel bias 25 µg. "
             "Assumed: in-run instability equal to the bias figure, cross-axis equal to scale factor, Euler noise "
-            "0.001°, accel noise 0.1 mg. Misalignment 0.5°: mounting of the unit in the housing. "
+            "0.001°, accel noise 0.1 mg, accel scale factor 50 ppm and cross-axis 20 ppm. Misalignment 0.5°: mounting of the unit in the housing. "
             "Earth rate (15.04 °/h·sin latitude) dwarfs this grade's drift: enable latitude_deg to see it."
         ),
     ),

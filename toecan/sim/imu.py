@@ -28,8 +28,9 @@ while the sensor is still and matches sample-by-sample reading; during motion
 the gyro-frame terms use the pose at the start of each interval (first order).
 Then white noise is added to each Euler angle and the result is quantised to
 the protocol's INTEGER16 180/32768 °. The accelerometer reports the specific
-force in G in g, ``R_WGᵀ·(up + a/g)`` (+1 g up when still), plus turn-on bias
-and white noise, quantised to 16/32768 g and clipped to the INTEGER16 range.
+force in G in g, ``R_WGᵀ·(up + a/g)`` (+1 g up when still), through its
+scale-factor/cross-axis matrix ``I + M_a`` (fixed at manufacture), plus
+turn-on bias and white noise, quantised to 16/32768 g and clipped to the INTEGER16 range.
 Not modelled: accelerometer bias drift, lever-arm accelerations, vibration
 after a motion, the fusion filter's dynamics.
 
@@ -124,6 +125,7 @@ class ImuModel:
         rate_hz: float,
         R_SG: Array,
         M: Array,
+        M_a: Array,
         quantize: bool,
         latitude_deg: float | None,
         rng_power: np.random.Generator,
@@ -137,6 +139,8 @@ class ImuModel:
         self.R_SG = R_SG
         self.M = M
         self.has_sf = bool(np.any(M))
+        self.M_a = M_a
+        self._F_a = np.eye(3) + M_a if np.any(M_a) else None
         self.quantize = quantize
         self.latitude_deg = latitude_deg
         self.name = name
@@ -300,7 +304,8 @@ class ImuModel:
             return cache[2], cache[3]
         R_WG = R_rest @ self.R_SG
         R_G0G = self.R_WG0.T @ R_WG
-        self._rest_cache = (R_rest, self.R_WG0, R_WG, R_G0G, R_WG.T @ _UP)
+        f_G = R_WG.T @ _UP
+        self._rest_cache = (R_rest, self.R_WG0, R_WG, R_G0G, f_G if self._F_a is None else self._F_a @ f_G)
         return R_WG, R_G0G
 
     # ------------------------------------------------------------ output
@@ -327,7 +332,10 @@ class ImuModel:
         else:
             assert accel_motion_W is not None
             f_W = _UP + accel_motion_W
-            accel = np.einsum("nji,nj->ni", R_WG, f_W) + self.accel_bias
+            accel = np.einsum("nji,nj->ni", R_WG, f_W)
+            if self._F_a is not None:
+                accel = accel @ self._F_a.T
+            accel = accel + self.accel_bias
         if g.accel_noise_g > 0.0:
             accel = accel + g.accel_noise_g * self._rng_accel.standard_normal((n, 3))
         if self.quantize:

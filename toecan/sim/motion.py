@@ -94,11 +94,15 @@ def _finite(name: str, value: float) -> float:
 class PlatformPlace:
     """Lying flat on a platform (or held in the zeroing fixture).
 
-    ``R_WS = R_WP · Exp(wobble) · Rz(heading)``: the platform normal is tilted
-    by ``tilt_deg`` towards the azimuth ``tilt_azimuth_deg``; ``wobble_deg`` is
-    a small tilt of the housing on the platform about a horizontal axis of the
-    platform (an uneven surface, a lifted edge); the heading is about the
-    platform normal, counter-clockwise seen from above.
+    ``R_WS = R_WP · Exp(wobble) · Rz(heading) · Exp(support)``: the platform
+    normal is tilted by ``tilt_deg`` towards the azimuth ``tilt_azimuth_deg``;
+    ``wobble_deg`` is a small tilt of the housing on the platform about a
+    horizontal axis of the platform (an uneven surface, a lifted edge); the
+    heading is about the platform normal, counter-clockwise seen from above.
+    ``support_rotvec_deg`` says what the housing rests on: zero on its base,
+    else its rotation from there (housing coordinates, a rotation vector in
+    degrees): (180, 0, 0) on its top, (90, 0, 0) on its −y side... (45, 0, 0)
+    leaning on a 45° wedge (the intrinsic calibration's faces).
     """
 
     heading_deg: float = 0.0
@@ -106,6 +110,7 @@ class PlatformPlace:
     tilt_azimuth_deg: float = 0.0
     wobble_deg: tuple[float, float] = (0.0, 0.0)
     fixture: bool = False
+    support_rotvec_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     kind = "platform"
 
@@ -120,7 +125,10 @@ class PlatformPlace:
         h = np.asarray(heading_deg, dtype=float)
         w = np.asarray(wobble_deg, dtype=float)
         w3 = np.concatenate([w, np.zeros(w.shape[:-1] + (1,))], axis=-1)
-        return self.R_WP @ rotvec_to_matrix(np.deg2rad(w3)) @ T_psi(h)
+        R = self.R_WP @ rotvec_to_matrix(np.deg2rad(w3)) @ T_psi(h)
+        if any(self.support_rotvec_deg):
+            R = R @ rotvec_to_matrix(np.deg2rad(np.asarray(self.support_rotvec_deg, dtype=float)))
+        return R
 
     def pose(self) -> Array:
         """R_WS at rest."""
@@ -130,6 +138,7 @@ class PlatformPlace:
         d = asdict(self)
         d["kind"] = self.kind
         d["wobble_deg"] = list(self.wobble_deg)
+        d["support_rotvec_deg"] = list(self.support_rotvec_deg)
         return d
 
 
@@ -221,6 +230,10 @@ def place_from_dict(d: dict) -> Place:
             if len(wob) != 2:
                 raise ValueError("wobble_deg must have 2 components")
             body["wobble_deg"] = tuple(_finite("wobble_deg", float(x)) for x in wob)
+            sup = body.get("support_rotvec_deg", (0.0, 0.0, 0.0))
+            if len(sup) != 3:
+                raise ValueError("support_rotvec_deg must have 3 components")
+            body["support_rotvec_deg"] = tuple(_finite("support_rotvec_deg", float(x)) for x in sup)
             for k in ("heading_deg", "tilt_deg", "tilt_azimuth_deg"):
                 if k in body:
                     body[k] = _finite(k, body[k])

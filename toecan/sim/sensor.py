@@ -89,6 +89,7 @@ class SimulatedSensor:
         R_SG: ArrayLike | None = None,
         misalignment_deg: float | None = None,
         scale_factor_matrix: ArrayLike | None = None,
+        accel_matrix: ArrayLike | None = None,
         rate_hz: float | None = None,
         quantize: bool = True,
         latitude_deg: float | None = None,
@@ -118,9 +119,18 @@ class SimulatedSensor:
             sigma = np.full((3, 3), self.grade.cross_axis_ppm)
             np.fill_diagonal(sigma, self.grade.scale_factor_ppm)
             M = 1e-6 * sigma * m_draw
+        ma_draw = rc.standard_normal((3, 3))  # after the others: adding the accelerometer shifted none of them
+        if accel_matrix is not None:
+            M_a = np.array(accel_matrix, dtype=float)
+            if M_a.shape != (3, 3) or not np.isfinite(M_a).all():
+                raise ValueError("accel_matrix must be a finite 3×3 matrix (dimensionless, e.g. 1e-4 = 100 ppm)")
+        else:
+            sigma_a = np.full((3, 3), self.grade.accel_cross_axis_ppm)
+            np.fill_diagonal(sigma_a, self.grade.accel_scale_ppm)
+            M_a = 1e-6 * sigma_a * ma_draw
 
         self._imu = ImuModel(
-            self.grade, rate_hz=self.rate_hz, R_SG=R_SG_unit, M=M, quantize=self.quantize,
+            self.grade, rate_hz=self.rate_hz, R_SG=R_SG_unit, M=M, M_a=M_a, quantize=self.quantize,
             latitude_deg=self.latitude_deg, rng_power=np.random.default_rng(c_power),
             rng_gyro=np.random.default_rng(c_gyro), rng_output=np.random.default_rng(c_output),
             rng_accel=np.random.default_rng(c_accel), name=self.name,
@@ -160,6 +170,11 @@ class SimulatedSensor:
     def scale_factor_matrix(self) -> Array:
         """Gyro scale-factor/cross-axis error matrix M (dimensionless): measured rate = (I + M)·true rate."""
         return self._imu.M.copy()
+
+    @property
+    def accel_matrix(self) -> Array:
+        """Accelerometer scale-factor/cross-axis error matrix M_a: measured specific force = (I + M_a)·true."""
+        return self._imu.M_a.copy()
 
     @property
     def R_WS(self) -> Array:
@@ -250,6 +265,11 @@ class SimulatedSensor:
         with wobble 0 lays it flat again.
         """
         self._world.turn(angle_deg, duration_s, wobble_deg)
+
+    @_locked
+    def tip(self, support_rotvec_deg: "tuple[float, float, float] | list[float]", duration_s: float = 2.0) -> None:
+        """Tip the sensor over on the platform onto another support (a face, a wedge): see ``World.tip``."""
+        self._world.tip(support_rotvec_deg, duration_s)
 
     @_locked
     def mount(
@@ -377,6 +397,7 @@ class SimulatedSensor:
             "rate_hz": self.rate_hz,
             "R_SG": self._imu.R_SG.tolist(),
             "scale_factor_matrix": self._imu.M.tolist(),
+            "accel_matrix": self._imu.M_a.tolist(),
             "place": place.to_dict(),
             "fault": self.faulted,
             "R_WS": place.pose().tolist(),
@@ -413,6 +434,7 @@ class SimulatedSensor:
             rng=rng,
             R_SG=state["R_SG"],
             scale_factor_matrix=state["scale_factor_matrix"],
+            accel_matrix=state.get("accel_matrix"),  # absent in files written before it was modelled
             rate_hz=state["rate_hz"],
             quantize=quantize,
             latitude_deg=latitude_deg,

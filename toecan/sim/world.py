@@ -259,6 +259,29 @@ class World:
 
         self._schedule("turn", dur, path, new, np.zeros(3), f"{angle:+.3f}° over {dur:.2f} s, wobble {wob:.3f}°")
 
+    def tip(self, support_rotvec_deg: "tuple[float, float, float] | list[float]", duration_s: float) -> None:
+        """Tip the sensor over on the platform to rest on another support: a face, or a wedge between faces.
+
+        ``support_rotvec_deg`` is the housing's rotation from lying on its base
+        (``PlatformPlace.support_rotvec_deg``); the motion is the shortest
+        rotation there, about one fixed housing axis, as when a box is rolled
+        over its edge. The heading about the platform normal stays.
+        """
+        try:
+            sup = tuple(check_number("support_rotvec_deg", x) for x in support_rotvec_deg)
+        except TypeError:
+            raise TypeError("support_rotvec_deg must be three numbers (a rotation vector in degrees)") from None
+        if len(sup) != 3 or math.hypot(*sup) > 180.0 + 1e-6:
+            raise ValueError(f"support_rotvec_deg must be a rotation vector of 3 components, at most 180°, got {sup}")
+        dur = check_number("duration_s", duration_s, lo=0)
+        p = self.place
+        if not isinstance(p, PlatformPlace) or p.fixture:
+            raise SimStateError(f"{self.name}: tip() needs the sensor on the platform, it is {self.where()}")
+        new = replace(p, support_rotvec_deg=sup, wobble_deg=(0.0, 0.0))
+        R_start, R_end = p.pose(), new.pose()
+        self._schedule("tip", dur, interpolating_path(R_start, R_end), new, np.zeros(3),
+                       f"onto support {sup[0]:.1f}/{sup[1]:.1f}/{sup[2]:.1f}° over {dur:.2f} s")
+
     def mount(
         self,
         wheel: str,

@@ -1,0 +1,142 @@
+"""Intrinsic IMU calibration benchmark: the z-axis error of the recommended procedure before and after it.
+
+Per trial a simulated unit of the grade (its own misalignment, gyro M, accelerometer
+M_a and biases) is calibrated by the faces procedure (``toecan.intrinsic.faces_procedure``:
+29 still poses on the level platform, 2 s each, turned and rolled over its edges
+between them), then power-cycled and put through the recommended z-axis procedure of
+``benchmarks/accuracy.py`` (reference, four CCW 90° turns, 2 s per pose). The five
+poses are averaged from the raw orientation stream (before) and from the stream the
+node corrects with the calibration (after), both at the bus resolution (INTEGER16
+Euler PDO), and ``estimate_z_axis`` runs on each.
+
+The error before is against the true housing normal in G; after, against the normal in
+the calibrated frame G' (= U·G, U the rotation part of the gyro's I + M: the gauge of
+``toecan.intrinsic``, in which the node's corrected orientations and accelerations are
+both expressed, so the toe computed from them is unaffected by U).
+
+The intrinsic fit uses the node's own samples (``quantize=False``: before the PDOs'
+INTEGER16). The "bus input" row of each grade fits on bus-resolution samples instead
+(what the simulated node receives from the simulator today).
+
+Also: the fit's parameters against the truth (|z| = |error| / stated σ over the 18
+matrix and bias parameters; for honest σ about 95% fall within 1.96).
+
+    python benchmarks/intrinsic.py [--trials N] [--seed S] [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+import zlib
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from accuracy import POSE_SAMPLES, SETTLE_S, TURN_S, pct  # noqa: E402
+
+from toecan.calibration import estimate_z_axis  # noqa: E402
+from toecan.estimators import window_estimate  # noqa: E402
+from toecan.geometry import angle_between_deg  # noqa: E402
+from toecan.intrinsic import calibrate_recording, faces_procedure, gauge_truth  # noqa: E402
+from toecan.sim import ACCEL_LSB_G, EULER_LSB_DEG, GRADES, SimulatedSensor, quantize_accel_g, quantize_euler_deg  # noqa: E402
+from toecan.sim.technician import record_still_poses  # noqa: E402
+
+TARGETS = {"consumer": 0.05, "industrial": 0.003, "navigation": 0.001}  # issue 10, z-axis p95 (°)
+
+
+def five_poses(sensor: SimulatedSensor, corrector) -> tuple[np.ndarray, np.ndarray]:
+    """The recommended procedure, every sample read: pose means of the raw and of the corrected stream (bus LSB)."""
+    raw_poses, cor_poses = [], []
+
+    def take(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        b = sensor.read(n)
+        return b.t_s, b.euler_deg, corrector.push_euler(b.euler_deg), b.accel_g
+
+    take(int(SETTLE_S * sensor.rate_hz))
+    for k in range(5):
+        if k:
+            sensor.turn(90.0, duration_s=TURN_S)
+            take(int((TURN_S + SETTLE_S) * sensor.rate_hz))
+        t, raw, cor, acc = take(POSE_SAMPLES)
+        a = quantize_accel_g(acc)
+        raw_poses.append(window_estimate(t, quantize_euler_deg(raw), a).euler_mean_deg)
+        cor_poses.append(window_estimate(t, quantize_euler_deg(cor), a).euler_mean_deg)
+    return np.array(raw_poses), np.array(cor_poses)
+
+
+def run_grade(grade: str, trials: int, seed: int, bus_input: bool) -> dict[str, np.ndarray | float]:
+    g = GRADES[grade]
+    steps, closures = faces_procedure()
+    before, after, apparent, zs, fit_s, chi2 = [], [], [], [], [], []
+    for ss in np.random.SeedSequence([seed, 5, zlib.crc32(grade.encode())]).spawn(trials):
+        sen = SimulatedSensor(g, seed=ss, quantize=False)
+        rec = record_still_poses(sen, steps)
+        b = rec.block
+        e, a = b.euler_deg, b.accel_g
+        lsb = {}
+        if bus_input:
+            e, a = quantize_euler_deg(e), quantize_accel_g(a)
+            lsb = {"accel_lsb_g": ACCEL_LSB_G, "euler_lsb_deg": EULER_LSB_DEG}
+        t0 = time.perf_counter()
+        cal = calibrate_recording(b.t_s, e, a, rec.windows, closures=closures, arw_deg_per_rt_h=g.arw_deg_per_rt_h,
+                                  **lsb)
+        fit_s.append(time.perf_counter() - t0)
+        chi2.append(cal.chi2_per_dof)
+        M, M_a = sen.scale_factor_matrix, sen.accel_matrix
+        C_g, C_a, U = gauge_truth(M, M_a)
+        iu = np.triu_indices(3)
+        zs.append(np.concatenate([((cal.gyro_matrix - C_g) / cal.gyro_matrix_sigma)[iu],
+                                  ((cal.accel_matrix - C_a) / cal.accel_matrix_sigma).reshape(-1),
+                                  (cal.accel_bias_g - sen.accel_bias_g) / cal.accel_bias_sigma_g]))
+        # the field: a later power-on, then the z-axis calibration on the platform
+        sen.power_on()
+        raw_p, cor_p = five_poses(sen, cal.orientation_corrector())
+        k = sen.k_true
+        est_b, est_a = estimate_z_axis(raw_p), estimate_z_axis(cor_p)
+        before.append(angle_between_deg(est_b.k, k))
+        apparent.append(angle_between_deg(est_b.k, (np.eye(3) + M) @ k))
+        after.append(angle_between_deg(est_a.k, U @ k))
+    z = np.abs(np.array(zs))
+    return {"before": np.array(before), "after": np.array(after), "apparent": np.array(apparent),
+            "within_1.96": float(np.mean(z < 1.96)), "max_z": float(z.max()), "fit_s": float(np.median(fit_s)),
+            "chi2": float(np.median(chi2))}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--trials", type=int, default=None, help="trials per grade (default 40; --quick: 10)")
+    ap.add_argument("--seed", type=int, default=20240601, help="master seed (default 20240601)")
+    ap.add_argument("--quick", action="store_true", help="10 trials per grade")
+    args = ap.parse_args(argv)
+    trials = args.trials if args.trials is not None else (10 if args.quick else 40)
+    if trials < 1:
+        ap.error("trials must be ≥ 1")
+    print("# toecan intrinsic IMU calibration benchmark")
+    print(f"command: {' '.join(['python', 'benchmarks/intrinsic.py'] + (sys.argv[1:] if argv is None else argv))}")
+    print(f"seed {args.seed}; {trials} trials per row; numpy {np.__version__}")
+    print()
+    print("z-axis error of the recommended 5-pose procedure (°): before = raw stream vs the true normal in G; "
+          "after = the node's corrected stream vs the normal in the calibrated frame G'. 'vs apparent' = before, "
+          "against (I + M)·k. Parameter |z|: the fit's 18 matrix/bias parameters against the truth in its gauge.")
+    print()
+    print("| grade | fit input | z-axis p50 before | p95 before | p95 before vs apparent | p50 after | p95 after "
+          "| target p95 | met | params within 1.96σ | max |z| | median χ²/dof | median fit s |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for grade in ("consumer", "industrial", "navigation"):
+        for bus in (False, True):
+            r = run_grade(grade, trials, args.seed, bus)
+            p95a = pct(r["after"], 95)  # type: ignore[arg-type]
+            print(f"| {grade} | {'bus (INTEGER16)' if bus else 'node raw'} | {pct(r['before'], 50):.5f} "  # type: ignore[arg-type]
+                  f"| {pct(r['before'], 95):.5f} | {pct(r['apparent'], 95):.5f} | {pct(r['after'], 50):.5f} "  # type: ignore[arg-type]
+                  f"| {p95a:.5f} | {TARGETS[grade]:g} | {'yes' if p95a <= TARGETS[grade] else 'no'} "
+                  f"| {r['within_1.96']:.3f} | {r['max_z']:.2f} | {r['chi2']:.2f} | {r['fit_s']:.2f} |")
+            sys.stdout.flush()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
