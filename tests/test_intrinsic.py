@@ -158,6 +158,22 @@ def test_simulated_faces_procedure_recovers_the_unit_within_its_sigma(grade: str
             assert np.abs(est - true).max() < 0.3 * np.abs(true - none).max()
 
 
+def test_a_noiseless_simulated_unit_is_recovered_exactly() -> None:
+    """The simulator's gyro integrates (I + M)·dθ exactly, so the fit finds a consumer unit's 1 % errors to ~1e-9."""
+    g = GRADES["consumer"].replace(euler_noise_deg=0.0, arw_deg_per_rt_h=0.0, turn_on_bias_deg_per_h=0.0,
+                                   bias_instability_deg_per_h=0.0, accel_noise_g=0.0)
+    sensor = SimulatedSensor(g, seed=1, quantize=False)
+    steps, closures = faces_procedure()
+    rec = record_still_poses(sensor, steps)
+    b = rec.block
+    cal = calibrate_recording(b.t_s, b.euler_deg, b.accel_g, rec.windows, closures=closures)
+    C_g, C_a, _ = gauge_truth(sensor.scale_factor_matrix, sensor.accel_matrix)
+    assert np.abs(np.eye(3) - C_g).max() > 1e-3  # a unit with something to find
+    assert np.abs(cal.gyro_matrix - C_g).max() < 1e-8
+    assert np.abs(cal.accel_matrix - C_a).max() < 1e-8
+    assert np.abs(cal.accel_bias_g - sensor.accel_bias_g).max() < 1e-9
+
+
 def test_the_result_carries_sigma_date_and_residuals() -> None:
     M, M_a, b_a = unit_errors(6)
     t, e, a, windows, _ = physics_recording(M, M_a, b_a, [0.0, 0.0, 0.0], seed=6)

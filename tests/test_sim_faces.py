@@ -129,3 +129,33 @@ def test_record_still_poses_windows_are_still_and_every_sample_is_kept() -> None
     assert not rec.block.stationary_truth[rec.windows[0][1]:rec.windows[1][0]].all()
     with pytest.raises(ValueError, match="unknown step"):
         record_still_poses(s, [("jump", 1.0)])
+
+
+def test_the_scale_factor_error_is_exact_through_any_sequence_of_motions() -> None:
+    """The gyro integrates (I + M)·dθ: every fixed-axis motion reports Exp((I + M)·φn), however much error the
+    earlier motions left (a first-order error model is off by ~|E|·|M|, 1e-4 rad here, after a few turns)."""
+    rng = np.random.default_rng(3)
+    M = 1e-2 * rng.standard_normal((3, 3))
+    s = SimulatedSensor(GRADES["ideal"], seed=3, quantize=False, scale_factor_matrix=M)
+    s.advance(0.5)
+    F = np.eye(3) + M
+    moves = [("turn", 90.0, [0.0, 0.0, 1.0]), ("tip", (90.0, 0.0, 0.0), [1.0, 0.0, 0.0]),
+             ("turn", -135.0, None), ("tip", (90.0, 0.0, 60.0), None), ("turn", 90.0, None)]
+    for kind, arg, _ in moves:
+        R0 = R_of(s.read(1).euler_deg[0])
+        true0 = s.R_WS @ s.R_SG
+        if kind == "turn":
+            s.turn(arg, duration_s=1.0)
+        else:
+            s.tip(arg, duration_s=1.0)
+        s.advance(1.2)
+        R1 = R_of(s.read(1).euler_deg[0])
+        true_rel = true0.T @ (s.R_WS @ s.R_SG)  # the true relative rotation, in G: about one fixed axis
+        phi_n = matrix_to_rotvec_(true_rel)
+        np.testing.assert_allclose(R0.T @ R1, rotvec_to_matrix(F @ phi_n), atol=1e-9)
+
+
+def matrix_to_rotvec_(R: np.ndarray) -> np.ndarray:
+    from toecan.sim.motion import matrix_to_rotvec
+
+    return matrix_to_rotvec(R)

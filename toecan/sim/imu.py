@@ -6,15 +6,22 @@ in housing coordinates), so ``R_WG = R_WS · R_SG``; the housing's motion
 becomes G0, and the true output is ``R_G0G = R_WG0ᵀ · R_WG``, whose Euler set
 (eq. 1 of ``toecan.geometry``) is what a perfect IMU would report.
 
-Errors. The reported orientation is ``Exp(E) · R_G0G`` with E a small rotation
-vector in G0 coordinates, exact to first order in E. E integrates, per time
-interval h:
+Errors. The reported orientation is ``Exp(E) · R_sf · R_G0G``.
+
+R_sf is the gyro's scale-factor/cross-axis error, exact: the gyro measures
+``(I + M)·dθ`` for each true body-frame increment dθ, and integrating those
+gives ``R_sf · R_G0G`` (R_sf = I without M). It is precomputed along each
+motion path in W as the error rotation ``W(u) = R_WG(0)·P(u)·R_WG(u)ᵀ``
+(P the product of the measured increments), so it is exact for any timing
+and for any order of motions; so for a turn by φ about a fixed axis n the
+reported relative rotation is ``Exp((I + M)·φn)``.
+
+E, a small rotation vector in G0 coordinates (first order in E), integrates
+the rest, per time interval h:
 
 - gyro bias ``(b0 + b_rw)·h`` (turn-on bias b0, redrawn at power-on, plus a
   bias random walk of strength BI/√τ), rotated from G into G0;
 - angle random walk ``ARW·√h·N(0, 1)``, in G rotated into G0;
-- scale factor and cross-axis ``M·Δθ`` on the true rotation increments Δθ
-  (precomputed along each motion path in W, so it is exact for any timing);
 - optionally the vertical component of earth rotation,
   ``15.04 °/h · sin(latitude)`` about W up. Only the vertical part: a fusion
   filter's accelerometer tilt loop suppresses the horizontal part's effect on
@@ -97,6 +104,16 @@ def _exp_rotvec(v: Array) -> Array:
     return R
 
 
+def _running_product(Rs: Array) -> Array:
+    """``Rs[0] @ … @ Rs[k]`` for every k (a parallel prefix scan: log₂ n vectorised steps)."""
+    out = np.array(Rs, dtype=float, copy=True)
+    step = 1
+    while step < out.shape[0]:
+        out[step:] = out[:-step] @ out[step:]
+        step *= 2
+    return out
+
+
 def _euler_of(R: Array) -> Array:
     """``geometry.matrix_to_euler`` (degrees) with fewer temporaries; the same numbers, gimbal lock included."""
     r00, r10 = R[:, 0, 0], R[:, 1, 0]
@@ -151,7 +168,7 @@ class ImuModel:
         self.faults: list[list[float]] = []
         self.last_good: tuple[Array, Array] | None = None
         self._earth_G0 = np.zeros(3)
-        self._rest_cache: tuple[Array, Array, Array, Array, Array] | None = None
+        self._rest_cache: tuple[Array, ...] | None = None
         # the electronic state, set by power_on
         self.R_WG0 = np.eye(3)
         self.b0 = np.zeros(3)
@@ -159,7 +176,8 @@ class ImuModel:
         self.b_rw = np.zeros(3)
         self.E = np.zeros(3)
         self.t_state = 0.0
-        self.F_state = np.zeros(3)
+        self.Om0 = np.eye(3)  # the cumulative world-frame error rotation Ω at power-on
+        self.Om_state = np.eye(3)  # ... and at the state time
 
     # ------------------------------------------------------------------ state
 
@@ -172,7 +190,17 @@ class ImuModel:
         """True gyro bias (turn-on + random walk) at the error state's time, in G, °/h."""
         return (self.b0 + self.b_rw) / _DEG_PER_H
 
-    def power_on(self, t_s: float, R_WS: Array, F_now: Array) -> None:
+    @property
+    def error_rotvec(self) -> Array:
+        """The whole error rotation ``Exp(E)·R_sf`` at the state time, as a rotation vector in G0 (rad)."""
+        R = _exp_rotvec(self.E[None, :])[0] @ self._R_sf(self.Om_state)
+        return matrix_to_rotvec(R)
+
+    def _R_sf(self, Om: Array) -> Array:
+        """R_sf of a cumulative Ω (n, 3, 3) or (3, 3): the error since power-on, in G0."""
+        return self.R_WG0.T @ self.Om0.T @ Om @ self.R_WG0
+
+    def power_on(self, t_s: float, R_WS: Array, Om_now: Array) -> None:
         """G0 becomes the gyro frame at ``R_WS``; biases are redrawn, accumulated drift restarts at ``t_s``."""
         self.R_WG0 = R_WS @ self.R_SG
         g = self.grade
@@ -181,7 +209,8 @@ class ImuModel:
         self.b_rw = np.zeros(3)
         self.E = np.zeros(3)
         self.t_state = t_s
-        self.F_state = F_now
+        self.Om0 = Om_now
+        self.Om_state = Om_now
         self.last_good = None
         if self.latitude_deg is not None:
             w_up = EARTH_RATE_DEG_PER_H * math.sin(math.radians(self.latitude_deg)) * _DEG_PER_H
@@ -200,25 +229,36 @@ class ImuModel:
         """What propagating and sampling change (not the fixed properties, not power-on's draws)."""
         return {
             "last_good": self.last_good, "t_state": self.t_state, "E": self.E, "b_rw": self.b_rw,
-            "F_state": self.F_state,
+            "Om_state": self.Om_state,
             "rng": tuple(r.bit_generator.state for r in (self._rng_gyro, self._rng_output, self._rng_accel)),
         }
 
     def restore_sampling_state(self, state: dict[str, Any]) -> None:
         self.last_good = state["last_good"]
-        self.t_state, self.E, self.b_rw, self.F_state = state["t_state"], state["E"], state["b_rw"], state["F_state"]
+        self.t_state, self.E, self.b_rw, self.Om_state = state["t_state"], state["E"], state["b_rw"], state["Om_state"]
         for r, st in zip((self._rng_gyro, self._rng_output, self._rng_accel), state["rng"]):
             r.bit_generator.state = st
 
     # ------------------------------------------------------- scale factor
 
-    def annotate(self, seg: MotionSegment) -> None:
-        """Give a new motion its scale-factor table (nothing to do for an M of zero)."""
+    def annotate(self, seg: MotionSegment, prev: MotionSegment) -> None:
+        """Give a new motion its start Ω (where the previous ends) and, for a non-zero M, its error table."""
+        seg.sf_start = self._om_end(prev)
         if self.has_sf:
             self._fill_sf(seg)
 
+    @staticmethod
+    def _om_end(seg: MotionSegment) -> Array:
+        if seg.sf_table is None:
+            return seg.sf_start
+        return seg.sf_start @ rotvec_to_matrix(seg.sf_table[-1])
+
     def _fill_sf(self, seg: MotionSegment) -> None:
-        """Cumulative world-frame M·Δθ along the path, fine enough for linear interpolation."""
+        """The world-frame error rotation W(u) along the path (as rotation vectors), fine enough to interpolate.
+
+        Each step of the path is a true body increment dθ; the gyro measures (I + M)·dθ. The product P of
+        the measured increments against the true rotation gives W = R_WG(0)·P·R_WG(u)ᵀ (I when M = 0).
+        """
         n = max(65, int(math.ceil(seg.duration_s * self.rate_hz)) + 1)
         for _ in range(2):
             u = np.linspace(0.0, 1.0, n)
@@ -228,33 +268,36 @@ class ImuModel:
             if step.max() <= _SF_STEP_DEG:
                 break
             n = min(200_001, int(math.ceil(step.sum() / _SF_STEP_DEG * 1.2)) + 2)
-        R_mid = R_WG[:-1] @ rotvec_to_matrix(0.5 * dtheta)
-        inc_W = np.einsum("nij,nj->ni", R_mid, dtheta @ self.M.T)
+        P = _running_product(_exp_rotvec(dtheta @ (np.eye(3) + self.M).T))
+        W = R_WG[0] @ P @ np.swapaxes(R_WG[1:], -1, -2)
         seg.sf_u = u
-        seg.sf_table = np.concatenate([np.zeros((1, 3)), np.cumsum(inc_W, axis=0)])
+        seg.sf_table = np.concatenate([np.zeros((1, 3)), matrix_to_rotvec(W)])
 
     def sf_at(self, groups: list[tuple[MotionSegment, NDArray[np.bool_]]], times: Array) -> Array:
-        """The cumulative scale-factor vector at ``times``, from the motions that govern them (``groups``)."""
-        out = np.zeros(times.shape + (3,))
-        if not self.has_sf:
-            return out
+        """The cumulative error rotation Ω (n, 3, 3) at ``times``, from the motions that govern them (``groups``)."""
+        out = np.empty(times.shape + (3, 3))
         for seg, mask in groups:
-            out[mask] = seg.sf_at(times[mask])
+            if seg.sf_table is None or seg.sf_u is None:
+                out[mask] = seg.sf_start
+                continue
+            u = seg.u_of(times[mask])
+            w = np.stack([np.interp(u, seg.sf_u, seg.sf_table[:, i]) for i in range(3)], axis=-1)
+            out[mask] = seg.sf_start @ _exp_rotvec(w)
         return out
 
     # ------------------------------------------------------- propagation
 
     def propagate(
-        self, times: Array, R_rest: Array | None, R_WS_all: Array | None, F: Array | None
+        self, times: Array, R_rest: Array | None, R_WS_all: Array | None, Om: Array | None
     ) -> tuple[Array, Array, Array, bool]:
         """Carry the error state to each of ``times`` (increasing, after the state time).
 
         Either ``R_rest`` (the housing rests throughout) or ``R_WS_all``, the
-        housing pose at the state time and at each of ``times``; ``F`` the
-        scale-factor vector at ``times`` (None at rest or without M).
-        Returns the true R_WG and R_G0G and the error E at each time, and
-        whether the housing rested throughout (then R_WG and R_G0G are single
-        3×3 matrices).
+        housing pose at the state time and at each of ``times``; ``Om`` the
+        cumulative scale-factor error rotation at ``times`` (None at rest or
+        without M). Returns the true R_WG, the gyro's ``R_sf·R_G0G``, the
+        error E at each time, and whether the housing rested throughout (then
+        the first two are single 3×3 matrices).
         """
         n = times.shape[0]
         all_t = np.concatenate([[self.t_state], times])
@@ -284,28 +327,33 @@ class ImuModel:
             if arw > 0.0:
                 dtheta += arw * sq * z[:, 6:9]
         inc = dtheta @ R_G0G_start.T if rest else np.einsum("nij,nj->ni", R_G0G_start, dtheta)
-        if F is not None:
-            dF = np.diff(np.concatenate([self.F_state[None, :], F]), axis=0)
-            inc += dF @ self.R_WG0  # rows: R_WG0ᵀ·ΔF
-            self.F_state = F[-1]
         if self.latitude_deg is not None:
             inc += h[:, None] * self._earth_G0
         E = self.E + np.cumsum(inc, axis=0)
         self.E = E[-1]
         self.t_state = float(times[-1])
         if rest:
-            return R_WG_all, R_G0G_all, E, True
-        return R_WG_all[1:], R_G0G_all[1:], E, False
+            meas = R_G0G_all if not self.has_sf else self._rest_cache[5]  # type: ignore[index]
+            return R_WG_all, meas, E, True
+        R_G0G = R_G0G_all[1:]
+        if Om is not None:
+            R_G0G = self._R_sf(Om) @ R_G0G
+            self.Om_state = Om[-1]
+        elif self.has_sf:
+            R_G0G = self._R_sf(self.Om_state) @ R_G0G
+        return R_WG_all[1:], R_G0G, E, False
 
     def _rest_frames(self, R_rest: Array) -> tuple[Array, Array]:
         """R_WG and R_G0G of a resting housing; cached, as every sample of a long rest needs the same two."""
         cache = self._rest_cache
-        if cache is not None and cache[0] is R_rest and cache[1] is self.R_WG0:
+        if cache is not None and cache[0] is R_rest and cache[1] is self.R_WG0 and cache[6] is self.Om_state:
             return cache[2], cache[3]
         R_WG = R_rest @ self.R_SG
         R_G0G = self.R_WG0.T @ R_WG
         f_G = R_WG.T @ _UP
-        self._rest_cache = (R_rest, self.R_WG0, R_WG, R_G0G, f_G if self._F_a is None else self._F_a @ f_G)
+        meas = self._R_sf(self.Om_state) @ R_G0G if self.has_sf else R_G0G
+        self._rest_cache = (R_rest, self.R_WG0, R_WG, R_G0G, f_G if self._F_a is None else self._F_a @ f_G, meas,
+                            self.Om_state)
         return R_WG, R_G0G
 
     # ------------------------------------------------------------ output
@@ -319,9 +367,9 @@ class ImuModel:
         ``times``; None when it rests throughout.
         """
         n = times.shape[0]
-        R_WG, R_G0G, E, rest = frames
+        R_WG, R_meas, E, rest = frames
         g = self.grade
-        euler = _euler_of(_exp_rotvec(E) @ R_G0G)
+        euler = _euler_of(_exp_rotvec(E) @ R_meas)
         if g.euler_noise_deg > 0.0:
             euler += g.euler_noise_deg * self._rng_output.standard_normal((n, 3))
             euler[:, ::2] = wrap_deg(euler[:, ::2])  # yaw and roll

@@ -258,8 +258,8 @@ class MotionSegment:
     """One smooth motion: from ``t0_s`` for ``duration_s``, housing pose ``path(u)`` for u in [0, 1].
 
     ``translation_W_m`` is how far the housing travels (minimum-jerk profile);
-    it only shapes the accelerometer's motion term. ``sf_table`` is filled in
-    by the sensor: the cumulative scale-factor error vector along the path.
+    it only shapes the accelerometer's motion term. ``sf_*`` belong to the IMU
+    model (``toecan.sim.imu``): its scale-factor error along the path.
     """
 
     kind: str
@@ -270,17 +270,13 @@ class MotionSegment:
     R_end: Array
     translation_W_m: Array = field(default_factory=lambda: np.zeros(3))
     sf_u: Array | None = None
-    sf_table: Array | None = None  # (m, 3) world-frame cumulative M·Δθ, radians
-    sf_start: Array = field(default_factory=lambda: np.zeros(3))
+    sf_table: Array | None = None  # (m, 3) rotation vectors of the world-frame error rotation W(u), radians
+    sf_start: Array = field(default_factory=lambda: np.eye(3))  # the cumulative error rotation Ω at t0
     place_after: "Place | None" = None
 
     @property
     def t_end_s(self) -> float:
         return self.t0_s + self.duration_s
-
-    @property
-    def sf_total(self) -> Array:
-        return self.sf_start if self.sf_table is None else self.sf_start + self.sf_table[-1]
 
     def u_of(self, t_s: Array) -> Array:
         """Path parameter for times (clipped to [0, 1]; a zero-duration motion is complete at once)."""
@@ -302,16 +298,6 @@ class MotionSegment:
         inside = self.moving(t_s)
         out[inside] = a[inside, None] * self.translation_W_m
         return out
-
-    def sf_at(self, t_s: Array) -> Array:
-        """Cumulative world-frame scale-factor vector at times within or after this motion."""
-        if self.sf_table is None:
-            return np.broadcast_to(self.sf_start, np.shape(t_s) + (3,)).copy()
-        u = self.u_of(t_s)
-        out = np.empty(np.shape(t_s) + (3,))
-        for i in range(3):
-            out[..., i] = np.interp(u, self.sf_u, self.sf_table[:, i])
-        return self.sf_start + out
 
 
 def interpolating_path(R_start: Array, R_end: Array) -> Callable[[Array], Array]:

@@ -232,8 +232,8 @@ class SimulatedSensor:
 
     @property
     def error_rotvec_deg(self) -> Array:
-        """The accumulated gyro error E (rotation vector in G0, degrees) at the error state's time."""
-        return np.rad2deg(self._imu.E)
+        """The accumulated gyro error ``Exp(E)·R_sf`` (rotation vector in G0, degrees) at the error state's time."""
+        return np.rad2deg(self._imu.error_rotvec)
 
     @_locked
     def true_euler_deg(self, t_s: float | None = None) -> Array:
@@ -468,8 +468,8 @@ class SimulatedSensor:
         if R_rest is not None:
             return imu.propagate(times, R_rest, None, None)
         all_t = np.concatenate([[imu.t_state], times])
-        F = imu.sf_at(self._world.segment_groups(times), times) if imu.has_sf else None
-        return imu.propagate(times, None, self._world.pose_at(all_t), F)
+        Om = imu.sf_at(self._world.segment_groups(times), times) if imu.has_sf else None
+        return imu.propagate(times, None, self._world.pose_at(all_t), Om)
 
     def _generate(self, times: Array) -> SampleBlock:
         frames = self._propagate(times)

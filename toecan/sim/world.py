@@ -8,7 +8,7 @@ time), and each technician action is one method here that turns the current
 place into a new one and schedules the motion to it.
 
 It knows nothing of the IMU's errors: the IMU model may annotate each new
-motion (``annotate``: the scale-factor table along its path), and the sensor
+motion (``annotate(new, previous)``: the scale-factor error along its path), and the sensor
 that composes both says when a new motion may start (``timing``). Seeded
 choices (carrying direction, wobble axis, runout phase, the knock) come from
 the world's own random stream, so they never shift the IMU's noise.
@@ -99,7 +99,7 @@ class World:
         *,
         name: str,
         timing: Callable[[], tuple[float, float]],
-        annotate: Callable[[MotionSegment], None] | None = None,
+        annotate: Callable[[MotionSegment, MotionSegment], None] | None = None,
     ) -> None:
         if not isinstance(start, (PlatformPlace, WheelPlace)):
             raise TypeError(f"place must be a PlatformPlace or WheelPlace, got {type(start).__name__}")
@@ -376,9 +376,8 @@ class World:
         seg = MotionSegment(
             kind, t0, float(duration_s), path, R_start, R_end, np.asarray(travel, dtype=float), place_after=new
         )
-        seg.sf_start = prev.sf_total
         if self._annotate is not None:
-            self._annotate(seg)
+            self._annotate(seg, prev)
         # Drop motions that can no longer be sampled: all before the one governing the error state's time.
         j = len(self.segments) - 1
         while j > 0 and self.segments[j].t0_s > t_state:
