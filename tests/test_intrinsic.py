@@ -184,6 +184,30 @@ def test_the_result_carries_sigma_date_and_residuals() -> None:
     np.testing.assert_allclose(cal.gyro_matrix_sigma, cal.gyro_matrix_sigma.T)
 
 
+def test_the_result_round_trips_through_json_and_bad_files_are_clear_errors() -> None:
+    import json
+
+    from toecan.intrinsic import IntrinsicCalibration
+
+    M, M_a, b_a = unit_errors(10)
+    t, e, a, windows, _ = physics_recording(M, M_a, b_a, [1.0, 0.0, 0.0], seed=10)
+    cal = calibrate_recording(t, e, a, windows, date="2026-12-16")
+    back = IntrinsicCalibration.from_dict(json.loads(json.dumps(cal.to_dict())))
+    for name in ("accel_matrix", "accel_bias_g", "gyro_matrix", "gyro_bias_deg_per_h", "covariance",
+                 "accel_matrix_sigma", "gyro_matrix_sigma", "accel_bias_sigma_g"):
+        np.testing.assert_array_equal(getattr(back, name), getattr(cal, name))
+    assert back.date == cal.date and back.poses == cal.poses
+    d = cal.to_dict()
+    with pytest.raises(IntrinsicCalibrationError, match="version 1"):
+        IntrinsicCalibration.from_dict([])
+    with pytest.raises(IntrinsicCalibrationError, match="gyro_matrix must be finite"):
+        IntrinsicCalibration.from_dict({**d, "gyro_matrix": [[1.0, 0.0], [0.0, 1.0]]})
+    with pytest.raises(IntrinsicCalibrationError, match="symmetric"):
+        IntrinsicCalibration.from_dict({**d, "gyro_matrix": [[1.0, 0.1, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]})
+    with pytest.raises(IntrinsicCalibrationError, match="numeric accel_bias_g"):
+        IntrinsicCalibration.from_dict({k: v for k, v in d.items() if k != "accel_bias_g"})
+
+
 # ------------------------------------------------------------------ bad input
 
 

@@ -280,6 +280,46 @@ class IntrinsicCalibration:
         """A fresh stream corrector for the reported orientations (start it at power-on)."""
         return OrientationCorrector(self.gyro_matrix)
 
+    def to_dict(self) -> dict:
+        """JSON-able (for the node's NVM and reports); ``from_dict`` reads it back."""
+        return {
+            "version": 1, "date": self.date, "poses": self.poses,
+            "accel_matrix": self.accel_matrix.tolist(), "accel_bias_g": self.accel_bias_g.tolist(),
+            "gyro_matrix": self.gyro_matrix.tolist(), "gyro_bias_deg_per_h": self.gyro_bias_deg_per_h.tolist(),
+            "covariance": self.covariance.tolist(), "rms_norm_g": self.rms_norm_g,
+            "rms_direction_deg": self.rms_direction_deg, "chi2_per_dof": self.chi2_per_dof,
+        }
+
+    @classmethod
+    def from_dict(cls, d: object) -> "IntrinsicCalibration":
+        """The calibration ``to_dict`` wrote; anything else is an ``IntrinsicCalibrationError`` saying what."""
+        if not isinstance(d, dict) or d.get("version") != 1:
+            raise IntrinsicCalibrationError("not an intrinsic calibration (version 1 dict expected)")
+
+        def arr(key: str, shape: tuple[int, ...]) -> Array:
+            try:
+                a = np.array(d[key], dtype=float)
+            except (KeyError, TypeError, ValueError):
+                raise IntrinsicCalibrationError(f"intrinsic calibration lacks a numeric {key}") from None
+            if a.shape != shape or not np.isfinite(a).all():
+                raise IntrinsicCalibrationError(f"intrinsic calibration {key} must be finite, shape {shape}")
+            return a
+
+        C_a, b_a, C_g = arr("accel_matrix", (3, 3)), arr("accel_bias_g", (3,)), arr("gyro_matrix", (3, 3))
+        b_g, cov = arr("gyro_bias_deg_per_h", (3,)), arr("covariance", (N_PARAMS, N_PARAMS))
+        if np.abs(C_g - C_g.T).max() > 1e-12:
+            raise IntrinsicCalibrationError("intrinsic calibration gyro_matrix must be symmetric (the fit's gauge)")
+        sig = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+        sg = np.zeros((3, 3))
+        for (i, j), x in zip(_SYM, sig[12:18]):
+            sg[i, j] = sg[j, i] = x
+        try:
+            return cls(C_a, b_a, C_g, b_g, sig[0:9].reshape(3, 3), sig[9:12], sg, sig[18:21], cov, str(d["date"]),
+                       int(d["poses"]), float(d["rms_norm_g"]), float(d["rms_direction_deg"]),
+                       float(d["chi2_per_dof"]))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise IntrinsicCalibrationError(f"intrinsic calibration is incomplete: {exc}") from None
+
     def parameters(self) -> Array:
         """The 21 parameters in the fit's order: C_a − I (9, row-major), b_a, C_g − I (xx yy zz xy xz yz), b_g °/h."""
         D = self.gyro_matrix - np.eye(3)

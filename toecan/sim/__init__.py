@@ -6,6 +6,7 @@
 - ``imu``: the IMU's error model (``ImuModel``: misalignment, biases, ARW, scale factor, accelerometer,
   quantisation, faults);
 - ``sensor``: ``SimulatedSensor``, a world and an IMU on one clock (``read``/``read_until``/``advance``);
+- ``technician``: a scripted procedure (the intrinsic calibration's faces) recorded sample by sample;
 - ``samples``: ``Sample``/``SampleBlock`` and the bus quantisation;
 - ``vehicle``: the ``Vehicle`` truth and its JSON vehicle file.
 
