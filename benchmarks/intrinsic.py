@@ -27,7 +27,6 @@ matrix and bias parameters; for honest σ about 95% fall within 1.96).
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 import time
 import zlib

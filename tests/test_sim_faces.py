@@ -10,7 +10,7 @@ import pytest
 
 from toecan.geometry import euler_to_matrix
 from toecan.sim import GRADES, SimStateError, SimulatedSensor
-from toecan.sim.motion import PlatformPlace, place_from_dict, rotvec_to_matrix
+from toecan.sim.motion import PlatformPlace, matrix_to_rotvec, place_from_dict, rotvec_to_matrix
 from toecan.sim.technician import record_still_poses
 
 
@@ -151,11 +151,6 @@ def test_the_scale_factor_error_is_exact_through_any_sequence_of_motions() -> No
         s.advance(1.2)
         R1 = R_of(s.read(1).euler_deg[0])
         true_rel = true0.T @ (s.R_WS @ s.R_SG)  # the true relative rotation, in G: about one fixed axis
-        phi_n = matrix_to_rotvec_(true_rel)
+        phi_n = matrix_to_rotvec(true_rel)
         np.testing.assert_allclose(R0.T @ R1, rotvec_to_matrix(F @ phi_n), atol=1e-9)
 
-
-def matrix_to_rotvec_(R: np.ndarray) -> np.ndarray:
-    from toecan.sim.motion import matrix_to_rotvec
-
-    return matrix_to_rotvec(R)

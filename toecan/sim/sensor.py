@@ -25,7 +25,7 @@ from numpy.typing import ArrayLike, NDArray
 from toecan.geometry import matrix_to_euler
 from toecan.sim.grades import ImuGrade, get_grade
 from toecan.sim.imu import ImuModel
-from toecan.sim.motion import Place, PlatformPlace, WheelPlace, heading_deg_of, place_from_dict, rotvec_to_matrix
+from toecan.sim.motion import Place, PlatformPlace, heading_deg_of, place_from_dict, rotvec_to_matrix
 from toecan.sim.samples import SampleBlock
 from toecan.sim.world import World, WheelTruth, check_number
 
