@@ -53,6 +53,7 @@ from typing import Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from toecan.errors import ToecanError
 from toecan.geometry import axis_angle, euler_to_matrix, matrix_to_euler, mean_rotation
 
 __all__ = [
@@ -85,11 +86,8 @@ _SEM_FLOOR = 1e-9  # g and rad
 _SYM = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
 
 
-class IntrinsicCalibrationError(ValueError):
-    """Input the intrinsic calibration cannot use, or a fit that must not be used; the message says why.
-
-    (A ``ValueError``: ``toecan.errors.ToecanError`` is not in main yet; it becomes a base then.)
-    """
+class IntrinsicCalibrationError(ToecanError, ValueError):
+    """Input the intrinsic calibration cannot use, or a fit that must not be used; the message says why."""
 
 
 # ------------------------------------------------------------------ rotations

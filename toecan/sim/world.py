@@ -24,6 +24,7 @@ from typing import Callable
 import numpy as np
 from numpy.typing import NDArray
 
+from toecan.errors import ToecanError
 from toecan.sim.motion import (
     WHEEL_RADIUS_M,
     WHEELS,
@@ -48,7 +49,7 @@ _BUMP_TRAVEL_M = 0.01
 TRANSFERS = ("place_on_platform", "place_in_fixture", "mount")
 
 
-class SimStateError(RuntimeError):
+class SimStateError(ToecanError, RuntimeError):
     """A technician action that makes no sense where the sensor is (e.g. turn() on a wheel)."""
 
 
