@@ -61,8 +61,14 @@ non-volatile memory (``toecan.nvm``).
   clears sub8 (valid), and setting sub8 = 1 checks that the z and x axes are
   unit vectors and orthogonal within 1e-4 — so a master writes sub1..7, then
   sub8. Status bit1 mirrors sub8.
+- 0x2210/0x2211 (the intrinsic IMU calibration, ``toecan.intrinsic``): the
+  same rules (PRE-OPERATIONAL only; writing a value clears sub20; sub20 = 1
+  checks the matrices are finite and within 0.2 of the identity). While
+  sub20 is 1 the node applies it to its raw samples before eq. (1):
+  accelerations ``C_a·(raw − b_a)``, orientations re-integrated through C_g
+  from the first sample after it became valid (at boot: from power-on).
 - Non-volatile memory (``toecan.nvm``): 0x1010 sub1 "save" stores 0x1017,
-  0x1800/0x1801 sub1-3,5, 0x2100 sub4-5 and 0x2200; 0x1011 sub1 "load" erases
+  0x1800/0x1801 sub1-3,5, 0x2100 sub4-5, 0x2200 and 0x2210/0x2211; 0x1011 sub1 "load" erases
   them (the defaults apply after the next reset, CiA 301). Both are restored
   on boot and on reset node; reset communication re-applies the stored
   communication parameters. A wrong signature aborts 0x08000020, a failing
@@ -127,6 +133,7 @@ from toecan.protocol import (
     CalibrationSub,
     CalResultSub,
     EmcyCode,
+    IntrinsicSub,
     ErrorRegister,
     FunctionCode,
     NmtState,
@@ -137,6 +144,7 @@ from toecan.protocol import (
     StdObject,
     sensor_od,
 )
+from toecan.intrinsic import OrientationCorrector
 from toecan.sdoserver import SdoServer, decode_number, od_entry
 
 __all__ = [
@@ -162,7 +170,13 @@ STORED_PARAMETERS: tuple[tuple[int, int], ...] = (
     (SensorObject.CALIBRATION, CalibrationSub.SAMPLES_PER_CAPTURE),
     (SensorObject.CALIBRATION, CalibrationSub.STATIONARITY_LIMIT),
     *((SensorObject.CAL_RESULT, s) for s in CalResultSub),
+    *((SensorObject.INTRINSIC, s) for s in range(1, IntrinsicSub.VALID)),  # sub1-19 (sub2-9 have no enum name)
+    *((SensorObject.INTRINSIC_SIGMA, s) for s in range(1, 19)),
+    (SensorObject.INTRINSIC, IntrinsicSub.VALID),  # last: restored once the values it vouches for are
 )
+
+#: How far from the identity a valid intrinsic calibration's matrices may be (a 20 % scale error is a broken unit).
+INTRINSIC_MAX_DEVIATION = 0.2
 
 #: Tolerance of the unit length and orthogonality of the 0x2200 axes when sub8 is set to 1.
 UNIT_TOLERANCE = 1e-4
@@ -820,6 +834,18 @@ class WheelSensorNode(LocalNode):
             assert isinstance(value, int)
             self._calibration_command(value)
             return True
+        if index in (SensorObject.INTRINSIC, SensorObject.INTRINSIC_SIGMA):
+            if self._nmt.state != NmtState.PRE_OPERATIONAL:
+                raise _abort(SdoAbortCode.DEVICE_STATE)
+            if index == SensorObject.INTRINSIC and sub == IntrinsicSub.VALID:
+                if value == 1:
+                    self._check_intrinsic()
+                return True
+            if index == SensorObject.INTRINSIC and int(self._param(index, IntrinsicSub.VALID)) != 0:
+                # a new value voids the old calibration until the master vouches for the new set
+                self._store_value(index, IntrinsicSub.VALID, 0)
+                self._refresh_intrinsic()
+            return True
         if index == SensorObject.CAL_RESULT:
             if self._nmt.state != NmtState.PRE_OPERATIONAL:
                 raise _abort(SdoAbortCode.DEVICE_STATE)
@@ -845,7 +871,9 @@ class WheelSensorNode(LocalNode):
         return used
 
     def _after_write(self, index: int, sub: int) -> None:
-        if index == StdObject.PRODUCER_HEARTBEAT:
+        if index == SensorObject.INTRINSIC:
+            self._refresh_intrinsic()
+        elif index == StdObject.PRODUCER_HEARTBEAT:
             self._start_heartbeat()
         elif index in (StdObject.COB_ID_SYNC, StdObject.TPDO1_COMM, StdObject.TPDO2_COMM):
             self._refresh_comm()
@@ -860,6 +888,31 @@ class WheelSensorNode(LocalNode):
         ):
             log.info("%s: 0x2200 refused as valid: |z|=%.6f |x|=%.6f z·x=%.2e", self.name, np.linalg.norm(z), np.linalg.norm(x), z @ x)
             raise _abort(SdoAbortCode.VALUE_RANGE)
+
+    def _intrinsic_values(self) -> tuple[Array, Array, Array]:
+        p = [float(self._param(SensorObject.INTRINSIC, s)) for s in range(1, 19)]
+        C_a = np.array(p[0:9]).reshape(3, 3)
+        C_g = np.array([[p[12], p[15], p[16]], [p[15], p[13], p[17]], [p[16], p[17], p[14]]])
+        return C_a, np.array(p[9:12]), C_g
+
+    def _check_intrinsic(self) -> None:
+        C_a, b_a, C_g = self._intrinsic_values()
+        dev = max(float(np.abs(C_a - np.eye(3)).max()), float(np.abs(C_g - np.eye(3)).max()))
+        if not (np.isfinite(C_a).all() and np.isfinite(C_g).all() and np.isfinite(b_a).all()) or dev > INTRINSIC_MAX_DEVIATION:
+            log.info("%s: 0x2210 refused as valid: matrices %.3f from the identity", self.name, dev)
+            raise _abort(SdoAbortCode.VALUE_RANGE)
+
+    def _refresh_intrinsic(self) -> None:
+        """Apply 0x2210 to the raw samples from now on while sub20 is 1 (a fresh corrector: increments from here)."""
+        if int(self._param(SensorObject.INTRINSIC, IntrinsicSub.VALID)) != 1:
+            if self._intrinsic is not None:
+                log.info("%s: intrinsic calibration no longer applied", self.name)
+            self._intrinsic = None
+            return
+        C_a, b_a, C_g = self._intrinsic_values()
+        self._intrinsic = (C_a, b_a, OrientationCorrector(C_g))
+        log.info("%s: intrinsic calibration of %s applied to the raw samples", self.name,
+                 int(self._param(SensorObject.INTRINSIC, IntrinsicSub.DATE)))
 
     # ============================================================ parameters
     def _param(self, index: int, sub: int) -> int | float | str:
@@ -892,7 +945,8 @@ class WheelSensorNode(LocalNode):
 
     def _load_nvm(self) -> None:
         """Read non-volatile memory into the parameters (caller holds the lock)."""
-        for index in (SensorObject.CALIBRATION, SensorObject.CAL_RESULT):
+        for index in (SensorObject.CALIBRATION, SensorObject.CAL_RESULT, SensorObject.INTRINSIC,
+                      SensorObject.INTRINSIC_SIGMA):
             self.data_store.pop(index, None)
         try:
             loaded = self.nvm.load()
@@ -917,6 +971,13 @@ class WheelSensorNode(LocalNode):
             except SdoAbortedError:
                 self._store_value(SensorObject.CAL_RESULT, CalResultSub.VALID, 0)
                 problems.append("the stored calibration is not orthonormal: marked not valid")
+        if int(self._param(SensorObject.INTRINSIC, IntrinsicSub.VALID)) == 1:
+            try:
+                self._check_intrinsic()
+            except SdoAbortedError:
+                self._store_value(SensorObject.INTRINSIC, IntrinsicSub.VALID, 0)
+                problems.append("the stored intrinsic calibration is out of range: marked not valid")
+        self._refresh_intrinsic()
         status = loaded.status
         if status is NvmStatus.BACKUP:
             self._raise_condition("nvm", EmcyCode.CALIBRATION_LOST, ErrorRegister.MANUFACTURER, NvmProblem.BACKUP_USED, send=False)
@@ -1107,6 +1168,7 @@ class WheelSensorNode(LocalNode):
         self._stationary = False
         self._saturated = False
         self._zero: Array | None = None
+        self._intrinsic: tuple[Array, Array, OrientationCorrector] | None = None
         self._last_raw: Array | None = None
         self._last_sample_t: float | None = None
         window = max(2, int(round(STATIONARY_WINDOW_S * self._rate_hz)))
@@ -1209,6 +1271,10 @@ class WheelSensorNode(LocalNode):
             t, euler, accel, fault = t[good], euler[good], accel[good], fault[good]
             if t.shape[0] == 0:
                 return
+        if self._intrinsic is not None:  # the intrinsic calibration acts on the raw samples, before eq. (1)
+            C_a, b_a, corrector = self._intrinsic
+            euler = corrector.push_euler(euler)
+            accel = (accel - b_a) @ C_a.T
         self._last_sample_t = float(t[-1])
         self._last_raw = euler[-1].copy()
         out = self._to_output(euler)

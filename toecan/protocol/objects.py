@@ -31,6 +31,8 @@ __all__ = [
     "CalibrationSub",
     "PoseSub",
     "CalResultSub",
+    "IntrinsicSub",
+    "INTRINSIC_VALUE_SUBS",
     "MasterTotalsSub",
     "MASTER_WHEEL_SUB",
     "UncertaintySub",
@@ -89,6 +91,8 @@ class SensorObject(enum.IntEnum):
     CALIBRATION = 0x2100
     POSE_0 = 0x2110  # .. 0x2117, see pose_index()
     CAL_RESULT = 0x2200
+    INTRINSIC = 0x2210  # IntrinsicSub: the intrinsic IMU calibration (toecan.intrinsic)
+    INTRINSIC_SIGMA = 0x2211  # 1σ of INTRINSIC sub1-18, same subs
 
 
 class MasterObject(enum.IntEnum):
@@ -165,6 +169,27 @@ class CalResultSub(enum.IntEnum):
     X_Z = 6
     UNCERTAINTY = 7  # deg, 1 sigma
     VALID = 8
+
+
+class IntrinsicSub(enum.IntEnum):
+    """Sub-indices of 0x2210 (and, for ACCEL_MATRIX..GYRO_YZ, of its 1σ in 0x2211)."""
+
+    ACCEL_MATRIX = 1  # .. 9: C_a row-major
+    ACCEL_BIAS_X = 10
+    ACCEL_BIAS_Y = 11
+    ACCEL_BIAS_Z = 12
+    GYRO_XX = 13  # C_g, symmetric: xx yy zz xy xz yz
+    GYRO_YY = 14
+    GYRO_ZZ = 15
+    GYRO_XY = 16
+    GYRO_XZ = 17
+    GYRO_YZ = 18
+    DATE = 19  # YYYYMMDD
+    VALID = 20
+
+
+#: Sub-indices of 0x2210 holding the 18 fitted values (and of 0x2211 their 1σ), in toecan.intrinsic's order.
+INTRINSIC_VALUE_SUBS = tuple(range(1, 19))
 
 
 class MasterTotalsSub(enum.IntEnum):
