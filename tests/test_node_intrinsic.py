@@ -89,3 +89,26 @@ def test_the_eds_declares_every_sub_writable_and_stored(sub: int) -> None:
     od = sensor_od(1)
     assert od[0x2210][sub].writable and (0x2210, sub) in STORED_PARAMETERS
     assert (0x2211, min(sub, 18)) in STORED_PARAMETERS
+
+
+def test_a_fit_written_in_its_parameter_order_is_the_calibration_the_node_applies(rig: Rig) -> None:
+    """toecan.intrinsic's values() are 0x2210 sub1-18 in order (and sigmas()[:18] 0x2211's)."""
+    from test_intrinsic import physics_recording, unit_errors
+    from toecan.intrinsic import calibrate_recording
+
+    M, M_a, b_a = unit_errors(21)
+    t, e, a, windows, _ = physics_recording(M, M_a, b_a, [0.0, 0.0, 0.0], seed=21)
+    cal = calibrate_recording(t, e, a, windows, date="2026-12-16")
+    rig.start()
+    for sub, (v, s) in enumerate(zip(cal.values(), cal.sigmas()[:18]), start=1):
+        rig.write(0x2210, sub, float(v))
+        rig.write(0x2211, sub, float(s))
+    rig.write(0x2210, 19, int(cal.date.replace("-", "")))
+    rig.write(0x2210, 20, 1)
+    assert rig.node is not None
+    C_a, b, C_g = rig.node._intrinsic_values()
+    np.testing.assert_allclose(C_a, cal.accel_matrix, atol=1e-7)  # REAL32
+    np.testing.assert_allclose(b, cal.accel_bias_g, atol=1e-7)
+    np.testing.assert_allclose(C_g, cal.gyro_matrix, atol=1e-7)
+    assert rig.read(0x2211, 13) == pytest.approx(cal.gyro_matrix_sigma[0, 0], rel=1e-6)
+    assert rig.read(0x2211, 16) == pytest.approx(cal.gyro_matrix_sigma[0, 1], rel=1e-6)

@@ -318,6 +318,11 @@ class IntrinsicCalibration:
         except (KeyError, TypeError, ValueError) as exc:
             raise IntrinsicCalibrationError(f"intrinsic calibration is incomplete: {exc}") from None
 
+    def values(self) -> Array:
+        """The 18 numbers the node applies: C_a (row-major), b_a, C_g (xx yy zz xy xz yz); ``sigmas()[:18]`` their 1σ."""
+        return np.concatenate([self.accel_matrix.reshape(9), self.accel_bias_g,
+                               [self.gyro_matrix[i, j] for i, j in _SYM]])
+
     def parameters(self) -> Array:
         """The 21 parameters in the fit's order: C_a − I (9, row-major), b_a, C_g − I (xx yy zz xy xz yz), b_g °/h."""
         D = self.gyro_matrix - np.eye(3)
