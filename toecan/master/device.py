@@ -42,7 +42,8 @@ EDS) reads the results and drives the procedure here, with no Python:
   (``toecan.master.liftcontroller.LiftControllerOperator``); without one it
   reads "no prompt" and an acknowledgement aborts 0x08000022.
 - Status 0x3002–0x3006: per wheel status bits, NMT state, lost and
-  malformed frames; bus counters.
+  malformed frames; bus counters, and from 0x3006:09 on the bad input the
+  master refused (samples per wheel, then per reason; conflicting frames).
 - CiA 301 (the services shared with the sensor node: ``toecan.nmt``,
   ``toecan.heartbeat``, ``toecan.sdoserver``, ``toecan.emcy``,
   ``toecan.commparams``): boot-up, PRE-OPERATIONAL, then OPERATIONAL by
@@ -147,6 +148,16 @@ _STRUCT_CODE = {
 }
 _U32_MAX = 0xFFFFFFFF
 _TPDOS = (0, 1, 2)  # TPDO1..3 as offsets from 0x1800 / 0x1A00
+# 0x3006:09..0C: refused samples per wheel; 0x3006:0D.. per reason, by the kind the ingest/readings name it
+_INVALID_SUB_WHEEL = {BusStatisticsSub.INVALID_FL + i: w for i, w in enumerate(WHEELS)}
+_REFUSED_KINDS: dict[int, frozenset[str]] = {
+    BusStatisticsSub.OUT_OF_RANGE: frozenset({"value out of range"}),
+    BusStatisticsSub.NOT_AVAILABLE: frozenset({"value not available"}),
+    BusStatisticsSub.IMU_FAULT: frozenset({"IMU fault"}),
+    BusStatisticsSub.SATURATED: frozenset({"saturated"}),
+    BusStatisticsSub.BAD_STATUS: frozenset({"bad status"}),
+    BusStatisticsSub.JUMPS: frozenset({"impossible jump", "jump held"}),
+}
 _RESULT_OBJECTS = frozenset((MasterObject.TOE, MasterObject.CAMBER, MasterObject.TOTALS, MasterObject.VALIDITY,
                              MasterObject.RESULT_COUNTER, MasterObject.UNCERTAINTY, MasterObject.FRONT_TOE_THRUST))
 _STEP_CODES = {s.name.lower(): s for s in ProcedureStep if s is not ProcedureStep.NONE}
@@ -173,6 +184,7 @@ ERROR_CODES: Mapping[str, MasterErrorCode] = MappingProxyType({
     "step-order": MasterErrorCode.STEP_ORDER,
     "not-still": MasterErrorCode.NOT_STILL,
     "measurement": MasterErrorCode.MEASUREMENT,
+    "imu-fault": MasterErrorCode.IMU_FAULT,
     "node-lost": MasterErrorCode.NODE_LOST,
     "node-not-found": MasterErrorCode.NODE_NOT_FOUND,
     "sdo": MasterErrorCode.SDO,
@@ -240,6 +252,7 @@ def _empty_results() -> dict[tuple[int, int], int]:
     for index in _RESULT_OBJECTS - {MasterObject.RESULT_COUNTER}:
         obj = od[index]
         if isinstance(obj, objectdictionary.ODVariable):
+            assert obj.default is not None  # the master EDS gives every result object a default
             out[(index, 0)] = int(obj.default)
         else:
             for sub, var in obj.subindices.items():
@@ -323,6 +336,8 @@ class PromptSource(Protocol):
 # ------------------------------------------------------------------ the CANopen node
 class _DeviceNode(canopen.LocalNode):
     """canopen's LocalNode with the device's values and rules (canopen's ODArray invents sub-indices: not here)."""
+
+    sdo: SdoServer  # ours, not canopen's (typed here for mypy)
 
     def __init__(self, device: MasterDevice, node_id: int) -> None:
         super().__init__(node_id, master_od(node_id))
@@ -593,7 +608,10 @@ class MasterDevice:
         if value is not None:
             return value
         var = self.node.find(index, sub)
-        return var.value if var.value is not None else var.default
+        if var.value is not None:
+            return var.value
+        assert var.default is not None, f"0x{index:04X}:{sub} has no default in the EDS"
+        return var.default
 
     def _reset_communication_params(self) -> None:
         for key in [k for k in self._params if k[0] < 0x2000]:
@@ -606,6 +624,7 @@ class MasterDevice:
         for index, sub, _bits in mapping:
             obj = self.od[index]
             var = obj if isinstance(obj, objectdictionary.ODVariable) else obj[sub]
+            assert var.data_type is not None  # every mapped object has a type in the EDS
             codes.append(_STRUCT_CODE[var.data_type])
             keys.append((index, sub))
         return struct.Struct("<" + "".join(codes)), tuple(keys)
@@ -895,7 +914,7 @@ class MasterDevice:
             error: CommandFailure | None = None
             try:
                 plan = self._plan(cmd, wheels)
-                for i, (name, fn) in enumerate(plan):
+                for i, (_name, fn) in enumerate(plan):
                     if self._abort.is_set():
                         raise ProcedureAborted("aborted by the lift controller (0x3000 sub1 = 0x10)")
                     with self._lock:
@@ -1074,6 +1093,8 @@ class MasterDevice:
         return min(int(value), _U32_MAX)
 
     def _read_bus(self, sub: int) -> int:
+        if sub >= BusStatisticsSub.INVALID_FL:
+            return min(self._read_refused(BusStatisticsSub(sub)), _U32_MAX)
         st = self.master.stats().ingest
         value = {
             BusStatisticsSub.FRAMES: st.frames,
@@ -1086,6 +1107,24 @@ class MasterDevice:
             BusStatisticsSub.LISTENER_ERRORS: st.errors,
         }[BusStatisticsSub(sub)]
         return min(int(value), _U32_MAX)
+
+    def _read_refused(self, sub: BusStatisticsSub) -> int:
+        """Bad input the master refused: per wheel (every reason) or per reason (every wheel).
+
+        Samples as counted by the readings (``WheelLive.rejected``, as of the
+        latest live reading: one is published at once after a bad sample);
+        conflicting frames as counted by the ingest (frames, not samples).
+        """
+        if sub == BusStatisticsSub.CONFLICTS:
+            return sum(c.conflicts for c in self.master.stats().ingest.wheels.values())
+        reading = self.master.reading()
+        if reading is None:
+            return 0
+        wheel = _INVALID_SUB_WHEEL.get(sub)
+        if wheel is not None:
+            return sum(reading.wheels[wheel].rejected.values())
+        kinds = _REFUSED_KINDS[sub]
+        return sum(n for lw in reading.wheels.values() for kind, n in lw.rejected.items() if kind in kinds)
 
     # ================================================================ errors and EMCY
     def _error_register(self) -> int:

@@ -350,7 +350,8 @@ class World:
         else:
             delta = axis * math.radians(mag)
             off = matrix_to_rotvec(rotvec_to_matrix(np.deg2rad(p.offset_rotvec_deg)) @ rotvec_to_matrix(delta))
-            new = replace(p, offset_rotvec_deg=tuple(float(x) for x in np.rad2deg(off)))
+            ox, oy, oz = (float(x) for x in np.rad2deg(off))
+            new = replace(p, offset_rotvec_deg=(ox, oy, oz))
         R_start = p.pose()
 
         def path(u: Array) -> Array:
