@@ -2,11 +2,25 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+from typing import Iterator
+
 import numpy as np
 import pytest
 
-from test_node import Rig, ScriptedSource, rig, wait_until  # noqa: F401  (rig: the fixture)
+from test_node import Rig, ScriptedSource, wait_until
 from toecan.protocol import ACCEL_G_PER_LSB, EULER_DEG_PER_LSB
+from toecan.testing.bus import BusConfig
+
+
+@pytest.fixture
+def rig(can_bus_config: BusConfig, tmp_path: Path) -> Iterator[Rig]:
+    """test_node's rig: a node on the virtual bus with an SDO client."""
+    r = Rig(can_bus_config, tmp_path)
+    try:
+        yield r
+    finally:
+        r.close()
 
 C_A = [1.1, 0.02, 0.0, 0.0, 0.9, 0.0, 0.0, 0.0, 1.05]
 B_A = [0.05, 0.0, -0.01]

@@ -361,6 +361,7 @@ class OrientationCorrector:
             R_rest = R[1:]
             lead = [first]
         else:
+            assert self._R_cor is not None  # set together with _R_raw
             prev_raw, prev_cor = self._R_raw, self._R_cor
             R_rest = R
             lead = []

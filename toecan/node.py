@@ -547,6 +547,7 @@ class WheelSensorNode(LocalNode):
         self._tpdos: list[_Tpdo] = []
         self.last_nvm_load: NvmLoad | None = None
         """What the last boot or reset node found in non-volatile memory."""
+        self._intrinsic: tuple[Array, Array, OrientationCorrector] | None = None  # (C_a, b_a, corrector) while 0x2210 is valid
         self._init_application_state()
 
     # ================================================================ lifecycle
@@ -1258,8 +1259,8 @@ class WheelSensorNode(LocalNode):
         self._have_sample = False
         self._stationary = False
         self._saturated = False
-        self._zero: Array | None = None
-        self._intrinsic: tuple[Array, Array, OrientationCorrector] | None = None
+        self._zero = None
+        self._intrinsic = None
         self._last_raw: Array | None = None
         self._last_sample_t: float | None = None
         window = max(2, int(round(STATIONARY_WINDOW_S * self._rate_hz)))

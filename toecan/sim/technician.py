@@ -60,7 +60,7 @@ def record_still_poses(
             sensor.turn(float(arg), duration_s=turn_s)  # type: ignore[arg-type]
             take(turn_s + settle_s, False)
         elif kind == "tip":
-            sensor.tip(arg, duration_s=tip_s)  # type: ignore[arg-type]
+            sensor.tip(arg, duration_s=tip_s)
             take(tip_s + settle_s, False)
         else:
             raise ValueError(f"unknown step {kind!r}; steps are 'turn' and 'tip'")
