@@ -65,7 +65,8 @@ def test_every_toecan_exception_is_a_toecan_error() -> None:
     ("toecan.jsonfile.JsonFileError", ValueError),
     ("toecan.protocol.codec.PdoLengthError", ValueError),
     ("toecan.spec.SpecError", ValueError),
-    ("toecan.sim.imu.SimStateError", RuntimeError),
+    ("toecan.sim.world.SimStateError", RuntimeError),  # the world room holds the technician's actions
+    ("toecan.intrinsic.IntrinsicCalibrationError", ValueError),
     ("toecan.dump.tool.DumpError", ValueError),
     ("toecan.cli.common.UsageError", ValueError),
     ("toecan.testing.vcan.VcanUnavailable", RuntimeError),

@@ -94,11 +94,15 @@ def _finite(name: str, value: float) -> float:
 class PlatformPlace:
     """Lying flat on a platform (or held in the zeroing fixture).
 
-    ``R_WS = R_WP · Exp(wobble) · Rz(heading)``: the platform normal is tilted
-    by ``tilt_deg`` towards the azimuth ``tilt_azimuth_deg``; ``wobble_deg`` is
-    a small tilt of the housing on the platform about a horizontal axis of the
-    platform (an uneven surface, a lifted edge); the heading is about the
-    platform normal, counter-clockwise seen from above.
+    ``R_WS = R_WP · Exp(wobble) · Rz(heading) · Exp(support)``: the platform
+    normal is tilted by ``tilt_deg`` towards the azimuth ``tilt_azimuth_deg``;
+    ``wobble_deg`` is a small tilt of the housing on the platform about a
+    horizontal axis of the platform (an uneven surface, a lifted edge); the
+    heading is about the platform normal, counter-clockwise seen from above.
+    ``support_rotvec_deg`` says what the housing rests on: zero on its base,
+    else its rotation from there (housing coordinates, a rotation vector in
+    degrees): (180, 0, 0) on its top, (90, 0, 0) on its −y side... (45, 0, 0)
+    leaning on a 45° wedge (the intrinsic calibration's faces).
     """
 
     heading_deg: float = 0.0
@@ -106,6 +110,7 @@ class PlatformPlace:
     tilt_azimuth_deg: float = 0.0
     wobble_deg: tuple[float, float] = (0.0, 0.0)
     fixture: bool = False
+    support_rotvec_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     kind = "platform"
 
@@ -115,17 +120,15 @@ class PlatformPlace:
         az = self.tilt_azimuth_deg
         return T_psi(az) @ T_theta(self.tilt_deg) @ T_psi(-az)
 
-    @property
-    def normal_W(self) -> Array:
-        """Upward platform normal in W."""
-        return self.R_WP[:, 2]
-
     def poses(self, heading_deg: ArrayLike, wobble_deg: ArrayLike) -> Array:
         """R_WS for arrays of headings (n,) and wobble vectors (n, 2), degrees."""
         h = np.asarray(heading_deg, dtype=float)
         w = np.asarray(wobble_deg, dtype=float)
         w3 = np.concatenate([w, np.zeros(w.shape[:-1] + (1,))], axis=-1)
-        return self.R_WP @ rotvec_to_matrix(np.deg2rad(w3)) @ T_psi(h)
+        R = self.R_WP @ rotvec_to_matrix(np.deg2rad(w3)) @ T_psi(h)
+        if any(self.support_rotvec_deg):
+            R = R @ rotvec_to_matrix(np.deg2rad(np.asarray(self.support_rotvec_deg, dtype=float)))
+        return R
 
     def pose(self) -> Array:
         """R_WS at rest."""
@@ -135,6 +138,7 @@ class PlatformPlace:
         d = asdict(self)
         d["kind"] = self.kind
         d["wobble_deg"] = list(self.wobble_deg)
+        d["support_rotvec_deg"] = list(self.support_rotvec_deg)
         return d
 
 
@@ -226,6 +230,10 @@ def place_from_dict(d: dict) -> Place:
             if len(wob) != 2:
                 raise ValueError("wobble_deg must have 2 components")
             body["wobble_deg"] = tuple(_finite("wobble_deg", float(x)) for x in wob)
+            sup = body.get("support_rotvec_deg", (0.0, 0.0, 0.0))
+            if len(sup) != 3:
+                raise ValueError("support_rotvec_deg must have 3 components")
+            body["support_rotvec_deg"] = tuple(_finite("support_rotvec_deg", float(x)) for x in sup)
             for k in ("heading_deg", "tilt_deg", "tilt_azimuth_deg"):
                 if k in body:
                     body[k] = _finite(k, body[k])
@@ -250,8 +258,8 @@ class MotionSegment:
     """One smooth motion: from ``t0_s`` for ``duration_s``, housing pose ``path(u)`` for u in [0, 1].
 
     ``translation_W_m`` is how far the housing travels (minimum-jerk profile);
-    it only shapes the accelerometer's motion term. ``sf_table`` is filled in
-    by the sensor: the cumulative scale-factor error vector along the path.
+    it only shapes the accelerometer's motion term. ``sf_*`` belong to the IMU
+    model (``toecan.sim.imu``): its scale-factor error along the path.
     """
 
     kind: str
@@ -262,17 +270,13 @@ class MotionSegment:
     R_end: Array
     translation_W_m: Array = field(default_factory=lambda: np.zeros(3))
     sf_u: Array | None = None
-    sf_table: Array | None = None  # (m, 3) world-frame cumulative M·Δθ, radians
-    sf_start: Array = field(default_factory=lambda: np.zeros(3))
+    sf_table: Array | None = None  # (m, 3) rotation vectors of the world-frame error rotation W(u), radians
+    sf_start: Array = field(default_factory=lambda: np.eye(3))  # the cumulative error rotation Ω at t0
     place_after: "Place | None" = None
 
     @property
     def t_end_s(self) -> float:
         return self.t0_s + self.duration_s
-
-    @property
-    def sf_total(self) -> Array:
-        return self.sf_start if self.sf_table is None else self.sf_start + self.sf_table[-1]
 
     def u_of(self, t_s: Array) -> Array:
         """Path parameter for times (clipped to [0, 1]; a zero-duration motion is complete at once)."""
@@ -294,17 +298,6 @@ class MotionSegment:
         inside = self.moving(t_s)
         out[inside] = a[inside, None] * self.translation_W_m
         return out
-
-    def sf_at(self, t_s: Array) -> Array:
-        """Cumulative world-frame scale-factor vector at times within or after this motion."""
-        if self.sf_table is None:
-            return np.broadcast_to(self.sf_start, np.shape(t_s) + (3,)).copy()
-        assert self.sf_u is not None  # filled together with sf_table
-        u = self.u_of(t_s)
-        out = np.empty(np.shape(t_s) + (3,))
-        for i in range(3):
-            out[..., i] = np.interp(u, self.sf_u, self.sf_table[:, i])
-        return self.sf_start + out
 
 
 def interpolating_path(R_start: Array, R_end: Array) -> Callable[[Array], Array]:
