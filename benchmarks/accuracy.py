@@ -43,7 +43,9 @@ import math
 import sys
 import time
 import zlib
-from dataclasses import dataclass
+import dataclasses
+import json
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -52,6 +54,8 @@ from toecan.calibration import estimate_z_axis, sensor_frame, theorem1_z_axis
 from toecan.estimators import EstimatorError, WheelEstimator, window_estimate
 from toecan.geometry import angle_between_deg, unit
 from toecan.sim import GRADES, SimulatedSensor
+from toecan.sim.grades import ImuGrade
+from toecan.sim.motion import PlatformPlace
 
 RATE_HZ = 100
 POSE_SAMPLES = 200  # 2 s per pose
@@ -69,7 +73,8 @@ def _grade_key(name: str) -> int:
 
 
 def pct(x: np.ndarray, q: float) -> float:
-    return float(np.percentile(np.abs(x), q))
+    x = np.asarray(x, dtype=float)
+    return float(np.percentile(np.abs(x), q)) if x.size else math.nan
 
 
 # ------------------------------------------------------------------ calibration
@@ -182,106 +187,254 @@ def print_zaxis(rows: list[ZRow]) -> None:
 # ------------------------------------------------------------------------ toe
 
 
-@dataclass
-class ToeRow:
+#: The error sources of a grade (``toecan.sim.grades.ImuGrade`` fields) by the name the error budget
+#: gives them. A source names the fields it switches; fields this simulator's grades do not have (yet)
+#: are skipped, and a source none of whose fields exist is "not modelled".
+GRADE_SOURCES: dict[str, tuple[str, ...]] = {
+    "ARW": ("arw_deg_per_rt_h",),
+    "bias instability": ("bias_instability_deg_per_h",),
+    "turn-on bias": ("turn_on_bias_deg_per_h",),
+    "gyro scale factor": ("scale_factor_ppm",),
+    "gyro cross-axis": ("cross_axis_ppm",),
+    "fusion output noise": ("euler_noise_deg",),
+    "accel noise": ("accel_noise_g",),
+    "accel bias": ("accel_bias_g",),
+    "accel scale factor": ("accel_scale_ppm", "accel_scale_factor_ppm"),
+    "accel cross-axis": ("accel_cross_axis_ppm", "accel_misalignment_ppm"),
+}
+#: Sources that are not figures of the grade but of the procedure and the bus.
+OTHER_SOURCES = ("PDO quantisation", "platform tilt", "runout", "z-axis error")
+#: Deterministic errors (fixed per unit or per power-on; a calibration could remove them): the floor
+#: is the same run with these switched off and the stochastic ones on (issue 10's definition).
+DETERMINISTIC = ("turn-on bias", "gyro scale factor", "gyro cross-axis", "accel bias", "accel scale factor",
+                 "accel cross-axis", "PDO quantisation")
+
+#: The procedure's platform tilt and clamp runout (the recommended procedure runs with both: a real
+#: platform is levelled to within the master's 1° limit, a real clamp has runout, which the two-point
+#: runout step removes).
+PLATFORM_TILT_DEG = 0.3
+RUNOUT_DEG = 0.15
+ROLL_S = 3.0
+
+
+def grade_fields(source: str) -> tuple[str, ...]:
+    """The ImuGrade fields of ``source`` that this simulator models (empty: not modelled)."""
+    names = {f.name for f in dataclasses.fields(ImuGrade)}
+    return tuple(f for f in GRADE_SOURCES.get(source, ()) if f in names)
+
+
+def all_sources() -> tuple[str, ...]:
+    return tuple(GRADE_SOURCES) + OTHER_SOURCES
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Which error sources are on, for one grade. The master is configured with the grade's datasheet
+    figures whatever is switched off in the sensor (an integrator configures the datasheet)."""
+
     grade: str
-    transfer_s: float
-    mode: str
-    total: np.ndarray
-    indiv: np.ndarray
-    total_sigma: np.ndarray
-    floor_dt_s: float
+    on: frozenset[str]
+
+    @classmethod
+    def full(cls, grade: str) -> "Scenario":
+        return cls(grade, frozenset(all_sources()))
+
+    @classmethod
+    def floor(cls, grade: str) -> "Scenario":
+        return cls(grade, frozenset(all_sources()) - frozenset(DETERMINISTIC))
+
+    @classmethod
+    def alone(cls, grade: str, source: str) -> "Scenario":
+        return cls(grade, frozenset([source]))
+
+    def sensor_grade(self) -> ImuGrade:
+        base = GRADES[self.grade]
+        off = {f: 0.0 for s in GRADE_SOURCES if s not in self.on for f in grade_fields(s)}
+        return dataclasses.replace(base, **off) if off else base
+
+
+@dataclass
+class Trials:
+    """Per-trial errors and stated 1σ of one scenario (degrees); toe-side arrays per transfer time."""
+
+    scenario: Scenario
+    camber_method: str
+    transfers: list[float]
+    z_err: list[float] = field(default_factory=list)
+    z_sigma: list[float] = field(default_factory=list)
+    total: dict = field(default_factory=dict)  # (T, mode) → [(error, σ)]
+    toe: dict = field(default_factory=dict)
+    camber: dict = field(default_factory=dict)
+    rejected: int = 0
+
+    def arrays(self, what: str, T: float, mode: str) -> tuple[np.ndarray, np.ndarray]:
+        pairs = getattr(self, what).get((T, mode), [])
+        a = np.array(pairs, dtype=float).reshape(-1, 2)
+        return a[:, 0], a[:, 1]
 
 
 MODES = ("no drift correction", "drift fit", "drift fit + bias prior")
+RECOMMENDED_MODE = MODES[2]
 
 
-def toe_rows(
-    trials: int, seed: int, grades: list[str], transfers: list[float], rejected: dict[str, int]
-) -> list[ToeRow]:
-    """One simulated run per wheel serves every transfer time: calibrate, zero in the fixture, mount, and
-    read a still block at each transfer time; each transfer time has its own estimator, fed only the
-    fixture block and its own wheel block (the sensor sits on the wheel in between, unseen)."""
+def _calibrate(sen: SimulatedSensor) -> tuple[np.ndarray, float]:
+    poses, _ = recommended_poses(sen)
+    est = estimate_z_axis(poses)
+    return est.k, est.sigma_deg
+
+
+def run_trials(
+    scenario: Scenario, trials: int, seed: int, transfers: list[float], *, camber_method: str = "gyro",
+    verbose: bool = False,
+) -> Trials:
+    """Simulate ``trials`` vehicles of four wheels under ``scenario`` and collect errors and σ.
+
+    Per wheel: calibrate (recommended 5-pose procedure on the platform, tilted ``PLATFORM_TILT_DEG``
+    when "platform tilt" is on), zero in the fixture (10 s still, reference = last 2 s), mount, then at
+    each transfer time a 10 s still block, and when "runout" is on (clamp runout ``RUNOUT_DEG``) the
+    two-point runout step: roll 180°, a second 10 s block, the reading compensated. One simulated run
+    per wheel serves every transfer time; each has its own estimator (the zeroing deep-copied).
+    Without "z-axis error" the frame is the true one; with it alone, the frame comes from a twin
+    sensor of the full grade calibrated on the same platform, and the measuring sensor is error-free.
+    """
+    on = scenario.on
+    grade = GRADES[scenario.grade]  # what the master is configured with
+    sgrade = scenario.sensor_grade()
+    quantize = "PDO quantisation" in on
+    tilt = PLATFORM_TILT_DEG if "platform tilt" in on else 0.0
+    runout = RUNOUT_DEG if "runout" in on else 0.0
+    zaxis_only = on == frozenset(["z-axis error"])
     transfers = sorted(transfers)
-    rows: list[ToeRow] = []
-    for g in grades:
-        grade = GRADES[g]
-        tot = {(T, m): [] for T in transfers for m in MODES}
-        ind = {(T, m): [] for T in transfers for m in MODES}
-        tsig = {(T, m): [] for T in transfers for m in MODES}
-        dts: dict[float, list[float]] = {T: [] for T in transfers}
-        for trial_ss in np.random.SeedSequence([seed, 3, _grade_key(g)]).spawn(trials):
-            truth_ss, *wheel_ss = trial_ss.spawn(5)
-            rng = np.random.default_rng(truth_ss)
-            toe_true = {w: float(rng.uniform(-0.3, 0.3)) for w in WHEELS}
-            camber_true = {w: float(rng.uniform(-1.5, 0.5)) for w in WHEELS}
-            readings = {(T, m): {} for T in transfers for m in MODES}
-            for w, s in zip(WHEELS, wheel_ss):
-                sen = SimulatedSensor(g, seed=s)
-                poses, _ = recommended_poses(sen)
-                frame = sensor_frame(estimate_z_axis(poses).k)
-                sen.place_in_fixture(duration_s=2.0)
-                sen.advance(2.0 + SETTLE_S)
-                fixture = sen.read(int(FIXTURE_S * RATE_HZ))
-                t_end_fixture = sen.time_s
-                sen.mount(w, toe_true[w], camber_true[w], duration_s=MOUNT_S)
-                zeroed = WheelEstimator(w, frame, arw_deg_per_rt_h=grade.arw_deg_per_rt_h,
-                                        bias_prior_deg_per_h=grade.turn_on_bias_deg_per_h)
+    out = Trials(scenario, camber_method, transfers)
+    for T in transfers:
+        for m in MODES:
+            out.total[(T, m)], out.toe[(T, m)], out.camber[(T, m)] = [], [], []
+    for trial_ss in np.random.SeedSequence([seed, 3, _grade_key(scenario.grade)]).spawn(trials):
+        truth_ss, *wheel_ss = trial_ss.spawn(5)
+        rng = np.random.default_rng(truth_ss)
+        toe_true = {w: float(rng.uniform(-0.3, 0.3)) for w in WHEELS}
+        camber_true = {w: float(rng.uniform(-1.5, 0.5)) for w in WHEELS}
+        tilt_az = {w: float(rng.uniform(0.0, 360.0)) for w in WHEELS}
+        readings = {(T, m): {} for T in transfers for m in MODES}
+        for w, s in zip(WHEELS, wheel_ss):
+            place = PlatformPlace(tilt_deg=tilt, tilt_azimuth_deg=tilt_az[w])
+            kw = dict(seed=s, misalignment_deg=grade.misalignment_deg, quantize=quantize, place=place)
+            if zaxis_only:  # the full grade's calibration, measured with an error-free twin
+                twin_place = PlatformPlace(tilt_deg=PLATFORM_TILT_DEG, tilt_azimuth_deg=tilt_az[w])
+                twin = SimulatedSensor(grade, **{**kw, "quantize": True, "place": twin_place})
+                k_est, k_sig = _calibrate(twin)
+                sen = SimulatedSensor(sgrade, **{**kw, "seed": s.spawn(1)[0]}, R_SG=twin.R_SG)
+                k_true = sen.k_true
+                assert np.allclose(k_true, twin.k_true)
+            else:
+                sen = SimulatedSensor(sgrade, **kw)
+                k_est, k_sig = _calibrate(sen)
+                k_true = sen.k_true
+            out.z_err.append(float(angle_between_deg(k_est, k_true)))
+            out.z_sigma.append(float(k_sig))
+            use_est = "z-axis error" in on
+            frame = sensor_frame(k_est if use_est else k_true)
+            sen.place_in_fixture(duration_s=2.0)
+            sen.advance(2.0 + SETTLE_S)
+            fixture = sen.read(int(FIXTURE_S * RATE_HZ))
+            t_end_fixture = sen.time_s
+            sen.mount(w, toe_true[w], camber_true[w], runout, duration_s=MOUNT_S)
+            zeroed = WheelEstimator(w, frame, arw_deg_per_rt_h=grade.arw_deg_per_rt_h,
+                                    bias_prior_deg_per_h=grade.turn_on_bias_deg_per_h,
+                                    camber_source="gyro" if camber_method == "gyro" else "accel",
+                                    calibration_sigma_deg=k_sig if use_est else 0.0)
+            try:
+                zeroed.push_block(fixture.t_s, fixture.euler_deg, fixture.accel_g)
+                zeroed.set_reference()
+            except EstimatorError as exc:
+                zeroed_error: EstimatorError | None = exc
+            else:
+                zeroed_error = None
+            for T in transfers:
+                sen.advance(max(t_end_fixture + T - sen.time_s, 0.0))
+                est = copy.deepcopy(zeroed)  # the same zeroing, seen by one estimator per transfer time
                 try:
-                    zeroed.push_block(fixture.t_s, fixture.euler_deg, fixture.accel_g)
-                    zeroed.set_reference()
-                except EstimatorError as exc:
-                    zeroed_error: EstimatorError | None = exc
-                else:
-                    zeroed_error = None
-                for T in transfers:
-                    sen.advance(t_end_fixture + T - sen.time_s)
+                    if zeroed_error is not None:
+                        raise zeroed_error
                     block = sen.read(int(WHEEL_S * RATE_HZ))
-                    est = copy.deepcopy(zeroed)  # the same zeroing, seen by one estimator per transfer time
-                    try:
-                        if zeroed_error is not None:
-                            raise zeroed_error
+                    est.push_block(block.t_s, block.euler_deg, block.accel_g)
+                    if runout:
+                        est.capture_runout(0)
+                        sen.roll_wheel(180.0, duration_s=ROLL_S)
+                        sen.advance(ROLL_S + SETTLE_S)
+                        block = sen.read(int(WHEEL_S * RATE_HZ))
                         est.push_block(block.t_s, block.euler_deg, block.accel_g)
-                    except EstimatorError as exc:  # a still block judged not still: the wheel has no reading
-                        rejected[g] = rejected.get(g, 0) + 1
-                        print(f"  rejected {g} {w} T={T:g} s: {exc}", file=sys.stderr)
-                        for m in MODES:
-                            readings[(T, m)][w] = WheelReading.missing()
-                        continue
-                    readings[(T, MODES[0])][w] = est.reading(drift_correction=False)
-                    readings[(T, MODES[1])][w] = est.reading(drift_correction=True, use_prior=False)
-                    readings[(T, MODES[2])][w] = est.reading(drift_correction=True, use_prior=True)
-                    assert est.t_ref_s is not None
-                    dts[T].append(est.window.estimate().t_mean_s - est.t_ref_s)
-            for (T, m), wheel_readings in readings.items():
-                res = compute_alignment(wheel_readings)
-                for a, (l, r) in (("front", ("FL", "FR")), ("rear", ("RL", "RR"))):
-                    if res.valid["total_toe_deg"][a]:
-                        tot[(T, m)].append(res.total_toe_deg[a] - (toe_true[l] + toe_true[r]))
-                        tsig[(T, m)].append(res.sigma["total_toe_deg"][a])
-                for w in WHEELS:
-                    if res.valid["toe_deg"][w]:
-                        ind[(T, m)].append(res.toe_deg[w] - toe_true[w])
-        for T in transfers:
+                        est.capture_runout(1)
+                except EstimatorError as exc:  # a still block judged not still: the wheel has no reading
+                    out.rejected += 1
+                    if verbose:
+                        print(f"  rejected {scenario.grade} {w} T={T:g} s: {exc}", file=sys.stderr)
+                    for m in MODES:
+                        readings[(T, m)][w] = WheelReading.missing()
+                    continue
+                pos = 1 if runout else 0
+                readings[(T, MODES[0])][w] = est.reading(pos, drift_correction=False)
+                readings[(T, MODES[1])][w] = est.reading(pos, drift_correction=True, use_prior=False)
+                readings[(T, MODES[2])][w] = est.reading(pos, drift_correction=True, use_prior=True)
+        for (T, m), wheel_readings in readings.items():
+            res = compute_alignment(wheel_readings)
+            for a, (l, r) in (("front", ("FL", "FR")), ("rear", ("RL", "RR"))):
+                if res.valid["total_toe_deg"][a]:
+                    out.total[(T, m)].append((res.total_toe_deg[a] - (toe_true[l] + toe_true[r]),
+                                              res.sigma["total_toe_deg"][a]))
+            for w in WHEELS:
+                if res.valid["toe_deg"][w]:
+                    out.toe[(T, m)].append((res.toe_deg[w] - toe_true[w], res.sigma["toe_deg"][w]))
+                    out.camber[(T, m)].append((res.camber_deg[w] - camber_true[w], res.sigma["camber_deg"][w]))
+    return out
+
+
+def coverage(err: np.ndarray, sigma: np.ndarray, k: float) -> float:
+    """Fraction of |err| within k·σ (NaN σ counts as not covered)."""
+    if err.size == 0:
+        return math.nan
+    return float(np.mean(np.abs(err) <= k * np.nan_to_num(sigma, nan=-1.0)))
+
+
+def print_toe(full: list[Trials], floors: dict[str, Trials]) -> None:
+    print("| grade | transfer s | drift | total toe p50 ° | p95 ° | floor p95 ° | p95 / floor | within 1.96σ "
+          "| toe p95 ° | within 1.96σ | camber p95 ° | within 1.96σ | total p95 ≤ 0.02° |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for tr in full:
+        fl = floors[tr.scenario.grade]
+        for T in tr.transfers:
             for m in MODES:
-                rows.append(ToeRow(g, T, m, np.array(tot[(T, m)]), np.array(ind[(T, m)]),
-                                   np.array(tsig[(T, m)]), float(np.mean(dts[T]))))
+                e, s = tr.arrays("total", T, m)
+                fe, _ = fl.arrays("total", T, m)
+                te, ts = tr.arrays("toe", T, m)
+                ce, cs = tr.arrays("camber", T, m)
+                f95 = pct(fe, 95)
+                ok = "yes" if pct(e, 95) <= BAR_DEG else "no"
+                print(f"| {tr.scenario.grade} | {T:g} | {m} | {pct(e, 50):.4f} | {pct(e, 95):.4f} | {f95:.4f} "
+                      f"| {pct(e, 95) / f95:.2f} | {coverage(e, s, 1.96):.3f} | {pct(te, 95):.4f} "
+                      f"| {coverage(te, ts, 1.96):.3f} | {pct(ce, 95):.4f} | {coverage(ce, cs, 1.96):.3f} | {ok} |")
+
+
+def json_rows(full: list[Trials], floors: dict[str, Trials], trials: int) -> list[dict]:
+    """The machine-readable rows (issue 10): one per quantity, grade, transfer time and method."""
+    rows: list[dict] = []
+    names = {MODES[0]: "no_drift_correction", MODES[1]: "drift_fit", MODES[2]: "recommended"}
+    for tr in full:
+        g = tr.scenario.grade
+        fl = floors[g]
+        z, zs = np.array(tr.z_err), np.array(tr.z_sigma)
+        rows.append({"quantity": "z_axis", "grade": g, "transfer_s": None, "method": "recommended",
+                     "p50_deg": pct(z, 50), "p95_deg": pct(z, 95), "floor_p95_deg": pct(np.array(fl.z_err), 95),
+                     "coverage_95": coverage(z, zs, 2.45), "trials": len(z)})
+        for T in tr.transfers:
+            for m in MODES:
+                for what, q in (("total", "total_toe"), ("toe", "toe"), ("camber", "camber")):
+                    e, s = tr.arrays(what, T, m)
+                    fe, _ = fl.arrays(what, T, m)
+                    rows.append({"quantity": q, "grade": g, "transfer_s": T, "method": names[m],
+                                 "p50_deg": pct(e, 50), "p95_deg": pct(e, 95), "floor_p95_deg": pct(fe, 95),
+                                 "coverage_95": coverage(e, s, 1.96), "trials": int(e.size)})
     return rows
-
-
-def print_toe(rows: list[ToeRow]) -> None:
-    print("| grade | transfer s | drift | total toe p50 ° | total toe p95 ° | ARW floor total p95 ° "
-          "| indiv toe p50 ° | indiv toe p95 ° | ARW floor indiv p95 ° | total within 1.96σ | p95 ≤ 0.02° |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
-    for r in rows:
-        q = GRADES[r.grade].arw_deg_per_rt_h / 60.0
-        floor_ind = 1.96 * q * math.sqrt(r.floor_dt_s)
-        floor_tot = math.sqrt(2.0) * floor_ind
-        cover = np.mean(np.abs(r.total) < 1.96 * r.total_sigma)
-        ok = "yes" if pct(r.total, 95) <= BAR_DEG else "no"
-        print(f"| {r.grade} | {r.transfer_s:g} | {r.mode} | {pct(r.total, 50):.4f} | {pct(r.total, 95):.4f} "
-              f"| {floor_tot:.4f} | {pct(r.indiv, 50):.4f} | {pct(r.indiv, 95):.4f} | {floor_ind:.4f} "
-              f"| {cover:.3f} | {ok} |")
 
 
 # ------------------------------------------------------------------------ long still periods
@@ -348,23 +501,54 @@ def print_long(rows: list[LongRow]) -> None:
 # ------------------------------------------------------------------------ main
 
 
+def measure(grades: list[str], trials: int, seed: int, transfers: list[float], camber_method: str = "gyro",
+            verbose: bool = False) -> tuple[list[Trials], dict[str, Trials]]:
+    """The recommended procedure per grade with every error source on, and its floor run."""
+    full = [run_trials(Scenario.full(g), trials, seed, transfers, camber_method=camber_method, verbose=verbose)
+            for g in grades]
+    floors = {g: run_trials(Scenario.floor(g), trials, seed, transfers, camber_method=camber_method)
+              for g in grades}
+    return full, floors
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--trials", type=int, default=None, help="trials per row (default 500; --quick: 40)")
     ap.add_argument("--seed", type=int, default=20240601, help="master seed (default 20240601)")
     ap.add_argument("--quick", action="store_true", help="smoke run: few trials, one transfer time")
     ap.add_argument("--toe-trials", type=int, default=None, help="trials per toe row (default: --trials)")
+    ap.add_argument("--transfers", type=str, default=None,
+                    help="comma-separated transfer times, s (default 15,60,180; --quick: 60)")
+    ap.add_argument("--grades", type=str, default="consumer,industrial,navigation",
+                    help="comma-separated grades of the toe rows")
+    ap.add_argument("--camber", choices=("gyro", "accel"), default="gyro", help="camber source")
+    ap.add_argument("--json", action="store_true",
+                    help="print one JSON object {\"rows\": [...]} (issue 10's keys) and nothing else")
     args = ap.parse_args(argv)
     trials = args.trials if args.trials is not None else (40 if args.quick else 500)
     toe_trials = args.toe_trials if args.toe_trials is not None else trials
     if trials < 1 or toe_trials < 1:
         ap.error("trials must be ≥ 1")
     z_grades = ["paper", "consumer", "industrial", "navigation"]
-    toe_grades = ["consumer", "industrial", "navigation"]
-    transfers = [60.0] if args.quick else [15.0, 60.0, 180.0]
+    toe_grades = [g for g in args.grades.split(",") if g]
+    unknown = [g for g in toe_grades if g not in GRADES]
+    if unknown:
+        ap.error(f"unknown grade(s) {', '.join(unknown)}; known: {', '.join(sorted(GRADES))}")
+    try:
+        transfers = ([60.0] if args.quick else [15.0, 60.0, 180.0]) if args.transfers is None else \
+            [float(x) for x in args.transfers.split(",") if x]
+    except ValueError:
+        ap.error(f"--transfers must be comma-separated seconds, got {args.transfers!r}")
+    if not transfers or any(not (math.isfinite(T) and T >= 0) for T in transfers):
+        ap.error("--transfers must be non-negative seconds")
+
+    if args.json:
+        full, floors = measure(toe_grades, toe_trials, args.seed, transfers, args.camber)
+        print(json.dumps({"rows": json_rows(full, floors, toe_trials)}))
+        return 0
 
     print("# toecan accuracy benchmark")
-    print(f"command: {' '.join(['python', 'benchmarks/accuracy.py'] + sys.argv[1:] if argv is None else argv)}")
+    print(f"command: {' '.join(['python', 'benchmarks/accuracy.py'] + (sys.argv[1:] if argv is None else argv))}")
     print(f"seed {args.seed}; {trials} trials per z-axis row, {toe_trials} per toe row; numpy {np.__version__}")
     print()
     t0 = time.perf_counter()
@@ -372,30 +556,31 @@ def main(argv: list[str] | None = None) -> int:
     print()
     print("Recommended procedure: reference, then four CCW 90° turns (to +90, +180, +270, back to 0), 2 s "
           f"({POSE_SAMPLES} samples at {RATE_HZ} Hz) averaged per pose. 'paper' = 0.01° white noise per Euler "
-          "sample and nothing else. σ: per tangential axis, estimated from the residuals (6 dof: for pure white "
-          "noise 87.5% fall within 2.45σ, the F(2, 6) law), or from the poses' standard errors (95% expected). "
-          "The apparent axis (I + M)·k is what a gyro with scale-factor/cross-axis matrix M reports for turns "
-          "about k; coverage is judged against it.")
+          "sample and nothing else. σ: per tangential axis, as estimate_z_axis states it; 'within 2.45σ' "
+          "against the true axis (95% expected). The apparent axis (I + M)·k is what a gyro with "
+          "scale-factor/cross-axis matrix M reports for turns about k.")
     print()
     print_zaxis(zaxis_rows(trials, args.seed, z_grades))
     t1 = time.perf_counter()
     print()
     print(f"({t1 - t0:.0f} s)")
     print()
-    print("## end-to-end toe error (degrees)")
+    print("## end-to-end toe and camber error (degrees)")
     print()
-    print(f"Per trial: toe U(−0.3°, 0.3°) and camber U(−1.5°, 0.5°) per wheel; each sensor calibrated as above, "
-          f"{FIXTURE_S:g} s still in the fixture (reference = last 2 s), carried for the transfer time, "
-          f"{WHEEL_S:g} s still on the wheel (reading = last 2 s). Drift fitted on both still periods with the "
-          "grade's ARW; the prior is the grade's turn-on bias. ARW floor = p95 of ARW·√Δt alone "
-          "(Δt = reference to reading). Total toe pools both axles.")
+    print(f"Per trial: toe U(−0.3°, 0.3°) and camber U(−1.5°, 0.5°) per wheel; each sensor calibrated as above "
+          f"on a platform tilted {PLATFORM_TILT_DEG:g}°, {FIXTURE_S:g} s still in the fixture (reference = last 2 s), "
+          f"carried for the transfer time, mounted with {RUNOUT_DEG:g}° clamp runout, {WHEEL_S:g} s still on the "
+          f"wheel, rolled 180°, {WHEEL_S:g} s still again (two-point runout; reading = last 2 s). Drift fitted on "
+          "the still periods with the grade's ARW; the prior is the grade's turn-on bias. Floor = the same run "
+          "with the deterministic errors (" + ", ".join(DETERMINISTIC) + ") off. Total toe pools both axles; "
+          f"camber from the {args.camber}.")
     print()
-    rejected: dict[str, int] = {}
-    print_toe(toe_rows(toe_trials, args.seed, toe_grades, transfers, rejected))
+    full, floors = measure(toe_grades, toe_trials, args.seed, transfers, args.camber, verbose=True)
+    print_toe(full, floors)
     print()
     n_blocks = toe_trials * len(transfers) * 4
     print("Wheels without a reading (a still block judged not still): "
-          + ", ".join(f"{g} {rejected.get(g, 0)}/{n_blocks}" for g in toe_grades))
+          + ", ".join(f"{t.scenario.grade} {t.rejected}/{n_blocks}" for t in full))
     t2 = time.perf_counter()
     print(f"({t2 - t1:.0f} s)")
     print()
