@@ -50,8 +50,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from toecan.alignment import WHEELS, WheelReading, compute_alignment
-from toecan.calibration import estimate_z_axis, sensor_frame, theorem1_z_axis
-from toecan.estimators import EstimatorError, WheelEstimator, window_estimate
+from toecan.calibration import ZAxisEstimate, estimate_z_axis, quantisation_bias_deg, sensor_frame, theorem1_z_axis
+from toecan.estimators import EULER_BUS_LSB_DEG, EstimatorError, WheelEstimator, window_estimate
 from toecan.geometry import angle_between_deg, unit
 from toecan.sim import GRADES, SimulatedSensor
 from toecan.sim.grades import ImuGrade
@@ -105,6 +105,17 @@ def recommended_poses(sensor: SimulatedSensor) -> tuple[np.ndarray, float]:
         poses.append(e)
         sems.append(s)
     return np.array(poses), float(np.sqrt(np.mean(np.square(sems))))
+
+
+def calibrate(sensor: SimulatedSensor, grade: ImuGrade, honest: bool = True) -> ZAxisEstimate:
+    """The recommended 5-pose calibration; ``honest``: σ with the grade's datasheet gyro matrix and the
+    bus quantisation floor (what the master states), else as before issue 10 (residuals alone)."""
+    poses, sem = recommended_poses(sensor)
+    if not honest:
+        return estimate_z_axis(poses)
+    floor = quantisation_bias_deg(sem * math.sqrt(POSE_SAMPLES), EULER_BUS_LSB_DEG) if sensor.quantize else 0.0
+    return estimate_z_axis(poses, gyro_scale_ppm=grade.scale_factor_ppm, gyro_cross_axis_ppm=grade.cross_axis_ppm,
+                           pose_floor_deg=floor)
 
 
 def apparent_axis(sensor: SimulatedSensor) -> np.ndarray:
@@ -277,9 +288,12 @@ MODES = ("no drift correction", "drift fit", "drift fit + bias prior")
 RECOMMENDED_MODE = MODES[2]
 
 
-def _calibrate(sen: SimulatedSensor) -> tuple[np.ndarray, float]:
-    poses, _ = recommended_poses(sen)
-    est = estimate_z_axis(poses)
+#: State the σ as before issue 10 (``--sigma before``): the z-axis from its residuals alone.
+HONEST = {"sigma": True}
+
+
+def _calibrate(sen: SimulatedSensor, grade: ImuGrade) -> tuple[np.ndarray, float]:
+    est = calibrate(sen, grade, HONEST["sigma"])
     return est.k, est.sigma_deg
 
 
@@ -322,13 +336,13 @@ def run_trials(
             if zaxis_only:  # the full grade's calibration, measured with an error-free twin
                 twin_place = PlatformPlace(tilt_deg=PLATFORM_TILT_DEG, tilt_azimuth_deg=tilt_az[w])
                 twin = SimulatedSensor(grade, **{**kw, "quantize": True, "place": twin_place})
-                k_est, k_sig = _calibrate(twin)
+                k_est, k_sig = _calibrate(twin, grade)
                 sen = SimulatedSensor(sgrade, **{**kw, "seed": s.spawn(1)[0]}, R_SG=twin.R_SG)
                 k_true = sen.k_true
                 assert np.allclose(k_true, twin.k_true)
             else:
                 sen = SimulatedSensor(sgrade, **kw)
-                k_est, k_sig = _calibrate(sen)
+                k_est, k_sig = _calibrate(sen, grade)
                 k_true = sen.k_true
             out.z_err.append(float(angle_between_deg(k_est, k_true)))
             out.z_sigma.append(float(k_sig))

@@ -334,3 +334,67 @@ def test_camber_refuses_bad_input() -> None:
         camber_deg(sensor_frame(E_Z), [0, 0, 0], "left")
     with pytest.raises(CalibrationError, match="up_G must be a 3-vector"):
         camber_deg(sensor_frame(E_Z), [0, 1], "left")
+
+
+# --------------------------------------------------------------------- honest σ (issue 10)
+
+
+def test_estimated_sigma_covers_95_percent_with_few_residuals() -> None:
+    """σ from the residuals (6 dof at five poses): 2.45σ must still hold ~95%, not the F(2, 6) law's 87.5%."""
+    rng = np.random.default_rng(7)
+    sigma = 0.01 / np.sqrt(200)
+    p = make_poses([0.0, 90.0, 180.0, 270.0, 0.0], zero_turn_deg=3.0)
+    within = []
+    for _ in range(600):
+        est = estimate_z_axis(p + rng.normal(0.0, sigma, p.shape))
+        within.append(angle_between_deg(est.k, K_TRUE) < 2.45 * est.sigma_deg)
+    # 95% expected; binomial sd at 600 trials 0.009 (the uncorrected σ gives 0.875)
+    assert 0.925 < np.mean(within) < 0.975
+    assert estimate_z_axis(p + rng.normal(0.0, sigma, p.shape)).coverage_factor == pytest.approx(1.310, abs=1e-3)
+    assert estimate_z_axis(p, sigma_deg=sigma).coverage_factor == 1.0
+
+
+def _gyro_poses(M: np.ndarray, turns_deg: list[float]) -> np.ndarray:
+    """Euler sets a gyro with scale-factor/cross-axis matrix M reports after CCW turns about K_TRUE (in G).
+
+    Integrates the small error E = ∫ R_G0G·M·k dψ along the path (0.1° steps), as the simulator does.
+    """
+    out = []
+    E = np.zeros(3)
+    psi_prev = 0.0
+    for target in turns_deg:
+        for psi in np.arange(psi_prev, target, 0.1):
+            E += rotation_about(K_TRUE, psi + 0.05) @ (M @ K_TRUE) * np.deg2rad(0.1)
+        psi_prev = target
+        R = rotation_about(E / np.linalg.norm(E), np.linalg.norm(E), degrees=False) if E.any() else np.eye(3)
+        out.append(matrix_to_euler(R @ rotation_about(K_TRUE, target)))
+    return np.array(out)
+
+
+def test_gyro_matrix_term_predicts_the_axis_error() -> None:
+    """The fit sees the apparent axis: its error from M matches the propagated sensitivity, and σ carries it."""
+    M = 1e-6 * np.array([[800.0, -250.0, 300.0], [120.0, -600.0, -280.0], [90.0, 310.0, 500.0]])
+    p = _gyro_poses(M, [0.0, 90.0, 180.0, 270.0, 360.0])
+    est = estimate_z_axis(p, sigma_deg=1e-5, gyro_scale_ppm=700.0, gyro_cross_axis_ppm=290.0)
+    err = np.rad2deg(est.tangent_basis @ K_TRUE)  # (minus) k's error on the tangent axes
+    assert np.linalg.norm(err) > 0.005  # M tilts the fitted axis by far more than the noise
+    from toecan.calibration import _gyro_matrix_sensitivity, _jacobian  # the first-order model itself
+
+    psi = np.deg2rad(est.turn_angles_deg)
+    G = _gyro_matrix_sensitivity(est.k, psi, est.tangent_basis, _jacobian(est.k, psi, est.tangent_basis))
+    predicted = np.rad2deg(G @ (M @ K_TRUE))
+    assert np.allclose(-err, predicted, atol=0.1 * np.linalg.norm(err)), (err, predicted)
+    assert est.sigma_gyro_deg > 0.005 and est.sigma_deg >= est.sigma_gyro_deg
+    assert estimate_z_axis(p, sigma_deg=1e-5).sigma_gyro_deg == 0.0
+
+
+def test_quantisation_bias_by_hand() -> None:
+    from toecan.calibration import quantisation_bias_deg
+
+    lsb = 180.0 / 32768.0
+    assert quantisation_bias_deg(0.0, lsb) == pytest.approx(lsb / np.sqrt(12.0), rel=0.01)
+    assert quantisation_bias_deg(0.01, lsb) < 1e-12  # 0.01° noise dithers the 0.0055° steps
+    assert 0.0005 < quantisation_bias_deg(0.001, lsb) < 0.0015
+    assert quantisation_bias_deg(0.001, 0.0) == 0.0
+    with pytest.raises(CalibrationError, match="pose_floor_deg"):
+        estimate_z_axis(make_poses([0.0, 90.0, 180.0]), pose_floor_deg=-1.0)

@@ -34,6 +34,7 @@ __all__ = [
     "theorem1_z_axis",
     "ZAxisEstimate",
     "estimate_z_axis",
+    "quantisation_bias_deg",
     "check_plausible",
     "SensorFrame",
     "sensor_frame",
@@ -222,6 +223,11 @@ class ZAxisEstimate:
             measured; fitted are the reference orientation (3), k (2) and the
             N − 1 turns.
         k_eig: the closed-form all-pairs eigenvector estimate the fit starts from.
+        sigma_noise_deg: the part of ``sigma_deg`` from the pose noise alone (per tangential axis).
+        sigma_gyro_deg: the part from the gyro's scale-factor/cross-axis matrix M, propagated from the
+            datasheet figures given (0 when none were): the fit sees the apparent axis, not k.
+        coverage_factor: the factor the pose-noise part was widened by so that 2.45σ holds 95% of the
+            errors although σ_pose was estimated from 2N − 4 residual degrees of freedom (1 when given).
     """
 
     k: Array
@@ -236,6 +242,9 @@ class ZAxisEstimate:
     sigma_estimated: bool
     dof: int
     k_eig: Array
+    sigma_noise_deg: float = 0.0
+    sigma_gyro_deg: float = 0.0
+    coverage_factor: float = 1.0
 
 
 def _skew(v: Array) -> Array:
@@ -316,7 +325,64 @@ def _jacobian(k: Array, psi: Array, basis: Array) -> Array:
     return J
 
 
-def estimate_z_axis(poses: ArrayLike, sigma_deg: float | None = None, max_iterations: int = 20) -> ZAxisEstimate:
+def _f2_quantile(p: float, dof: int) -> float:
+    """Quantile of the F(2, dof) law (closed form: P(F ≤ x) = 1 − (1 + 2x/dof)^(−dof/2))."""
+    return 0.5 * dof * ((1.0 - p) ** (-2.0 / dof) - 1.0)
+
+
+#: The 2-D 95% radius in units of the per-axis σ: √(χ²₂(0.95)) = √(−2 ln 0.05) ≈ 2.45.
+_R95 = float(np.sqrt(-2.0 * np.log(0.05)))
+
+
+def quantisation_bias_deg(std_deg: float, resolution_deg: float) -> float:
+    """1σ bias of the mean of samples quantised to ``resolution_deg`` steps with noise ``std_deg``.
+
+    The mean's bias is a periodic function of where the truth falls between steps, with harmonics of
+    amplitude ``Δ/(πm)·exp(−2π²m²σ²/Δ²)``; this is their RMS over that position (Δ/√12 at σ = 0,
+    negligible for σ ≳ Δ). Averaging more samples does not remove it.
+    """
+    if resolution_deg <= 0.0:
+        return 0.0
+    r = (float(std_deg) / resolution_deg) ** 2
+    total = 0.0
+    for m in range(1, 40):
+        term = float(np.exp(-4.0 * np.pi**2 * m * m * r))
+        if term == 0.0:
+            break
+        total += term / (2.0 * np.pi**2 * m * m)
+    return float(np.sqrt(total) * resolution_deg)
+
+
+def _gyro_matrix_sensitivity(k: Array, psi: Array, basis: Array, J: Array) -> Array:
+    """d(k's tangential error, rad)/d(u = M·k, rad/rad): (2, 3).
+
+    A gyro that reports (I + M)·ω turns the pose reached after a turn ψ about k by the extra rotation
+    E = A·W(ψ)·M·k (in G0), W(ψ) = ∫₀^ψ Rot(k, ψ') dψ' = sin ψ·I + (1 − cos ψ)·[k]× + (ψ − sin ψ)·k·kᵀ.
+    Its tangential part depends only on ψ mod 360° (the path does not matter), its part along k only
+    shifts the turn. The pose's residual moves by Pᵢᵀ·W(ψᵢ)·u, and the fit's least-squares solution
+    maps that onto k.
+    """
+    K = _skew(k)
+    kk = np.outer(k, k)
+    rows = []
+    for p_i in psi:
+        W = np.sin(p_i) * np.eye(3) + (1.0 - np.cos(p_i)) * K + (p_i - np.sin(p_i)) * kk
+        P = rotation_about(k, float(p_i), degrees=False)
+        rows.append(P.T @ W)
+    D = np.vstack(rows)  # (3N, 3): residual change per unit u
+    step = np.linalg.pinv(J) @ D  # parameter change per unit u
+    return step[3:5, :]
+
+
+def estimate_z_axis(
+    poses: ArrayLike,
+    sigma_deg: float | None = None,
+    max_iterations: int = 20,
+    *,
+    gyro_scale_ppm: float = 0.0,
+    gyro_cross_axis_ppm: float = 0.0,
+    pose_floor_deg: float = 0.0,
+) -> ZAxisEstimate:
     """The housing z-axis ``k`` in G from N ≥ 3 flat poses on the platform, with its uncertainty.
 
     ``poses``: (N, 3) averaged Euler sets (yaw, pitch, roll, degrees) relative
@@ -347,8 +413,21 @@ def estimate_z_axis(poses: ArrayLike, sigma_deg: float | None = None, max_iterat
     Raises CalibrationError for fewer than 3 poses, non-finite input, a
     non-positive ``sigma_deg``, turns that all stay below ``MIN_TURN_DEG`` of
     each other, or a fitted k more than ``MAX_GYRO_TILT_DEG`` from the gyro z-axis.
+    ``gyro_scale_ppm`` / ``gyro_cross_axis_ppm``: the gyro's 1σ scale-factor and cross-axis errors
+    (datasheet figures, ppm), which no fit of Euler sets can remove: the turns are about the apparent
+    axis (I + M)·k. Their effect on k (``_gyro_matrix_sensitivity``) is added to the covariance.
+    With ``sigma_deg`` None the pose-noise part is widened by √(2·F₂,dof(0.95))/2.45 (1.310 at five
+    poses), so that 2.45σ still holds 95% of the errors with σ estimated from few residuals.
+    ``pose_floor_deg``: a per-pose, per-axis error the residuals cannot show (e.g. the quantisation
+    bias of averaged bus samples, ``quantisation_bias_deg``: the same at the 0° and 360° poses),
+    added in quadrature to the pose noise.
+
     It does not judge the residuals: call ``check_plausible`` for that.
     """
+    for name, v in (("gyro_scale_ppm", gyro_scale_ppm), ("gyro_cross_axis_ppm", gyro_cross_axis_ppm),
+                    ("pose_floor_deg", pose_floor_deg)):
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (np.isfinite(v) and v >= 0.0):
+            raise CalibrationError(f"{name} must be a finite number ≥ 0 (ppm, 1σ), got {v!r}")
     p = _pose_array(poses)
     if sigma_deg is not None:
         if not (np.isfinite(sigma_deg) and sigma_deg > 0.0):
@@ -405,7 +484,16 @@ def estimate_z_axis(poses: ArrayLike, sigma_deg: float | None = None, max_iterat
         estimated = False
     J = _jacobian(k, psi, basis)
     # Full rank once two poses are MIN_TURN_DEG apart (checked above).
-    cov = np.linalg.inv(J.T @ J)[3:5, 3:5] * sigma_pose**2
+    factor = float(np.sqrt(2.0 * _f2_quantile(0.95, dof)) / _R95) if estimated else 1.0
+    cov_noise = np.linalg.inv(J.T @ J)[3:5, 3:5] * ((factor * sigma_pose) ** 2 + float(pose_floor_deg) ** 2)
+    cov_gyro = np.zeros((2, 2))
+    if gyro_scale_ppm > 0.0 or gyro_cross_axis_ppm > 0.0:
+        s_m = np.full((3, 3), 1e-6 * float(gyro_cross_axis_ppm))
+        np.fill_diagonal(s_m, 1e-6 * float(gyro_scale_ppm))
+        cov_u = np.diag((s_m**2) @ (k**2))  # u = M·k, M's entries independent
+        G = _gyro_matrix_sensitivity(k, psi, basis, J)
+        cov_gyro = np.rad2deg(np.rad2deg(G @ cov_u @ G.T))
+    cov = cov_noise + cov_gyro
     return ZAxisEstimate(
         k=k,
         sigma_deg=float(np.sqrt(np.trace(cov) / 2.0)),
@@ -419,6 +507,9 @@ def estimate_z_axis(poses: ArrayLike, sigma_deg: float | None = None, max_iterat
         sigma_estimated=estimated,
         dof=dof,
         k_eig=k_eig,
+        sigma_noise_deg=float(np.sqrt(np.trace(cov_noise) / 2.0)),
+        sigma_gyro_deg=float(np.sqrt(np.trace(cov_gyro) / 2.0)),
+        coverage_factor=factor,
     )
 
 

@@ -245,9 +245,10 @@ def run_demo(
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
     if config is not None:
         cfg = config
-    else:  # the integrator knows its sensors' datasheet: angle random walk and turn-on bias
+    else:  # the integrator knows its sensors' datasheet: angle random walk, turn-on bias, gyro scale/cross-axis
         g = GRADES[chosen]
-        cfg = MasterConfig.quick(arw_deg_per_rt_h=g.arw_deg_per_rt_h, bias_prior_deg_per_h=g.turn_on_bias_deg_per_h)
+        cfg = MasterConfig.quick(arw_deg_per_rt_h=g.arw_deg_per_rt_h, bias_prior_deg_per_h=g.turn_on_bias_deg_per_h,
+                                 gyro_scale_ppm=g.scale_factor_ppm, gyro_cross_axis_ppm=g.cross_axis_ppm)
     vspec = VehicleSpec.load(spec) if isinstance(spec, str) else spec
     ch = channel or f"toecan-demo-{os.getpid()}-{next(_channels)}"
     motions = {"turn": 1.0, "transfer": 1.5, "mount": 2.0, "roll": 2.0, **(motion_s or {})}

@@ -102,7 +102,9 @@ class MasterConfig:
       ``min_drift_period_s`` the gyro drift estimator, with the sensor's
       datasheet figures where known: ``arw_deg_per_rt_h`` (angle random walk;
       None = estimated from the samples) and ``bias_prior_deg_per_h`` (1σ
-      turn-on bias; None = no prior); ``camber_source``;
+      turn-on bias; None = no prior), ``gyro_scale_ppm`` / ``gyro_cross_axis_ppm`` (1σ
+      scale-factor and cross-axis errors: no z-axis fit can remove them, so they widen the
+      calibration's σ; None = 0); ``camber_source``;
       ``reading_interval_s`` how often a live reading is published.
     Procedure:
       ``calibration`` plan; limits ``max_residual_deg`` (sensor moved),
@@ -134,6 +136,8 @@ class MasterConfig:
     min_drift_period_s: float = 3.0
     arw_deg_per_rt_h: float | None = None
     bias_prior_deg_per_h: float | None = None
+    gyro_scale_ppm: float | None = None
+    gyro_cross_axis_ppm: float | None = None
     camber_source: Literal["gyro", "accel"] = "gyro"
     reading_interval_s: float = 0.1
     calibration: CalibrationPlan = field(default_factory=CalibrationPlan)
@@ -172,7 +176,7 @@ class MasterConfig:
             _positive(name, getattr(self, name))
         _positive("fixture_dwell_s", self.fixture_dwell_s, allow_zero=True)
         _positive("reanchor_sigma_deg", self.reanchor_sigma_deg, allow_zero=True)
-        for name in ("arw_deg_per_rt_h", "bias_prior_deg_per_h"):
+        for name in ("arw_deg_per_rt_h", "bias_prior_deg_per_h", "gyro_scale_ppm", "gyro_cross_axis_ppm"):
             if getattr(self, name) is not None:
                 _positive(name, getattr(self, name), allow_zero=True)
         if self.camber_source not in ("gyro", "accel"):

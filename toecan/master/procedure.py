@@ -51,10 +51,11 @@ from toecan.calibration import (
     ZAxisEstimate,
     check_plausible,
     estimate_z_axis,
+    quantisation_bias_deg,
     sensor_frame,
     theorem1_z_axis,
 )
-from toecan.estimators import EstimatorError
+from toecan.estimators import EULER_BUS_LSB_DEG, EstimatorError
 from toecan.geometry import angle_between_deg, axis_angle, euler_to_matrix
 from toecan.protocol import (
     POSE_DEG_PER_LSB,
@@ -597,7 +598,11 @@ class Procedure:
         cfg = self.ctx.config
         eulers = np.array([p.euler_deg for p in poses])
         try:
-            est: ZAxisEstimate = estimate_z_axis(eulers)
+            # the datasheet's gyro matrix and the bus LSB's quantisation bias (the residuals show neither)
+            floor = max(quantisation_bias_deg(p.std_deg, EULER_BUS_LSB_DEG) for p in poses)
+            est: ZAxisEstimate = estimate_z_axis(
+                eulers, gyro_scale_ppm=cfg.gyro_scale_ppm or 0.0, gyro_cross_axis_ppm=cfg.gyro_cross_axis_ppm or 0.0,
+                pose_floor_deg=floor)
         except CalibrationError as exc:
             text = str(exc)
             if "too small" in text:
