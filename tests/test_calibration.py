@@ -398,3 +398,70 @@ def test_quantisation_bias_by_hand() -> None:
     assert quantisation_bias_deg(0.001, 0.0) == 0.0
     with pytest.raises(CalibrationError, match="pose_floor_deg"):
         estimate_z_axis(make_poses([0.0, 90.0, 180.0]), pose_floor_deg=-1.0)
+
+
+# --------------------------------------------------------------------- camber from gravity (issue 10)
+
+
+def _platform_accels(poses: np.ndarray, up_G0: np.ndarray, bias_G: np.ndarray) -> np.ndarray:
+    """What a still accelerometer with bias reads at each pose: R_iᵀ·up_G0 + b (in G)."""
+    Rs = euler_to_matrix(poses[:, 0], poses[:, 1], poses[:, 2])
+    return np.einsum("nji,j->ni", Rs, up_G0) + bias_G
+
+
+def test_gravity_reference_tells_tilt_bias_and_cancels_the_z_axis_error() -> None:
+    from toecan.calibration import fit_gravity_reference, gravity_camber_deg
+
+    turns = [0.0, 90.0, 180.0, 270.0, 0.0]
+    tilt_axis = np.array([0.6, 0.8, 0.0])
+    platform = rotation_about(tilt_axis, 0.5)  # a platform 0.5° out of level
+    W_P_G = [platform @ rotation_about(E_Z, t) @ R_GS.T for t in turns]  # gyro axes in the world
+    G0 = W_P_G[0]
+    poses = np.array([matrix_to_euler(G0.T @ R) for R in W_P_G])
+    up_G0 = G0.T @ E_Z
+    bias = np.array([0.012, -0.008, 0.015])  # g, a consumer-size bias, along k too
+    ref = fit_gravity_reference(poses, _platform_accels(poses, up_G0, bias), K_TRUE)
+    assert ref.tilt_deg == pytest.approx(0.5, abs=1e-6)
+    # a z-axis 0.3° off the truth (what a gyro cross-axis error does to the fit)
+    k_hat = rotation_about(np.cross(K_TRUE, E_X), 0.3) @ K_TRUE
+    frame = sensor_frame(k_hat)
+    for side, sign in (("left", -1.0), ("right", 1.0)):
+        for camber in (-1.5, 0.0, 0.8):
+            # on the wheel: the housing rolled by the camber about its x axis, gravity read with the same bias
+            up_S = np.array([0.0, sign * np.sin(np.radians(camber)), np.cos(np.radians(camber))])
+            a = R_GS @ up_S + bias
+            c, sigma = gravity_camber_deg(frame, ref, a, side)
+            assert c == pytest.approx(camber, abs=1e-3)  # second order (bias × camber, k error × camber)
+            naive = camber_deg(frame, a, side)  # the raw accelerometer: bias and k error in full
+            assert abs(naive - camber) > 0.2
+            assert sigma == pytest.approx(0.0, abs=1e-6)  # noiseless poses, no floor given
+
+
+def test_gravity_camber_sigma_covers_its_errors_seeded() -> None:
+    from toecan.calibration import fit_gravity_reference, gravity_camber_deg
+
+    rng = np.random.default_rng(11)
+    poses = make_poses([0.0, 90.0, 180.0, 270.0, 0.0])
+    Rs = euler_to_matrix(poses[:, 0], poses[:, 1], poses[:, 2])
+    up_G0 = Rs[0] @ K_TRUE
+    frame = sensor_frame(K_TRUE)
+    noise = 0.0005 / np.sqrt(200)  # 0.5 mg per sample, 200 samples per mean
+    within = []
+    for _ in range(400):
+        bias = rng.normal(0.0, 0.001, 3)
+        acc = _platform_accels(poses, up_G0, bias) + rng.normal(0.0, noise, (5, 3))
+        ref = fit_gravity_reference(poses, acc, K_TRUE)
+        a = R_GS @ np.array([0.0, -np.sin(np.radians(1.0)), np.cos(np.radians(1.0))]) + bias + rng.normal(0, noise, 3)
+        c, s = gravity_camber_deg(frame, ref, a, "left", accel_sem_g=noise)
+        within.append(abs(c - 1.0) < 1.96 * s)
+    assert 0.92 < np.mean(within) < 0.99
+
+
+def test_gravity_reference_refuses_bad_input() -> None:
+    from toecan.calibration import fit_gravity_reference
+
+    poses = make_poses([0.0, 90.0, 180.0])
+    with pytest.raises(CalibrationError, match="accel_g"):
+        fit_gravity_reference(poses, np.zeros((2, 3)), K_TRUE)
+    with pytest.raises(CalibrationError, match="turn enough"):
+        fit_gravity_reference(make_poses([0.0, 0.0, 0.0]), np.tile(K_TRUE, (3, 1)), K_TRUE)

@@ -40,6 +40,10 @@ __all__ = [
     "sensor_frame",
     "heading_deg",
     "camber_deg",
+    "ACCEL_BUS_LSB_G",
+    "GravityReference",
+    "fit_gravity_reference",
+    "gravity_camber_deg",
 ]
 
 Array = NDArray[np.float64]
@@ -334,16 +338,19 @@ def _f2_quantile(p: float, dof: int) -> float:
 _R95 = float(np.sqrt(-2.0 * np.log(0.05)))
 
 
-def quantisation_bias_deg(std_deg: float, resolution_deg: float) -> float:
+def quantisation_bias_deg(std_deg: float, resolution_deg: float, observed: bool = False) -> float:
     """1σ bias of the mean of samples quantised to ``resolution_deg`` steps with noise ``std_deg``.
 
     The mean's bias is a periodic function of where the truth falls between steps, with harmonics of
     amplitude ``Δ/(πm)·exp(−2π²m²σ²/Δ²)``; this is their RMS over that position (Δ/√12 at σ = 0,
-    negligible for σ ≳ Δ). Averaging more samples does not remove it.
+    negligible for σ ≳ Δ). Averaging more samples does not remove it. Any unit (degrees, g).
+    ``observed``: ``std_deg`` is the standard deviation of the quantised samples themselves, which
+    the steps inflate; Sheppard's correction σ² − Δ²/12 recovers the sensor's own noise.
     """
     if resolution_deg <= 0.0:
         return 0.0
-    r = (float(std_deg) / resolution_deg) ** 2
+    var = float(std_deg) ** 2 - (resolution_deg**2 / 12.0 if observed else 0.0)
+    r = max(var, 0.0) / resolution_deg**2
     total = 0.0
     for m in range(1, 40):
         term = float(np.exp(-4.0 * np.pi**2 * m * m * r))
@@ -639,3 +646,129 @@ def camber_deg(frame: SensorFrame, up_G: ArrayLike, side: Literal["left", "right
     y = -up_S[..., 1] if side == "left" else up_S[..., 1]
     out = np.rad2deg(np.arctan2(y, up_S[..., 2]))
     return float(out) if np.ndim(out) == 0 else out
+
+
+# ---------------------------------------------------------------------------
+# gravity: the housing normal as the accelerometer sees it, and camber from it
+
+
+#: The v1 bus resolution of an acceleration (INTEGER16, 16/32768 g per LSB, object 0x2001).
+ACCEL_BUS_LSB_G = 16.0 / 32768.0
+
+
+@dataclass(frozen=True, eq=False)
+class GravityReference:
+    """The accelerometer's reading of the housing normal on the platform, for camber from gravity.
+
+    On the platform the still accelerometer reads ``a_i = c + R_iᵀ·v`` in G: ``c = k·cos τ + b`` is
+    fixed in the housing (the housing normal seen by gravity, plus the accelerometer bias b) and
+    ``v`` (in G0, perpendicular to the platform normal) is the platform's tilt τ, which turns with
+    the sensor. On a wheel the same accelerometer reads ``up_G + b``; with ``b̂ = c − ‖c‖·k̂``
+    (k̂ the gyro's z-axis), ``a − b̂ = up_G + (k̂ − k)`` to first order, so camber in the frame of k̂
+    comes out free of both b and k̂'s error (the gyro's scale-factor/cross-axis tilt of k̂ cancels).
+    The bias must be the same as on the platform: one power cycle (ZERO keeps it, a reboot does not).
+
+    Attributes: ``c_g`` (3,) in G, g; ``cov_c_g2`` (3, 3), g²; ``bias_g`` = b̂;
+    ``tilt_deg`` the platform's tilt from the vertical (τ) and ``tilt_sigma_deg``;
+    ``sigma_pose_g`` the per-axis noise of one pose's mean accelerometer vector (given or from the
+    residuals, ``dof`` = 3N − 5); ``floor_g`` the per-axis bias the residuals cannot show
+    (quantisation), included in ``cov_c_g2``.
+    """
+
+    c_g: Array
+    cov_c_g2: Array
+    bias_g: Array
+    tilt_deg: float
+    tilt_sigma_deg: float
+    sigma_pose_g: float
+    dof: int
+    floor_g: float
+
+
+def fit_gravity_reference(
+    poses_deg: ArrayLike,
+    accel_g: ArrayLike,
+    k: ArrayLike,
+    *,
+    sigma_pose_g: float | None = None,
+    floor_g: float = 0.0,
+) -> GravityReference:
+    """Fit ``a_i = c + R_iᵀ·v`` to the platform poses' mean accelerometer vectors (see ``GravityReference``).
+
+    ``poses_deg``: (N, 3) Euler sets of the z-axis calibration; ``accel_g``: (N, 3) their mean
+    accelerometer vectors in G; ``k``: the fitted housing z-axis in G. N ≥ 3 poses that turn by
+    at least ``MIN_TURN_DEG`` (the tilt is told from the housing-fixed c by the turns). σ of each
+    pose's mean: given, or from the residuals widened by the F(3, dof) bound's Student-like
+    factor √(dof/(dof − 2)) (few residuals underestimate it).
+    """
+    p = _pose_array(poses_deg)
+    a = np.asarray(accel_g, dtype=float)
+    if a.shape != p.shape or not np.all(np.isfinite(a)):
+        raise CalibrationError(f"accel_g must be a finite (N, 3) array like the poses, got shape {a.shape}")
+    kv = _vectors(k, "k")
+    kv = kv / np.linalg.norm(kv)
+    n = len(p)
+    Rs = euler_to_matrix(p[:, 0], p[:, 1], p[:, 2])
+    normal = np.mean(Rs @ kv, axis=0)  # the platform normal in G0
+    normal /= np.linalg.norm(normal)
+    B = _tangent_basis(normal).T  # (3, 2): v = B·w
+    rows = np.zeros((3 * n, 5))
+    for i in range(n):
+        rows[3 * i:3 * i + 3, 0:3] = np.eye(3)
+        rows[3 * i:3 * i + 3, 3:5] = Rs[i].T @ B
+    y = a.reshape(-1)
+    N = rows.T @ rows
+    if np.linalg.cond(N) > 1e8:
+        raise CalibrationError("the poses do not turn enough to tell the platform's tilt from the housing's normal")
+    sol = np.linalg.solve(N, rows.T @ y)
+    resid = y - rows @ sol
+    dof = 3 * n - 5
+    if sigma_pose_g is None:
+        s2 = float(resid @ resid) / dof if dof > 0 else 0.0
+        widen = dof / (dof - 2.0) if dof > 2 else 3.0
+        sigma = float(np.sqrt(s2 * widen))
+    else:
+        if not (np.isfinite(sigma_pose_g) and sigma_pose_g >= 0):
+            raise CalibrationError(f"sigma_pose_g must be ≥ 0, got {sigma_pose_g!r}")
+        sigma = float(sigma_pose_g)
+    if not (np.isfinite(floor_g) and floor_g >= 0):
+        raise CalibrationError(f"floor_g must be ≥ 0, got {floor_g!r}")
+    cov = np.linalg.inv(N) * sigma**2
+    c = sol[0:3]
+    v = B @ sol[3:5]
+    # the floor: along k (≈1 g at every pose) the same step bias at every pose; across k the poses'
+    # tilts put the truth at different places between steps, so those biases average over the poses
+    kk = np.outer(kv, kv)
+    cov_c = cov[0:3, 0:3] + float(floor_g) ** 2 * (kk + (np.eye(3) - kk) / n)
+    g = float(np.linalg.norm(c))
+    tilt = float(np.degrees(np.arcsin(min(float(np.linalg.norm(v)), 1.0))))  # |v| = sin τ in units of 1 g
+    tilt_sigma = float(np.degrees(np.sqrt(np.trace(cov[3:5, 3:5]) / 2.0)))
+    # gravity is 1 g: the bias along k is c's excess over cos τ (a bias along k would scale camber)
+    return GravityReference(c_g=c, cov_c_g2=cov_c, bias_g=c - np.cos(np.radians(tilt)) * kv, tilt_deg=tilt, tilt_sigma_deg=tilt_sigma,
+                            sigma_pose_g=sigma, dof=dof, floor_g=float(floor_g))
+
+
+def gravity_camber_deg(
+    frame: SensorFrame,
+    ref: GravityReference,
+    accel_mean_g: ArrayLike,
+    side: Literal["left", "right"],
+    accel_sem_g: ArrayLike | float = 0.0,
+    floor_g: float = 0.0,
+) -> tuple[float, float]:
+    """Camber (degrees) and its 1σ from a wheel's mean accelerometer vector and the platform's gravity.
+
+    ``camber_deg(frame, a − b̂)`` (``GravityReference``). σ: the lateral (housing y) error of the
+    wheel's mean (``accel_sem_g`` per G axis, plus a quantisation ``floor_g``) and of c, over 1 g.
+    """
+    a = _vectors(accel_mean_g, "accel_mean_g")
+    if a.shape != (3,):
+        raise CalibrationError(f"accel_mean_g must be one 3-vector, got shape {a.shape}")
+    up = a - ref.bias_g
+    c = float(camber_deg(frame, up, side))
+    g = float(np.linalg.norm(up))
+    j = frame.j
+    sem = np.broadcast_to(np.asarray(accel_sem_g, dtype=float), (3,))
+    var_now = float(np.sum((sem * j) ** 2)) + float(floor_g) ** 2
+    var_ref = float(j @ ref.cov_c_g2 @ j)
+    return c, float(np.degrees(np.sqrt(var_now + var_ref) / g))
