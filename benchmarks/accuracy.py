@@ -61,9 +61,26 @@ RATE_HZ = 100
 POSE_SAMPLES = 200  # 2 s per pose
 SETTLE_S = 0.5  # wait after a turn before averaging
 TURN_S = 1.0
-FIXTURE_S = 10.0
-WHEEL_S = 10.0
 MOUNT_S = 3.0
+
+
+@dataclass(frozen=True)
+class Procedure:
+    """The still periods of the toe procedure (s): the dwell in the fixture before the reference
+    (its last 2 s), and each still block on the wheel (before and after the runout roll; the reading
+    is its last 2 s)."""
+
+    fixture_s: float = 30.0
+    wheel_s: float = 3.5
+
+
+#: The procedure toecan recommends (issue 10, item 6): the ARW floor grows with the time from the
+#: reference to the reading, so the dwell that estimates the drift comes before the reference (it
+#: costs nothing there) and the wheel dwells are as short as the stationarity check allows
+#: (1.5 s settle + the 2 s window); the transfer itself is the technician's part.
+RECOMMENDED = Procedure()
+#: The timings of this benchmark before issue 10 (10 s in the fixture, 10 s on the wheel).
+BEFORE = Procedure(fixture_s=10.0, wheel_s=10.0)
 BAR_DEG = 0.02
 
 
@@ -285,6 +302,10 @@ class Trials:
 
 
 MODES = ("no drift correction", "drift fit", "drift fit + bias prior")
+#: Transfer times of the full run (s, from the reference to the first wheel block).
+TRANSFERS = (5.0, 20.0, 60.0, 180.0)
+CAMBER_METHODS = ("gyro", "accel")
+DEFAULT_CAMBER = "gyro"
 RECOMMENDED_MODE = MODES[2]
 
 
@@ -299,14 +320,15 @@ def _calibrate(sen: SimulatedSensor, grade: ImuGrade) -> tuple[np.ndarray, float
 
 def run_trials(
     scenario: Scenario, trials: int, seed: int, transfers: list[float], *, camber_method: str = "gyro",
-    verbose: bool = False,
+    verbose: bool = False, procedure: Procedure = RECOMMENDED,
 ) -> Trials:
     """Simulate ``trials`` vehicles of four wheels under ``scenario`` and collect errors and σ.
 
     Per wheel: calibrate (recommended 5-pose procedure on the platform, tilted ``PLATFORM_TILT_DEG``
-    when "platform tilt" is on), zero in the fixture (10 s still, reference = last 2 s), mount, then at
-    each transfer time a 10 s still block, and when "runout" is on (clamp runout ``RUNOUT_DEG``) the
-    two-point runout step: roll 180°, a second 10 s block, the reading compensated. One simulated run
+    when "platform tilt" is on), zero in the fixture (``procedure.fixture_s`` still, reference = last
+    2 s), mount, then at each transfer time (from the end of the fixture dwell) a still block of
+    ``procedure.wheel_s``, and when "runout" is on (clamp runout ``RUNOUT_DEG``) the two-point runout
+    step: roll 180°, a second block, the reading compensated. One simulated run
     per wheel serves every transfer time; each has its own estimator (the zeroing deep-copied).
     Without "z-axis error" the frame is the true one; with it alone, the frame comes from a twin
     sensor of the full grade calibrated on the same platform, and the measuring sensor is error-free.
@@ -350,7 +372,7 @@ def run_trials(
             frame = sensor_frame(k_est if use_est else k_true)
             sen.place_in_fixture(duration_s=2.0)
             sen.advance(2.0 + SETTLE_S)
-            fixture = sen.read(int(FIXTURE_S * RATE_HZ))
+            fixture = sen.read(int(procedure.fixture_s * RATE_HZ))
             t_end_fixture = sen.time_s
             sen.mount(w, toe_true[w], camber_true[w], runout, duration_s=MOUNT_S)
             zeroed = WheelEstimator(w, frame, arw_deg_per_rt_h=grade.arw_deg_per_rt_h,
@@ -370,13 +392,13 @@ def run_trials(
                 try:
                     if zeroed_error is not None:
                         raise zeroed_error
-                    block = sen.read(int(WHEEL_S * RATE_HZ))
+                    block = sen.read(int(procedure.wheel_s * RATE_HZ))
                     est.push_block(block.t_s, block.euler_deg, block.accel_g)
                     if runout:
                         est.capture_runout(0)
                         sen.roll_wheel(180.0, duration_s=ROLL_S)
                         sen.advance(ROLL_S + SETTLE_S)
-                        block = sen.read(int(WHEEL_S * RATE_HZ))
+                        block = sen.read(int(procedure.wheel_s * RATE_HZ))
                         est.push_block(block.t_s, block.euler_deg, block.accel_g)
                         est.capture_runout(1)
                 except EstimatorError as exc:  # a still block judged not still: the wheel has no reading
@@ -516,12 +538,11 @@ def print_long(rows: list[LongRow]) -> None:
 
 
 def measure(grades: list[str], trials: int, seed: int, transfers: list[float], camber_method: str = "gyro",
-            verbose: bool = False) -> tuple[list[Trials], dict[str, Trials]]:
-    """The recommended procedure per grade with every error source on, and its floor run."""
-    full = [run_trials(Scenario.full(g), trials, seed, transfers, camber_method=camber_method, verbose=verbose)
-            for g in grades]
-    floors = {g: run_trials(Scenario.floor(g), trials, seed, transfers, camber_method=camber_method)
-              for g in grades}
+            verbose: bool = False, procedure: Procedure = RECOMMENDED) -> tuple[list[Trials], dict[str, Trials]]:
+    """The procedure per grade with every error source on, and its floor run."""
+    kw = dict(camber_method=camber_method, procedure=procedure)
+    full = [run_trials(Scenario.full(g), trials, seed, transfers, verbose=verbose, **kw) for g in grades]
+    floors = {g: run_trials(Scenario.floor(g), trials, seed, transfers, **kw) for g in grades}
     return full, floors
 
 
@@ -535,7 +556,13 @@ def main(argv: list[str] | None = None) -> int:
                     help="comma-separated transfer times, s (default 15,60,180; --quick: 60)")
     ap.add_argument("--grades", type=str, default="consumer,industrial,navigation",
                     help="comma-separated grades of the toe rows")
-    ap.add_argument("--camber", choices=("gyro", "accel"), default="gyro", help="camber source")
+    ap.add_argument("--camber", choices=CAMBER_METHODS, default=DEFAULT_CAMBER, help="camber source")
+    ap.add_argument("--fixture-s", type=float, default=RECOMMENDED.fixture_s,
+                    help=f"still time in the fixture before the reference, s (default {RECOMMENDED.fixture_s:g})")
+    ap.add_argument("--wheel-s", type=float, default=RECOMMENDED.wheel_s,
+                    help=f"each still block on the wheel, s (default {RECOMMENDED.wheel_s:g})")
+    ap.add_argument("--sigma", choices=("honest", "before"), default="honest",
+                    help="z-axis σ as stated now, or from the residuals alone as before issue 10")
     ap.add_argument("--json", action="store_true",
                     help="print one JSON object {\"rows\": [...]} (issue 10's keys) and nothing else")
     args = ap.parse_args(argv)
@@ -548,8 +575,12 @@ def main(argv: list[str] | None = None) -> int:
     unknown = [g for g in toe_grades if g not in GRADES]
     if unknown:
         ap.error(f"unknown grade(s) {', '.join(unknown)}; known: {', '.join(sorted(GRADES))}")
+    if not (args.fixture_s >= 3.0 and args.wheel_s >= 3.5):
+        ap.error("--fixture-s must be ≥ 3 s and --wheel-s ≥ 3.5 s (settle 1.5 s + the 2 s window)")
+    procedure = Procedure(args.fixture_s, args.wheel_s)
+    HONEST["sigma"] = args.sigma == "honest"
     try:
-        transfers = ([60.0] if args.quick else [15.0, 60.0, 180.0]) if args.transfers is None else \
+        transfers = ([20.0] if args.quick else list(TRANSFERS)) if args.transfers is None else \
             [float(x) for x in args.transfers.split(",") if x]
     except ValueError:
         ap.error(f"--transfers must be comma-separated seconds, got {args.transfers!r}")
@@ -557,7 +588,7 @@ def main(argv: list[str] | None = None) -> int:
         ap.error("--transfers must be non-negative seconds")
 
     if args.json:
-        full, floors = measure(toe_grades, toe_trials, args.seed, transfers, args.camber)
+        full, floors = measure(toe_grades, toe_trials, args.seed, transfers, args.camber, procedure=procedure)
         print(json.dumps({"rows": json_rows(full, floors, toe_trials)}))
         return 0
 
@@ -582,14 +613,16 @@ def main(argv: list[str] | None = None) -> int:
     print("## end-to-end toe and camber error (degrees)")
     print()
     print(f"Per trial: toe U(−0.3°, 0.3°) and camber U(−1.5°, 0.5°) per wheel; each sensor calibrated as above "
-          f"on a platform tilted {PLATFORM_TILT_DEG:g}°, {FIXTURE_S:g} s still in the fixture (reference = last 2 s), "
-          f"carried for the transfer time, mounted with {RUNOUT_DEG:g}° clamp runout, {WHEEL_S:g} s still on the "
-          f"wheel, rolled 180°, {WHEEL_S:g} s still again (two-point runout; reading = last 2 s). Drift fitted on "
+          f"on a platform tilted {PLATFORM_TILT_DEG:g}°, {procedure.fixture_s:g} s still in the fixture (reference = "
+          f"last 2 s), carried for the transfer time (counted from the reference), mounted with {RUNOUT_DEG:g}° clamp "
+          f"runout, {procedure.wheel_s:g} s still on the wheel, rolled 180°, {procedure.wheel_s:g} s still again "
+          "(two-point runout; reading = last 2 s of each). Drift fitted on "
           "the still periods with the grade's ARW; the prior is the grade's turn-on bias. Floor = the same run "
           "with the deterministic errors (" + ", ".join(DETERMINISTIC) + ") off. Total toe pools both axles; "
           f"camber from the {args.camber}.")
     print()
-    full, floors = measure(toe_grades, toe_trials, args.seed, transfers, args.camber, verbose=True)
+    full, floors = measure(toe_grades, toe_trials, args.seed, transfers, args.camber, verbose=True,
+                           procedure=procedure)
     print_toe(full, floors)
     print()
     n_blocks = toe_trials * len(transfers) * 4
