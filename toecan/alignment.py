@@ -160,6 +160,11 @@ class WheelReading:
     means the uncertainty is unknown. ``valid=False`` marks a wheel with no
     trustworthy reading (heartbeat lost, not calibrated, …); its numbers are
     then ignored, so they may be NaN.
+    ``camber_common_sigma_deg``: the part of ``camber_sigma_deg`` that every
+    camber reading of this wheel shares (camber from gravity: the platform's
+    gravity reference), so that combining two readings (runout) averages only
+    the rest; NaN = not stated (then a later reading is taken to carry all of
+    an earlier one's error, as a gyro's integrated drift does).
     """
 
     heading_deg: float
@@ -167,6 +172,7 @@ class WheelReading:
     heading_sigma_deg: float = math.nan
     camber_sigma_deg: float = math.nan
     valid: bool = True
+    camber_common_sigma_deg: float = math.nan
 
     def __post_init__(self) -> None:
         for name in ("heading_deg", "camber_deg", "heading_sigma_deg", "camber_sigma_deg"):
@@ -175,7 +181,7 @@ class WheelReading:
                 raise TypeError(f"WheelReading.{name} must be a number, got {type(v).__name__}")
         if not isinstance(self.valid, (bool, np.bool_)):
             raise TypeError(f"WheelReading.valid must be a bool, got {type(self.valid).__name__}")
-        for name in ("heading_sigma_deg", "camber_sigma_deg"):
+        for name in ("heading_sigma_deg", "camber_sigma_deg", "camber_common_sigma_deg"):
             s = float(getattr(self, name))
             if s < 0 or math.isinf(s):
                 raise ValueError(f"WheelReading.{name} must be ≥ 0 and finite (or NaN = unknown), got {s}")
