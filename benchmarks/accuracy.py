@@ -546,6 +546,30 @@ def measure(grades: list[str], trials: int, seed: int, transfers: list[float], c
     return full, floors
 
 
+def markdown_tables(rows: list[dict], before: list[dict] | None = None, method: str = "recommended") -> str:
+    """The README's table of the JSON rows (``--tables``): per quantity, grade and transfer time."""
+    def key(r: dict) -> tuple:
+        return (r["quantity"], r["grade"], r["transfer_s"])
+
+    prior = {key(r): r for r in (before or []) if r["method"] == method}
+    out = ["| quantity | grade | transfer s | p50 ° | p95 ° | floor p95 ° | p95 / floor "
+           + ("| within 95% bound, before " if before else "") + "| within 95% bound | trials |",
+           "|---|---|---|---|---|---|---|" + ("---|" if before else "") + "---|---|"]
+    order = {"z_axis": 0, "total_toe": 1, "toe": 2, "camber": 3}
+    for r in sorted((r for r in rows if r["method"] == method),
+                    key=lambda r: (order[r["quantity"]], r["grade"], r["transfer_s"] or 0.0)):
+        f = r["floor_p95_deg"]
+        ratio = f"{r['p95_deg'] / f:.2f}" if f else "—"
+        b = prior.get(key(r))
+        cells = [r["quantity"], r["grade"], "—" if r["transfer_s"] is None else f"{r['transfer_s']:g}",
+                 f"{r['p50_deg']:.4f}", f"{r['p95_deg']:.4f}", f"{f:.4f}", ratio]
+        if before:
+            cells.append("—" if b is None else f"{b['coverage_95']:.3f}")
+        cells += [f"{r['coverage_95']:.3f}", str(r["trials"])]
+        out.append("| " + " | ".join(cells) + " |")
+    return "\n".join(out)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--trials", type=int, default=None, help="trials per row (default 500; --quick: 40)")
@@ -563,9 +587,21 @@ def main(argv: list[str] | None = None) -> int:
                     help=f"each still block on the wheel, s (default {RECOMMENDED.wheel_s:g})")
     ap.add_argument("--sigma", choices=("honest", "before"), default="honest",
                     help="z-axis σ as stated now, or from the residuals alone as before issue 10")
+    ap.add_argument("--tables", metavar="ROWS.json", default=None,
+                    help="print the README's table from a --json output (and --before ROWS.json) and exit")
+    ap.add_argument("--before", metavar="ROWS.json", default=None, help="with --tables: rows to compare coverage with")
     ap.add_argument("--json", action="store_true",
                     help="print one JSON object {\"rows\": [...]} (issue 10's keys) and nothing else")
     args = ap.parse_args(argv)
+    if args.tables:
+        def load(path: str) -> list[dict]:
+            try:
+                with open(path, encoding="utf-8") as f:
+                    return list(json.load(f)["rows"])
+            except (OSError, ValueError, KeyError, TypeError) as exc:
+                ap.error(f"{path}: not a --json output ({exc})")
+        print(markdown_tables(load(args.tables), load(args.before) if args.before else None))
+        return 0
     trials = args.trials if args.trials is not None else (40 if args.quick else 500)
     toe_trials = args.toe_trials if args.toe_trials is not None else trials
     if trials < 1 or toe_trials < 1:
