@@ -51,7 +51,8 @@ import numpy as np
 
 from toecan.alignment import WHEELS, WheelReading, compute_alignment
 from toecan.calibration import ZAxisEstimate, estimate_z_axis, quantisation_bias_deg, sensor_frame, theorem1_z_axis
-from toecan.estimators import EULER_BUS_LSB_DEG, EstimatorError, WheelEstimator, window_estimate
+from toecan.estimators import EstimatorError, WheelEstimator, window_estimate
+from toecan.protocol import ACCEL_G_PER_LSB, EULER_DEG_PER_LSB
 from toecan.geometry import angle_between_deg, unit
 from toecan.sim import GRADES, SimulatedSensor
 from toecan.sim.grades import ImuGrade
@@ -130,7 +131,7 @@ def calibrate(sensor: SimulatedSensor, grade: ImuGrade, honest: bool = True) -> 
     poses, sem = recommended_poses(sensor)
     if not honest:
         return estimate_z_axis(poses)
-    floor = quantisation_bias_deg(sem * math.sqrt(POSE_SAMPLES), EULER_BUS_LSB_DEG) if sensor.quantize else 0.0
+    floor = quantisation_bias_deg(sem * math.sqrt(POSE_SAMPLES), EULER_DEG_PER_LSB) if sensor.quantize else 0.0
     return estimate_z_axis(poses, gyro_scale_ppm=grade.scale_factor_ppm, gyro_cross_axis_ppm=grade.cross_axis_ppm,
                            pose_floor_deg=floor)
 

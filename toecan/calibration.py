@@ -40,7 +40,6 @@ __all__ = [
     "sensor_frame",
     "heading_deg",
     "camber_deg",
-    "ACCEL_BUS_LSB_G",
     "GravityReference",
     "fit_gravity_reference",
     "gravity_camber_deg",
@@ -650,10 +649,6 @@ def camber_deg(frame: SensorFrame, up_G: ArrayLike, side: Literal["left", "right
 
 # ---------------------------------------------------------------------------
 # gravity: the housing normal as the accelerometer sees it, and camber from it
-
-
-#: The v1 bus resolution of an acceleration (INTEGER16, 16/32768 g per LSB, object 0x2001).
-ACCEL_BUS_LSB_G = 16.0 / 32768.0
 
 
 @dataclass(frozen=True, eq=False)
