@@ -50,7 +50,15 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from toecan.alignment import WHEELS, WheelReading, compute_alignment
-from toecan.calibration import ZAxisEstimate, estimate_z_axis, quantisation_bias_deg, sensor_frame, theorem1_z_axis
+from toecan.calibration import (
+    GravityReference,
+    ZAxisEstimate,
+    estimate_z_axis,
+    fit_gravity_reference,
+    quantisation_bias_deg,
+    sensor_frame,
+    theorem1_z_axis,
+)
 from toecan.estimators import EstimatorError, WheelEstimator, window_estimate
 from toecan.protocol import ACCEL_G_PER_LSB, EULER_DEG_PER_LSB
 from toecan.geometry import angle_between_deg, unit
@@ -112,23 +120,29 @@ def turn(sensor: SimulatedSensor, angle: float) -> None:
     sensor.advance(TURN_S + SETTLE_S)
 
 
-def recommended_poses(sensor: SimulatedSensor) -> tuple[np.ndarray, float]:
-    """Reference, then four CCW 90° turns; 2 s averaged at each of the five poses."""
+def recommended_poses(sensor: SimulatedSensor, accels: list | None = None) -> tuple[np.ndarray, float]:
+    """Reference, then four CCW 90° turns; 2 s averaged at each of the five poses (their mean
+    accelerometer vectors appended to ``accels`` if given)."""
     sensor.advance(SETTLE_S)
     poses, sems = [], []
     for k in range(5):
         if k:
             turn(sensor, 90.0)
-        e, s = pose(sensor, POSE_SAMPLES)
-        poses.append(e)
-        sems.append(s)
+        b = sensor.read(POSE_SAMPLES)
+        w = window_estimate(b.t_s, b.euler_deg, b.accel_g)
+        poses.append(w.euler_mean_deg)
+        sems.append(float(np.sqrt(np.mean(w.sem_deg**2))))
+        if accels is not None:
+            accels.append(w.accel_mean_g)
     return np.array(poses), float(np.sqrt(np.mean(np.square(sems))))
 
 
-def calibrate(sensor: SimulatedSensor, grade: ImuGrade, honest: bool = True) -> ZAxisEstimate:
+def calibrate(sensor: SimulatedSensor, grade: ImuGrade, honest: bool = True,
+              accels: list | None = None) -> ZAxisEstimate:
     """The recommended 5-pose calibration; ``honest``: σ with the grade's datasheet gyro matrix and the
     bus quantisation floor (what the master states), else as before issue 10 (residuals alone)."""
-    poses, sem = recommended_poses(sensor)
+    poses, sem = recommended_poses(sensor, accels)
+    sensor._acc_poses = poses  # type: ignore[attr-defined]  # for the gravity reference
     if not honest:
         return estimate_z_axis(poses)
     floor = quantisation_bias_deg(sem * math.sqrt(POSE_SAMPLES), EULER_DEG_PER_LSB) if sensor.quantize else 0.0
@@ -305,8 +319,8 @@ class Trials:
 MODES = ("no drift correction", "drift fit", "drift fit + bias prior")
 #: Transfer times of the full run (s, from the reference to the first wheel block).
 TRANSFERS = (5.0, 20.0, 60.0, 180.0)
-CAMBER_METHODS = ("gyro", "accel")
-DEFAULT_CAMBER = "gyro"
+CAMBER_METHODS = ("gravity", "gyro", "accel")
+DEFAULT_CAMBER = "gravity"
 RECOMMENDED_MODE = MODES[2]
 
 
@@ -314,13 +328,22 @@ RECOMMENDED_MODE = MODES[2]
 HONEST = {"sigma": True}
 
 
-def _calibrate(sen: SimulatedSensor, grade: ImuGrade) -> tuple[np.ndarray, float]:
-    est = calibrate(sen, grade, HONEST["sigma"])
-    return est.k, est.sigma_deg
+def _calibrate(sen: SimulatedSensor, grade: ImuGrade) -> tuple[np.ndarray, float, np.ndarray, np.ndarray]:
+    accels: list = []
+    est = calibrate(sen, grade, HONEST["sigma"], accels)
+    return est.k, est.sigma_deg, sen._acc_poses, np.array(accels)  # type: ignore[attr-defined]
+
+
+def gravity_reference(poses: np.ndarray, accels: np.ndarray, k: np.ndarray, grade: ImuGrade,
+                      quantized: bool) -> GravityReference:
+    """What the master fits from the calibration poses (``fit_gravity_reference``), with the grade's
+    accelerometer noise for the quantisation floor."""
+    floor = quantisation_bias_deg(grade.accel_noise_g, ACCEL_G_PER_LSB) if quantized else 0.0
+    return fit_gravity_reference(poses, accels, k, floor_g=floor)
 
 
 def run_trials(
-    scenario: Scenario, trials: int, seed: int, transfers: list[float], *, camber_method: str = "gyro",
+    scenario: Scenario, trials: int, seed: int, transfers: list[float], *, camber_method: str = DEFAULT_CAMBER,
     verbose: bool = False, procedure: Procedure = RECOMMENDED,
 ) -> Trials:
     """Simulate ``trials`` vehicles of four wheels under ``scenario`` and collect errors and σ.
@@ -359,13 +382,16 @@ def run_trials(
             if zaxis_only:  # the full grade's calibration, measured with an error-free twin
                 twin_place = PlatformPlace(tilt_deg=PLATFORM_TILT_DEG, tilt_azimuth_deg=tilt_az[w])
                 twin = SimulatedSensor(grade, **{**kw, "quantize": True, "place": twin_place})
-                k_est, k_sig = _calibrate(twin, grade)
+                k_est, k_sig, _, _ = _calibrate(twin, grade)
                 sen = SimulatedSensor(sgrade, **{**kw, "seed": s.spawn(1)[0]}, R_SG=twin.R_SG)
+                acc: list = []
+                poses = recommended_poses(sen, acc)[0]  # its own gravity reference, the twin's axis
+                accels = np.array(acc)
                 k_true = sen.k_true
                 assert np.allclose(k_true, twin.k_true)
             else:
                 sen = SimulatedSensor(sgrade, **kw)
-                k_est, k_sig = _calibrate(sen, grade)
+                k_est, k_sig, poses, accels = _calibrate(sen, grade)
                 k_true = sen.k_true
             out.z_err.append(float(angle_between_deg(k_est, k_true)))
             out.z_sigma.append(float(k_sig))
@@ -376,10 +402,13 @@ def run_trials(
             fixture = sen.read(int(procedure.fixture_s * RATE_HZ))
             t_end_fixture = sen.time_s
             sen.mount(w, toe_true[w], camber_true[w], runout, duration_s=MOUNT_S)
+            gref = gravity_reference(poses, accels, frame.k, grade, quantize) if camber_method == "gravity" else None
             zeroed = WheelEstimator(w, frame, arw_deg_per_rt_h=grade.arw_deg_per_rt_h,
                                     bias_prior_deg_per_h=grade.turn_on_bias_deg_per_h,
-                                    camber_source="gyro" if camber_method == "gyro" else "accel",
-                                    calibration_sigma_deg=k_sig if use_est else 0.0)
+                                    camber_source=camber_method,  # type: ignore[arg-type]
+                                    calibration_sigma_deg=k_sig if use_est else 0.0,
+                                    gravity_reference=gref, accel_noise_g=grade.accel_noise_g,
+                                    euler_noise_deg=grade.euler_noise_deg)
             try:
                 zeroed.push_block(fixture.t_s, fixture.euler_deg, fixture.accel_g)
                 zeroed.set_reference()
@@ -490,7 +519,8 @@ class LongRow:
 
 
 def long_rows(trials: int, seed: int, grades: list[str], minutes: list[float]) -> list[LongRow]:
-    from toecan.estimators import DriftEstimator, _OpenPeriod, fit_drift_period
+    from toecan.estimators import DriftEstimator, fit_drift_period
+    from toecan.estimators.drift import _OpenPeriod
 
     rows = []
     for g in grades:
@@ -538,7 +568,7 @@ def print_long(rows: list[LongRow]) -> None:
 # ------------------------------------------------------------------------ main
 
 
-def measure(grades: list[str], trials: int, seed: int, transfers: list[float], camber_method: str = "gyro",
+def measure(grades: list[str], trials: int, seed: int, transfers: list[float], camber_method: str = DEFAULT_CAMBER,
             verbose: bool = False, procedure: Procedure = RECOMMENDED) -> tuple[list[Trials], dict[str, Trials]]:
     """The procedure per grade with every error source on, and its floor run."""
     kw = dict(camber_method=camber_method, procedure=procedure)
@@ -591,6 +621,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--tables", metavar="ROWS.json", default=None,
                     help="print the README's table from a --json output (and --before ROWS.json) and exit")
     ap.add_argument("--before", metavar="ROWS.json", default=None, help="with --tables: rows to compare coverage with")
+    ap.add_argument("--json-out", metavar="ROWS.json", default=None,
+                    help="also write the --json rows of this run to a file (for --tables)")
     ap.add_argument("--json", action="store_true",
                     help="print one JSON object {\"rows\": [...]} (issue 10's keys) and nothing else")
     args = ap.parse_args(argv)
@@ -662,6 +694,11 @@ def main(argv: list[str] | None = None) -> int:
                            procedure=procedure)
     print_toe(full, floors)
     print()
+    if args.json_out:
+        with open(args.json_out, "w", encoding="utf-8") as f:
+            json.dump({"rows": json_rows(full, floors, toe_trials)}, f)
+        print(f"(rows written to {args.json_out})")
+        print()
     n_blocks = toe_trials * len(transfers) * 4
     print("Wheels without a reading (a still block judged not still): "
           + ", ".join(f"{t.scenario.grade} {t.rejected}/{n_blocks}" for t in full))

@@ -30,6 +30,8 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 from accuracy import (  # noqa: E402  (the benchmarks directory is not a package)
+    CAMBER_METHODS,
+    DEFAULT_CAMBER,
     GRADE_SOURCES,
     RECOMMENDED_MODE,
     Scenario,
@@ -90,7 +92,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=20240601)
     ap.add_argument("--transfer", type=float, default=60.0, help="transfer time, s (default 60)")
     ap.add_argument("--grades", default="consumer,industrial,navigation")
-    ap.add_argument("--camber", choices=("gyro", "accel"), default="gyro")
+    ap.add_argument("--camber", choices=CAMBER_METHODS, default=DEFAULT_CAMBER)
     ap.add_argument("--quick", action="store_true", help="10 trials per row")
     args = ap.parse_args(argv)
     trials = 10 if args.quick else args.trials

@@ -228,7 +228,7 @@ def run_demo(
     """
     import can
 
-    from toecan.master import AlignmentMaster, EventKind, MasterConfig, MasterEvent, SimOperator
+    from toecan.master import AlignmentMaster, CalibrationPlan, EventKind, MasterConfig, MasterEvent, SimOperator
     from toecan.sim import GRADES, Vehicle
     from toecan.simnode import SimulatedSensors
 
@@ -245,10 +245,13 @@ def run_demo(
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
     if config is not None:
         cfg = config
-    else:  # the integrator knows its sensors' datasheet: angle random walk, turn-on bias, gyro scale/cross-axis
+    else:  # the integrator knows its sensors' datasheet: ARW, turn-on bias, gyro scale/cross-axis, noise
         g = GRADES[chosen]
         cfg = MasterConfig.quick(arw_deg_per_rt_h=g.arw_deg_per_rt_h, bias_prior_deg_per_h=g.turn_on_bias_deg_per_h,
-                                 gyro_scale_ppm=g.scale_factor_ppm, gyro_cross_axis_ppm=g.cross_axis_ppm)
+                                 gyro_scale_ppm=g.scale_factor_ppm, gyro_cross_axis_ppm=g.cross_axis_ppm,
+                                 accel_noise_g=g.accel_noise_g, euler_noise_deg=g.euler_noise_deg,
+                                 # 2 s per pose and a 2 s window: camber from gravity averages the accelerometer
+                                 calibration=CalibrationPlan(samples_per_capture=200), window_s=2.0)
     vspec = VehicleSpec.load(spec) if isinstance(spec, str) else spec
     ch = channel or f"toecan-demo-{os.getpid()}-{next(_channels)}"
     motions = {"turn": 1.0, "transfer": 1.5, "mount": 2.0, "roll": 2.0, **(motion_s or {})}

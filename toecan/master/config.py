@@ -104,7 +104,11 @@ class MasterConfig:
       None = estimated from the samples) and ``bias_prior_deg_per_h`` (1σ
       turn-on bias; None = no prior), ``gyro_scale_ppm`` / ``gyro_cross_axis_ppm`` (1σ
       scale-factor and cross-axis errors: no z-axis fit can remove them, so they widen the
-      calibration's σ; None = 0); ``camber_source``;
+      calibration's σ; None = 0), ``accel_noise_g`` / ``euler_noise_deg`` (noise per sample of
+      the accelerometer and of the fusion's Euler output, for the bias that averaging INTEGER16
+      samples leaves; None = from the samples, conservatively); ``camber_source``
+      ("gravity", the default: the accelerometer against the platform's gravity reference, fused
+      with the gyro's roll where that is better; the gyro's alone where there is no reference);
       ``reading_interval_s`` how often a live reading is published.
     Procedure:
       ``calibration`` plan; limits ``max_residual_deg`` (sensor moved),
@@ -138,7 +142,9 @@ class MasterConfig:
     bias_prior_deg_per_h: float | None = None
     gyro_scale_ppm: float | None = None
     gyro_cross_axis_ppm: float | None = None
-    camber_source: Literal["gyro", "accel"] = "gyro"
+    camber_source: Literal["gyro", "accel", "gravity"] = "gravity"
+    accel_noise_g: float | None = None
+    euler_noise_deg: float | None = None
     reading_interval_s: float = 0.1
     calibration: CalibrationPlan = field(default_factory=CalibrationPlan)
     max_residual_deg: float = DEFAULT_MAX_RESIDUAL_DEG
@@ -176,11 +182,12 @@ class MasterConfig:
             _positive(name, getattr(self, name))
         _positive("fixture_dwell_s", self.fixture_dwell_s, allow_zero=True)
         _positive("reanchor_sigma_deg", self.reanchor_sigma_deg, allow_zero=True)
-        for name in ("arw_deg_per_rt_h", "bias_prior_deg_per_h", "gyro_scale_ppm", "gyro_cross_axis_ppm"):
+        for name in ("arw_deg_per_rt_h", "bias_prior_deg_per_h", "gyro_scale_ppm", "gyro_cross_axis_ppm",
+                     "accel_noise_g", "euler_noise_deg"):
             if getattr(self, name) is not None:
                 _positive(name, getattr(self, name), allow_zero=True)
-        if self.camber_source not in ("gyro", "accel"):
-            raise ConfigError(f"camber_source must be 'gyro' or 'accel', got {self.camber_source!r}")
+        if self.camber_source not in ("gyro", "accel", "gravity"):
+            raise ConfigError(f"camber_source must be 'gyro', 'accel' or 'gravity', got {self.camber_source!r}")
         if not isinstance(self.calibration, CalibrationPlan):
             raise ConfigError(f"calibration must be a CalibrationPlan, got {type(self.calibration).__name__}")
         if self.window_samples < 2:

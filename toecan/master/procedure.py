@@ -48,16 +48,20 @@ import numpy as np
 from toecan.alignment import WHEELS, AlignmentResult, format_sigma
 from toecan.calibration import (
     CalibrationError,
+    GravityReference,
     ZAxisEstimate,
     check_plausible,
     estimate_z_axis,
+    fit_gravity_reference,
     quantisation_bias_deg,
     sensor_frame,
     theorem1_z_axis,
 )
-from toecan.estimators import EULER_BUS_LSB_DEG, EstimatorError
+from toecan.estimators import EstimatorError
 from toecan.geometry import angle_between_deg, axis_angle, euler_to_matrix
 from toecan.protocol import (
+    ACCEL_G_PER_LSB,
+    EULER_DEG_PER_LSB,
     POSE_DEG_PER_LSB,
     STORE_SIGNATURE,
     CalibrationCommand,
@@ -128,7 +132,10 @@ class CalibrationResult:
     the first clockwise pose (None when the plan has no such pair), and
     ``theorem1_vs_estimate_deg`` the angle between the two;
     ``platform_tilt_deg`` the platform normal against the accelerometer's
-    vertical (None without acceleration samples).
+    vertical (None without acceleration samples); ``gravity`` the
+    accelerometer's view of the housing normal for camber from gravity
+    (``calibration.fit_gravity_reference``; None without acceleration samples
+    or when the poses do not tell it), valid until the sensor reboots.
     """
 
     wheel: str
@@ -143,6 +150,7 @@ class CalibrationResult:
     theorem1_vs_estimate_deg: float | None
     platform_tilt_deg: float | None
     stored: bool
+    gravity: GravityReference | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -503,7 +511,8 @@ class Procedure:
             self._store(w, results[w])
             results[w] = replace(results[w], stored=True)
             frame = sensor_frame(np.array(results[w].k))
-            eng.call(lambda w=w, frame=frame: eng.tracks[w].set_frame(frame, results[w].sigma_deg))
+            eng.call(lambda w=w, frame=frame: eng.tracks[w].set_frame(frame, results[w].sigma_deg,
+                                                                      gravity=results[w].gravity))
             self.calibrations[w] = results[w]
             self.zeroed.discard(w)
             self.mounted.discard(w)
@@ -599,7 +608,10 @@ class Procedure:
         eulers = np.array([p.euler_deg for p in poses])
         try:
             # the datasheet's gyro matrix and the bus LSB's quantisation bias (the residuals show neither)
-            floor = max(quantisation_bias_deg(p.std_deg, EULER_BUS_LSB_DEG) for p in poses)
+            if cfg.euler_noise_deg is not None:
+                floor = quantisation_bias_deg(cfg.euler_noise_deg, EULER_DEG_PER_LSB)
+            else:
+                floor = max(quantisation_bias_deg(p.std_deg, EULER_DEG_PER_LSB) for p in poses)
             est: ZAxisEstimate = estimate_z_axis(
                 eulers, gyro_scale_ppm=cfg.gyro_scale_ppm or 0.0, gyro_cross_axis_ppm=cfg.gyro_cross_axis_ppm or 0.0,
                 pose_floor_deg=floor)
@@ -636,6 +648,20 @@ class Procedure:
                 t1diff = float(angle_between_deg(kt, est.k))
             except CalibrationError as exc:
                 log.info("%s: Theorem 1 not computed: %s", wheel, exc)
+        gravity: GravityReference | None = None
+        if all(p.accel_g is not None for p in poses):
+            noise = cfg.accel_noise_g
+            try:
+                gravity = fit_gravity_reference(eulers, np.array([p.accel_g for p in poses]), est.k)
+                if noise is None:  # the bus LSB's bias, for the noise the residuals show per sample
+                    n = min(p.samples for p in poses) or 1
+                    floor = quantisation_bias_deg(gravity.sigma_pose_g * np.sqrt(n), ACCEL_G_PER_LSB)
+                else:
+                    floor = quantisation_bias_deg(noise, ACCEL_G_PER_LSB)
+                gravity = fit_gravity_reference(eulers, np.array([p.accel_g for p in poses]), est.k, floor_g=floor)
+            except CalibrationError as exc:
+                log.info("%s: no gravity reference: %s", wheel, exc)
+                gravity = None
         frame = sensor_frame(est.k)
         return CalibrationResult(
             wheel=wheel,
@@ -650,6 +676,7 @@ class Procedure:
             theorem1_vs_estimate_deg=t1diff,
             platform_tilt_deg=tilt,
             stored=False,
+            gravity=gravity,
         )
 
     def _store(self, wheel: str, r: CalibrationResult) -> None:
