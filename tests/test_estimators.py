@@ -282,8 +282,9 @@ def test_runout_of_a_known_sinusoid_is_removed_exactly() -> None:
         fixed = comp.compensate(at(alpha), position)
         assert fixed.heading_deg == pytest.approx(true_h, abs=1e-15)
         assert fixed.camber_deg == pytest.approx(true_c, abs=1e-15)
-        # σ² = σ² + (σ0² + σ1²)/4 = 0.002²·1.5
-        assert fixed.heading_sigma_deg == pytest.approx(0.002 * math.sqrt(1.5), rel=1e-12)
+        # the capture itself is the mean of the two; their errors nest (a gyro's drift carries into the later
+        # one): σ² = σ_lo² + (σ_hi² − σ_lo²)/4 = 0.002² (issue 10: it was (σ0² + σ1²)/4 on top, 1.5×)
+        assert fixed.heading_sigma_deg == pytest.approx(0.002, rel=1e-12)
 
 
 def test_runout_refuses_bad_use() -> None:
@@ -382,9 +383,11 @@ def test_wheel_estimator_runout_and_sigma_with_noise() -> None:
     assert est.runout.runout_heading_deg == pytest.approx(r * math.cos(ph), abs=4 * sigma_raw)
     assert est.runout.runout_camber_deg == pytest.approx(r * math.sin(ph), abs=4 * sigma_raw)
     reading = est.reading(position=1)
-    # Compensated: σ² = σ_raw² + (σ0² + σ1²)/4 = 1.5·σ_raw².
-    assert reading.heading_sigma_deg == pytest.approx(math.sqrt(1.5) * sigma_raw, rel=0.15)
-    assert reading.camber_sigma_deg == pytest.approx(math.sqrt(1.5) * sigma_raw, rel=0.15)
+    # Compensated, the capture itself: the mean of the two captures. They share the reference window's error
+    # (σ_raw²/2) and have their own (σ_raw²/2 each), so the truth is 0.75·σ_raw²; the nested model stated for
+    # gyro errors (σ_lo² + (σ_hi² − σ_lo²)/4 ≈ σ_raw²) is the cautious side of it (issue 10: it was 1.5·σ_raw²).
+    assert reading.heading_sigma_deg == pytest.approx(sigma_raw, rel=0.15)
+    assert reading.camber_sigma_deg == pytest.approx(sigma_raw, rel=0.15)
     assert abs(reading.heading_deg - 0.1) < 4 * reading.heading_sigma_deg
     assert abs(reading.camber_deg + 0.3) < 4 * reading.camber_sigma_deg
     # Back at position 0 (same pose as the first capture): also compensated.
@@ -728,6 +731,8 @@ class ReferenceWheel:
         if self.camber_source == "gyro":
             c = float(camber_deg(f, w["R_mean"].T @ self.up, self.side))
             var_c = reference_mean_error(ref, f.i, res) ** 2 + reference_mean_error(w, f.i, res) ** 2 + q * q * abs(dt)
+            if self.prior is not None:  # the roll drift is not corrected (issue 10)
+                var_c += (self.prior / 3600.0 * dt) ** 2
         else:
             c = float(camber_deg(f, w["accel_mean_g"], self.side))
             sem_lat = float(np.linalg.norm(w["accel_std_g"] / math.sqrt(w["n"]) * np.abs(f.j)))

@@ -71,25 +71,63 @@ class RunoutCompensator:
         return WheelReading(
             (r0.heading_deg + r1.heading_deg) / 2.0,
             (r0.camber_deg + r1.camber_deg) / 2.0,
-            0.5 * math.hypot(r0.heading_sigma_deg, r1.heading_sigma_deg),
-            0.5 * math.hypot(r0.camber_sigma_deg, r1.camber_sigma_deg),
+            _sigma(r0.heading_sigma_deg, r1.heading_sigma_deg, math.nan, 0, None),
+            _sigma(r0.camber_sigma_deg, r1.camber_sigma_deg, _common(r0, r1), 0, None),
+            camber_common_sigma_deg=_common(r0, r1),
         )
 
     def compensate(self, reading: WheelReading, position: int) -> WheelReading:
         """``reading`` (taken at wheel position 0 or 1) with the runout removed.
 
-        The sigma adds the runout's own: (σ0² + σ1²)/4.
+        Its error is ``e − (e_p − e_o)/2`` (p the position's capture, o the other's), and the errors
+        of readings of one wheel are not independent: they share the reference, and a gyro's drift
+        carries into every later reading. The σ says so (``_sigma``): a reading that is the capture
+        itself is the mean of the two captures.
         """
         p = self._position(position)
         r0, r1 = self._need()
         sign = 1.0 if p == 0 else -1.0
-        s_h = 0.5 * math.hypot(r0.heading_sigma_deg, r1.heading_sigma_deg)
-        s_c = 0.5 * math.hypot(r0.camber_sigma_deg, r1.camber_sigma_deg)
+        cap = r0 if p == 0 else r1
+        # the capture itself (the same window, the same options) or a reading of its own
+        h_r = None if reading.heading_deg == cap.heading_deg else reading.heading_sigma_deg
+        c_r = None if reading.camber_deg == cap.camber_deg else reading.camber_sigma_deg
+        common = _common(r0, r1)
         return WheelReading(
             reading.heading_deg - sign * self.runout_heading_deg,
             reading.camber_deg - sign * self.runout_camber_deg,
-            math.hypot(reading.heading_sigma_deg, s_h),
-            math.hypot(reading.camber_sigma_deg, s_c),
+            _sigma(r0.heading_sigma_deg, r1.heading_sigma_deg, math.nan, p, h_r),
+            _sigma(r0.camber_sigma_deg, r1.camber_sigma_deg, common, p, c_r),
             valid=reading.valid,
+            camber_common_sigma_deg=common,
         )
+
+
+def _common(r0: WheelReading, r1: WheelReading) -> float:
+    c = min(r0.camber_common_sigma_deg, r1.camber_common_sigma_deg)
+    return c if math.isfinite(c) else math.nan
+
+
+def _sigma(s0: float, s1: float, common: float, p: int, s_r: float | None) -> float:
+    """1σ of ``e_r − (e_p − e_o)/2`` (``s_r`` None: the capture at p itself, i.e. the mean of the two).
+
+    ``common`` finite: every reading's error is a shared part (σ ``common``) plus its own, independent
+    of the others'. NaN: the errors are nested — the later capture's (the larger σ) is the earlier's
+    plus an independent increment, and so is a later reading's (a gyro's drift and angle random walk).
+    """
+    if math.isnan(s0) or math.isnan(s1) or (s_r is not None and math.isnan(s_r)):
+        return math.nan
+    if math.isfinite(common):
+        c2 = common * common
+        n0, n1 = max(s0 * s0 - c2, 0.0), max(s1 * s1 - c2, 0.0)
+        var = c2 + (n0 + n1) / 4.0
+        if s_r is not None:
+            var += max(s_r * s_r - c2, 0.0)
+        return math.sqrt(var)
+    lo2, hi2 = min(s0, s1) ** 2, max(s0, s1) ** 2
+    d2 = hi2 - lo2  # the increment between the captures
+    if s_r is None:
+        return math.sqrt(lo2 + d2 / 4.0)
+    later = max(s_r * s_r - hi2, 0.0)  # the increment since the later capture
+    p_is_later = (s1 >= s0) == (p == 1)
+    return math.sqrt(later + lo2 + (d2 / 4.0 if p_is_later else 9.0 * d2 / 4.0))
 

@@ -13,10 +13,17 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from toecan.alignment import WheelReading, side as wheel_side
-from toecan.calibration import SensorFrame, camber_deg, heading_deg
+from toecan.calibration import (
+    GravityReference,
+    SensorFrame,
+    camber_deg,
+    gravity_camber_deg,
+    heading_deg,
+    quantisation_bias_deg,
+)
 from toecan.geometry import euler_to_matrix
 from toecan.geometry_twins import HeadingPlane, Rot9, Vec3, camber_of, euler_rows, mat_vec, rows_of, wrap
-from toecan.protocol import EULER_DEG_PER_LSB
+from toecan.protocol import ACCEL_G_PER_LSB, EULER_DEG_PER_LSB
 
 from .drift import DriftEstimator
 from .runout import RunoutCompensator
@@ -76,9 +83,13 @@ class WheelEstimator:
         arw_deg_per_rt_h: float | None = None,
         bias_prior_deg_per_h: float | None = None,
         min_drift_period_s: float = 3.0,
-        camber_source: Literal["gyro", "accel"] = "gyro",
+        camber_source: Literal["gyro", "accel", "gravity"] = "gyro",
         calibration_sigma_deg: float = 0.0,
         resolution_deg: float = EULER_DEG_PER_LSB,
+        gravity_reference: GravityReference | None = None,
+        accel_noise_g: float | None = None,
+        euler_noise_deg: float | None = None,
+        accel_resolution_g: float = ACCEL_G_PER_LSB,
     ) -> None:
         try:
             self.side = wheel_side(wheel)
@@ -86,8 +97,15 @@ class WheelEstimator:
             raise EstimatorError(str(exc)) from None
         if not isinstance(frame, SensorFrame):
             raise EstimatorError(f"frame must be a calibration.SensorFrame, got {type(frame).__name__}")
-        if camber_source not in ("gyro", "accel"):
-            raise EstimatorError(f"camber_source must be 'gyro' or 'accel', got {camber_source!r}")
+        if camber_source not in ("gyro", "accel", "gravity"):
+            raise EstimatorError(f"camber_source must be 'gyro', 'accel' or 'gravity', got {camber_source!r}")
+        if gravity_reference is not None and not isinstance(gravity_reference, GravityReference):
+            raise EstimatorError(f"gravity_reference must be a calibration.GravityReference, "
+                                 f"got {type(gravity_reference).__name__}")
+        for name, v in (("accel_noise_g", accel_noise_g), ("accel_resolution_g", accel_resolution_g),
+                        ("euler_noise_deg", euler_noise_deg)):
+            if v is not None and not (math.isfinite(v) and v >= 0):
+                raise EstimatorError(f"{name} must be ≥ 0, got {v!r}")
         if not (math.isfinite(calibration_sigma_deg) and calibration_sigma_deg >= 0):
             raise EstimatorError(f"calibration_sigma_deg must be ≥ 0, got {calibration_sigma_deg!r}")
         if not (math.isfinite(resolution_deg) and resolution_deg >= 0):
@@ -105,6 +123,14 @@ class WheelEstimator:
         self.drift_correction = bool(drift_correction)
         self.camber_source = camber_source
         self.calibration_sigma_deg = float(calibration_sigma_deg)
+        self.gravity_reference = gravity_reference
+        self.accel_noise_g = accel_noise_g
+        self.accel_resolution_g = float(accel_resolution_g)
+        self.euler_noise_deg = euler_noise_deg
+        # the accelerometer over the open still period (gravity does not drift: the longer the better):
+        # n, Σa, Σa² per axis, reset when the sensor moves
+        self._still_acc: list[float] = [0.0] * 7
+        self._last_a: Vec3 = (0.0, 0.0, 0.0)
         self._anchor: Rot9 | None = None  # orientation at the start of the open still period
         self._plane: HeadingPlane | None = None  # headings against the anchor, with ...
         self._plane_up: Array | None = None  # ... the up_G0 it was made with (None: the anchor's vertical)
@@ -142,11 +168,20 @@ class WheelEstimator:
         and the stationarity buffer. True when the detector's check falls due; after the check (``push``
         runs it, ``WheelBank`` runs the wheels' due checks in one pass) call ``push_drift``."""
         self.window.push_rows(t, R, a)
+        self._last_a = a
         return self.detector.push_rows(t, R, a)
 
     def push_drift(self, t: float, R: Rot9) -> None:
         """Second half of ``push``, after the check: the drift estimator takes the sample with the verdict."""
         if self.detector.stationary:
+            acc, (ax, ay, az) = self._still_acc, self._last_a
+            acc[0] += 1.0
+            acc[1] += ax
+            acc[2] += ay
+            acc[3] += az
+            acc[4] += ax * ax
+            acc[5] += ay * ay
+            acc[6] += az * az
             if self._anchor is None:
                 self._anchor = R
                 self._plane = None
@@ -156,6 +191,7 @@ class WheelEstimator:
             self.drift.push(t, self._plane.heading_deg(R), True)
         else:
             self._anchor = None
+            self._still_acc = [0.0] * 7
             self.drift.push(t, 0.0, False)
 
     def push_block(self, t_s: ArrayLike, euler_deg: ArrayLike, accel_g: ArrayLike) -> WindowEstimate:
@@ -180,6 +216,7 @@ class WheelEstimator:
         self.drift.close()
         self._anchor = None
         self._plane = None
+        self._still_acc = [float(len(a)), *map(float, a.sum(axis=0)), *map(float, (a * a).sum(axis=0))]
         self.window.push_matrices(t, Rs, a)
         self.detector.push_judged(t, Rs, a, w)
         if len(t) >= 3 and float(t[-1] - t[0]) >= self.drift.min_duration_s:
@@ -224,7 +261,7 @@ class WheelEstimator:
             up = self.up_G0
             plane = HeadingPlane(self.frame, rows_of(self.R_ref), (float(up[0]), float(up[1]), float(up[2])))
             d = (self.R_ref, self.up_G0, self.frame, res, plane,
-                 ref.mean_error_about_deg(self.frame.k, res), ref.mean_error_about_deg(self.frame.i, res))
+                 ref.mean_error_about_deg(self.frame.k, res, self.euler_noise_deg), ref.mean_error_about_deg(self.frame.i, res, self.euler_noise_deg))
             self._ref_derived = d
         return d[4], d[5], d[6]
 
@@ -240,20 +277,35 @@ class WheelEstimator:
         q = self.drift.arw_estimate_deg_per_rt_h / 60.0
         k_now, i_now = self.frame.k, self.frame.i
         res = self.resolution_deg
-        var_h = ref_err_k**2 + w.mean_error_about_deg(k_now, res) ** 2 + q * q * abs(dt)
+        var_h = ref_err_k**2 + w.mean_error_about_deg(k_now, res, self.euler_noise_deg) ** 2 + q * q * abs(dt)
         if correct:
             h -= rate * dt
             var_h += (rate_sigma * dt) ** 2  # NaN while nothing is known about the drift
         elif self.drift.bias_prior_deg_per_h is not None:
             var_h += (self.drift.bias_prior_deg_per_h / 3600.0 * dt) ** 2  # the drift left in
-        if self.camber_source == "gyro":
+        common_c = math.nan
+        if self.camber_source in ("gyro", "gravity"):
             up = self.up_G0.tolist()  # the vertical in G now: R_meanᵀ·up_G0
             R = w.R_mean.tolist()
             up_now = (R[0][0] * up[0] + R[1][0] * up[1] + R[2][0] * up[2],
                       R[0][1] * up[0] + R[1][1] * up[1] + R[2][1] * up[2],
                       R[0][2] * up[0] + R[1][2] * up[1] + R[2][2] * up[2])
             c = camber_of(self.frame, up_now, self.side)  # calibration.camber_deg(frame, R_meanᵀ·up_G0, side)
-            var_c = ref_err_i**2 + w.mean_error_about_deg(i_now, res) ** 2 + q * q * abs(dt)
+            var_c = ref_err_i**2 + w.mean_error_about_deg(i_now, res, self.euler_noise_deg) ** 2 + q * q * abs(dt)
+            prior = self.drift.bias_prior_deg_per_h
+            if prior is not None:  # the roll drift is not corrected: the turn-on bias about x integrates
+                var_c += (prior / 3600.0 * dt) ** 2
+            if self.camber_source == "gravity" and self.gravity_reference is not None:
+                c_a, s_a, s_ref = self._gravity_camber(w)
+                if prior is None or var_c <= 0.0:  # the gyro's σ leaves its drift out: nothing to fuse with
+                    c, var_c, common_c = c_a, s_a * s_a, s_ref
+                else:  # inverse-variance fusion: independent errors (gyro drift, accelerometer noise)
+                    w_a, w_g = 1.0 / (s_a * s_a), 1.0 / var_c
+                    c = (w_a * c_a + w_g * c) / (w_a + w_g)
+                    # shared by every reading: the gravity reference, and (taken whole) the gyro's part,
+                    # whose reference window and drift carry into each later reading
+                    common_c = math.hypot(w_a * s_ref, w_g * math.sqrt(var_c)) / (w_a + w_g)
+                    var_c = 1.0 / (w_a + w_g)
         else:
             c = float(camber_deg(self.frame, w.accel_mean_g, self.side))  # type: ignore[arg-type]
             g = float(np.linalg.norm(w.accel_mean_g))
@@ -261,7 +313,29 @@ class WheelEstimator:
             var_c = math.degrees(sem_lat / g) ** 2 + self.calibration_sigma_deg**2
         valid = self.window.full and self.stationary
         h = wrap(h)
-        return WheelReading(h, c, math.sqrt(var_h), math.sqrt(var_c), valid=bool(valid))
+        return WheelReading(h, c, math.sqrt(var_h), math.sqrt(var_c), valid=bool(valid), camber_common_sigma_deg=common_c)
+
+    def _gravity_camber(self, w: WindowEstimate) -> tuple[float, float, float]:
+        """Camber from gravity over the open still period (the window if shorter): value, 1σ, and the
+        part of that σ every reading shares (the platform's gravity reference)."""
+        ref = self.gravity_reference
+        assert ref is not None
+        n, sx, sy, sz, sxx, syy, szz = self._still_acc
+        if n >= max(w.n, 2):
+            mean = np.array([sx, sy, sz]) / n
+            var = np.maximum(np.array([sxx, syy, szz]) / n - mean * mean, 0.0) * n / (n - 1.0)
+            std = np.sqrt(var)
+        else:
+            n, mean, std = float(w.n), w.accel_mean_g, w.accel_std_g
+        sem = std / math.sqrt(n)
+        if self.accel_noise_g is not None:
+            floor = quantisation_bias_deg(self.accel_noise_g, self.accel_resolution_g)
+        else:
+            floor = quantisation_bias_deg(float(np.sqrt(np.mean(std * std))), self.accel_resolution_g)
+        c, s = gravity_camber_deg(self.frame, ref, mean, self.side, sem, floor)
+        j = self.frame.j
+        s_ref = math.degrees(math.sqrt(float(j @ ref.cov_c_g2 @ j)) / float(np.linalg.norm(mean - ref.bias_g)))
+        return c, s, min(s_ref, s)
 
     def reading(
         self, position: int = 0, *, drift_correction: bool | None = None, use_prior: bool = True

@@ -85,7 +85,8 @@ class WindowEstimate:
         """Standard error (degrees) of the mean orientation's rotation about a unit axis in G."""
         return self.std_about_deg(axis_G) / math.sqrt(self.n)
 
-    def mean_error_about_deg(self, axis_G: ArrayLike, resolution_deg: float = 0.0) -> float:
+    def mean_error_about_deg(self, axis_G: ArrayLike, resolution_deg: float = 0.0,
+                             noise_deg: float | None = None) -> float:
         """1σ error of the mean about an axis: the standard error plus the quantisation bias.
 
         Samples quantised to a step Δ average to the truth only when their noise
@@ -95,11 +96,16 @@ class WindowEstimate:
         (Δ/√12 at σ = 0). Negligible for σ ≳ Δ (0.01° noise on the 0.0055°
         bus LSB: e^−65), but ≈0.0012° for a 0.001° sensor, which averaging
         cannot remove. The sample σ itself includes the quantisation noise.
+        ``noise_deg``: the sensor's own noise per sample where known (datasheet),
+        used instead of the window's spread: the spread is small where the truth
+        sits on a step and large where it sits between two, the opposite of the
+        bias, so a per-window figure is right on average but covers badly.
         """
         sem = self.sem_about_deg(axis_G)
         if resolution_deg <= 0.0:
             return sem
-        r = (self.std_about_deg(axis_G) / resolution_deg) ** 2
+        sigma = self.std_about_deg(axis_G) if noise_deg is None else noise_deg
+        r = (sigma / resolution_deg) ** 2
         total = 0.0
         for m in range(1, 40):  # harmonics m = 1..39; once a term underflows to 0 so do the rest
             term = math.exp(-4.0 * math.pi**2 * m * m * r)

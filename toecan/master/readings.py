@@ -68,7 +68,7 @@ from typing import Any, TypeVar
 import numpy as np
 
 from toecan.alignment import WHEELS, AlignmentResult, WheelReading, compute_alignment
-from toecan.calibration import SensorFrame
+from toecan.calibration import GravityReference, SensorFrame
 from toecan.estimators import EstimatorError, Rot9, StationarityDetector, WheelBank, WheelEstimator
 from toecan.geometry_twins import euler_rows, rotation_between_deg
 from toecan.protocol import NmtState, StatusFlag
@@ -155,6 +155,7 @@ class WheelTrack:
         self.config = config
         self.frame: SensorFrame | None = None
         self.calibration_sigma_deg = 0.0
+        self.gravity: GravityReference | None = None  # this power cycle's, from the calibration poses
         self._bank = bank if bank is not None else WheelBank((wheel,), detector=lambda: detector_for(config))
         self._bank.install(wheel, None)
         self.alive = False
@@ -216,13 +217,21 @@ class WheelTrack:
             min_drift_period_s=c.min_drift_period_s,
             camber_source=c.camber_source,
             calibration_sigma_deg=self.calibration_sigma_deg,
+            gravity_reference=self.gravity,
+            accel_noise_g=c.accel_noise_g,
+            euler_noise_deg=c.euler_noise_deg,
         )
 
     # -- state changes -------------------------------------------------------
 
-    def set_frame(self, frame: SensorFrame, sigma_deg: float = 0.0) -> None:
-        """A (new) calibration: the estimator starts afresh; the wheel must be zeroed again."""
+    def set_frame(self, frame: SensorFrame, sigma_deg: float = 0.0, gravity: GravityReference | None = None) -> None:
+        """A (new) calibration: the estimator starts afresh; the wheel must be zeroed again.
+
+        ``gravity``: the calibration poses' gravity reference (camber from gravity); None when the
+        calibration was restored from the sensor (its accelerometer bias is not known then).
+        """
         self.frame = frame
+        self.gravity = gravity
         self.calibration_sigma_deg = float(sigma_deg) if math.isfinite(sigma_deg) else 0.0
         self.restart(self.discard_until_epoch)
         self.referenced = False
@@ -252,7 +261,11 @@ class WheelTrack:
         return self._offset_h
 
     def rebooted(self, epoch: int) -> None:
-        """The gyro restarted: keep what re-anchoring needs, start a fresh estimator."""
+        """The gyro restarted: keep what re-anchoring needs, start a fresh estimator.
+
+        The gravity reference goes: a power cycle draws a new accelerometer bias.
+        """
+        self.gravity = None
         est = self.estimator
         if self.referenced and not self.reference_lost and est is not None and est.up_G0 is not None:
             if self.last_valid is not None and self.last_valid_R is not None and not self.moved_since_valid:
