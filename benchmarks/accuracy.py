@@ -408,7 +408,9 @@ def run_trials(
                                     camber_source=camber_method,  # type: ignore[arg-type]
                                     calibration_sigma_deg=k_sig if use_est else 0.0,
                                     gravity_reference=gref, accel_noise_g=grade.accel_noise_g,
-                                    euler_noise_deg=grade.euler_noise_deg)
+                                    euler_noise_deg=grade.euler_noise_deg,
+                                    resolution_deg=EULER_DEG_PER_LSB if quantize else 0.0,
+                                    accel_resolution_g=ACCEL_G_PER_LSB if quantize else 0.0)
             try:
                 zeroed.push_block(fixture.t_s, fixture.euler_deg, fixture.accel_g)
                 zeroed.set_reference()

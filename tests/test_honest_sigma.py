@@ -160,3 +160,12 @@ def test_quantisation_bias_uses_the_known_noise_when_given() -> None:
     assert w.mean_error_about_deg(z, lsb, noise_deg=0.0) > plain + 0.001  # Δ/√12 of bias on top
     # from the window's spread alone the flipping looks like dithering: no bias is stated
     assert w.mean_error_about_deg(z, lsb) == pytest.approx(plain, rel=1e-3)
+
+
+def test_gravity_camber_of_an_error_free_accelerometer_is_exact_and_fuses_without_dividing_by_zero() -> None:
+    sen, frame, ref = _calibrated("ideal", seed=6, quantize=False)  # no noise, no bus steps: gravity σ = 0
+    est = WheelEstimator("FL", frame, camber_source="gravity", gravity_reference=ref, bias_prior_deg_per_h=3.0,
+                         accel_resolution_g=0.0, resolution_deg=0.0)
+    _on_wheel(sen, est, camber=0.7)
+    r = est.reading()
+    assert r.camber_sigma_deg < 1e-9 and r.camber_deg == pytest.approx(0.7, abs=1e-6)

@@ -297,8 +297,10 @@ class WheelEstimator:
                 var_c += (prior / 3600.0 * dt) ** 2
             if self.camber_source == "gravity" and self.gravity_reference is not None:
                 c_a, s_a, s_ref = self._gravity_camber(w)
-                if prior is None or var_c <= 0.0:  # the gyro's σ leaves its drift out: nothing to fuse with
+                if prior is None or s_a <= 0.0:  # the gyro's σ leaves its drift out (or gravity is exact)
                     c, var_c, common_c = c_a, s_a * s_a, s_ref
+                elif var_c <= 0.0:  # an exact gyro (no noise figure at all): nothing to add
+                    common_c = 0.0
                 else:  # inverse-variance fusion: independent errors (gyro drift, accelerometer noise)
                     w_a, w_g = 1.0 / (s_a * s_a), 1.0 / var_c
                     c = (w_a * c_a + w_g * c) / (w_a + w_g)
