@@ -623,6 +623,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--tables", metavar="ROWS.json", default=None,
                     help="print the README's table from a --json output (and --before ROWS.json) and exit")
     ap.add_argument("--before", metavar="ROWS.json", default=None, help="with --tables: rows to compare coverage with")
+    ap.add_argument("--skip-long", action="store_true", help="leave out part 3 (long still periods)")
     ap.add_argument("--json-out", metavar="ROWS.json", default=None,
                     help="also write the --json rows of this run to a file (for --tables)")
     ap.add_argument("--json", action="store_true",
@@ -707,6 +708,8 @@ def main(argv: list[str] | None = None) -> int:
     t2 = time.perf_counter()
     print(f"({t2 - t1:.0f} s)")
     print()
+    if args.skip_long:
+        return 0
     print("## long still periods: the ARW estimate from the open period's kept samples (bounded memory)")
     print()
     long_trials = 8 if args.quick else max(toe_trials // 10, 20)
