@@ -7,12 +7,16 @@ a known vehicle on python-can's in-process ``virtual`` bus, an
 all four sensors, zero them in the fixture, mount, runout, measure. It
 returns the report (``measured`` against ``truth``) and the errors.
 
-Chosen for speed (about 40 s of wall time): ``MasterConfig.quick()`` —
-50-sample captures (0.5 s), a 1 s averaging window and settle rule, a 5 s
-fixture dwell — and short simulated motions (1 s turns, 1.5 s transfers,
-2 s mount and roll). The default IMU grade is the best one ("navigation"),
-where every toe, total toe and camber comes out within 0.02° of the truth;
-noisier grades show what they cost.
+Chosen for speed (about 45 s of wall time): ``MasterConfig.quick()`` with
+200-sample calibration captures (2 s: camber from gravity averages the
+accelerometer there), a 2 s averaging window, a 1 s settle rule and a 5 s
+fixture dwell, and short simulated motions (1 s turns, 1.5 s transfers, 2 s
+mount and roll): the recommended procedure's short transfers (issue 10). The
+master is given the grade's datasheet figures (ARW, turn-on bias, gyro scale
+and cross-axis, accelerometer and Euler noise), so its σ cover what they
+claim. The default IMU grade is the best one ("navigation"), where every toe,
+total toe and camber comes out within 0.02° of the truth; noisier grades show
+what they cost.
 
 The truth is the vehicle's (toe against the geometric centreline, camber);
 toecan takes the runway as the centreline, so a vehicle file with a
@@ -213,7 +217,7 @@ def run_demo(
     file's ``imu_grade`` is for ``toecan sim``). ``vehicle``: a
     ``toecan.sim.Vehicle``, a vehicle file path or dict (default: the demo
     vehicle). ``config``: a ``MasterConfig`` (default ``MasterConfig.quick()`` with the
-    grade's datasheet ARW and turn-on bias, as an integrator would configure).
+    grade's datasheet figures, as an integrator would configure, and 2 s captures and window).
     ``progress(line)`` receives progress lines; ``live(t_s, reading)`` every
     live reading during the ``live_s`` seconds of live display after the
     measurement. ``motion_s``: durations of the simulated technician's
