@@ -193,38 +193,41 @@ def zaxis_rows(trials: int, seed: int, grades: list[str]) -> list[ZRow]:
         ZRow("estimate_z_axis", "paper", "0/±30°, 2 s averages", np.array(est3), None, np.array(sig3), np.array(sig3)),
     ]
     for g in grades:
-        errs, errs_app, sigs, sigs_noise = [], [], [], []
+        grade = GRADES[g]
+        errs, errs_app, sigs, sigs_before = [], [], [], []
         for s in np.random.SeedSequence([seed, 2, _grade_key(g)]).spawn(trials):
             sen = SimulatedSensor(g, seed=s)
             poses, sem = recommended_poses(sen)
-            est = estimate_z_axis(poses)  # σ from the residuals (2N − 4 = 6 dof)
+            before = estimate_z_axis(poses)  # σ from the residuals alone (2N − 4 = 6 dof), as before issue 10 ...
+            floor = quantisation_bias_deg(sem * math.sqrt(POSE_SAMPLES), EULER_DEG_PER_LSB)
+            est = estimate_z_axis(poses, gyro_scale_ppm=grade.scale_factor_ppm,
+                                  gyro_cross_axis_ppm=grade.cross_axis_ppm, pose_floor_deg=floor)
             errs.append(angle_between_deg(est.k, sen.k_true))
             errs_app.append(angle_between_deg(est.k, apparent_axis(sen)))
             sigs.append(est.sigma_deg)
-            # what σ would be from the pose noise alone (σ scales with the pose noise)
-            sigs_noise.append(est.sigma_deg * sem / est.sigma_pose_deg if est.sigma_pose_deg > 0 else math.nan)
+            sigs_before.append(before.sigma_deg / before.coverage_factor)  # without the F(2, 6) widening
         rows.append(ZRow("estimate_z_axis", g, "0/90/180/270/360°, 2 s", np.array(errs), np.array(errs_app),
-                         np.array(sigs), np.array(sigs_noise)))
+                         np.array(sigs), np.array(sigs_before)))
     return rows
 
 
 def print_zaxis(rows: list[ZRow]) -> None:
+    """``sigma``: the σ stated now; ``sigma_noise``: the σ as before issue 10 (the grade rows), both judged
+    against the true axis."""
     ref = pct(rows[0].err, 95)
-    print("| method | grade | procedure | p50 ° | p95 ° | p95 vs apparent axis ° | median σ ° | within 2.45σ "
-          "| median σ from pose noise ° | within 2.45σ (pose noise) | p95 published / p95 this |")
+    print("| method | grade | procedure | p50 ° | p95 ° | p95 vs apparent axis ° | median σ before ° "
+          "| within 2.45σ before | median σ ° | within 2.45σ | p95 published / p95 this |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         app = "" if r.err_apparent is None else f"{pct(r.err_apparent, 95):.5f}"
-        # Coverage against the axis the gyro can see (the apparent one) where it differs from the truth.
-        e = r.err if r.err_apparent is None else r.err_apparent
-        sig = cov = sig_n = cov_n = ""
+        sig = cov = sig_b = cov_b = ""
         if r.sigma is not None:
-            sig, cov = f"{np.median(r.sigma):.5f}", f"{np.mean(e < 2.45 * r.sigma):.3f}"
-        if r.sigma_noise is not None:
-            sig_n, cov_n = f"{np.nanmedian(r.sigma_noise):.5f}", f"{np.mean(e < 2.45 * r.sigma_noise):.3f}"
+            sig, cov = f"{np.median(r.sigma):.5f}", f"{np.mean(r.err < 2.45 * r.sigma):.3f}"
+        if r.sigma_noise is not None and r.err_apparent is not None:
+            sig_b, cov_b = f"{np.nanmedian(r.sigma_noise):.5f}", f"{np.mean(r.err < 2.45 * r.sigma_noise):.3f}"
         ratio = f"{ref / pct(r.err, 95):.1f}×" if r.grade == "paper" else ""
         print(f"| {r.method} | {r.grade} | {r.procedure} | {pct(r.err, 50):.5f} | {pct(r.err, 95):.5f} | {app} "
-              f"| {sig} | {cov} | {sig_n} | {cov_n} | {ratio} |")
+              f"| {sig_b} | {cov_b} | {sig} | {cov} | {ratio} |")
 
 
 # ------------------------------------------------------------------------ toe
