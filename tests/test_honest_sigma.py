@@ -169,3 +169,10 @@ def test_gravity_camber_of_an_error_free_accelerometer_is_exact_and_fuses_withou
     _on_wheel(sen, est, camber=0.7)
     r = est.reading()
     assert r.camber_sigma_deg < 1e-9 and r.camber_deg == pytest.approx(0.7, abs=1e-6)
+
+
+def test_window_std_of_constant_samples_is_zero_not_nan() -> None:
+    """Rounding left a −3e-44 variance for constant samples, and its square root NaN (the error budget's
+    noise-free rows then had a NaN quantisation floor)."""
+    w = window_estimate(np.arange(200) / 100.0, np.tile([10.0, 1.0, -2.0], (200, 1)), np.tile([0.0, 0.0, 1.0], (200, 1)))
+    assert np.all(np.isfinite(w.std_deg)) and np.all(w.std_deg == 0.0)

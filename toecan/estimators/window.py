@@ -64,7 +64,7 @@ class WindowEstimate:
 
     @property
     def std_deg(self) -> Array:
-        return np.sqrt(np.diag(self.cov_deg2))
+        return np.sqrt(np.maximum(np.diag(self.cov_deg2), 0.0))  # rounding can leave −1e-20 for constant samples
 
     @property
     def sem_deg(self) -> Array:
