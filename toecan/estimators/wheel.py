@@ -50,8 +50,15 @@ class WheelEstimator:
     ``drift_correction`` (the drift rate comes from every still period seen:
     in the fixture and on the wheel). Camber: ``calibration.camber_deg`` with
     the vertical from the gyro (``camber_source="gyro"``: ``R_nowᵀ·up_G0``,
-    ``up_G0`` the fixture's normal ``R_ref·k`` unless given) or from the mean
-    accelerometer vector (``"accel"``: no drift, but its bias tilts it).
+    ``up_G0`` the fixture's normal ``R_ref·k`` unless given), from the mean
+    accelerometer vector (``"accel"``: no drift, but its bias tilts it), or
+    from gravity (``"gravity"``: the accelerometer averaged over the open still
+    period against ``gravity_reference``, the platform's view of the housing
+    normal, ``calibration.gravity_camber_deg``: free of the bias and, to first
+    order, of k's error; fused by inverse variance with the gyro's camber when
+    a bias prior makes the gyro's σ whole; the gyro's alone without a
+    reference). ``accel_noise_g`` / ``euler_noise_deg``: the datasheet noise
+    per sample for the quantisation bias of the means (else the window's spread).
 
     Sigmas (1σ, degrees): heading = √(sem_ref² + sem_now² + (σ_rate·Δt)² +
     q²·Δt) with the errors of the two window means about k (standard error
@@ -60,7 +67,9 @@ class WheelEstimator:
     rate's uncertainty when correcting (else the bias prior's σ·Δt, if given:
     the drift left in) and the angle random walk q (°/√s, given or estimated)
     accumulated since the reference.
-    Camber (gyro) = √(sem_ref² + sem_now² + q²·Δt) about the housing x-axis;
+    Camber (gyro) = √(sem_ref² + sem_now² + q²·Δt + (prior·Δt)²) about the
+    housing x-axis (the roll drift is not corrected: the turn-on bias prior, if
+    given, integrates into it); camber (gravity) as ``gravity_camber_deg``;
     camber (accel) = accelerometer standard error over 1 g, plus
     ``calibration_sigma_deg`` (k's error tilts the accelerometer's vertical in
     S one for one; with the gyro vertical it cancels to first order). NaN when
