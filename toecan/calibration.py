@@ -13,6 +13,12 @@ From ``k`` the rest follows (the frames of the paper, README "Conventions"): ``s
 the housing frame S in G, ``heading_deg`` and ``camber_deg`` turn gyro
 orientations and the vertical into the README's heading and camber.
 
+The same platform poses give camber from gravity (issue 10): ``fit_gravity_reference`` takes their
+mean accelerometer vectors apart into the housing normal plus the accelerometer bias (fixed in the
+sensor) and the platform's tilt (fixed in the world), and ``gravity_camber_deg`` measures a wheel's
+camber against it, free of drift. Every σ states what it covers: ``estimate_z_axis`` adds the gyro's
+datasheet scale-factor/cross-axis matrix and the bus quantisation (``quantisation_bias_deg``).
+
 Pure math: no CAN, no I/O. Angles in degrees on the API.
 """
 
