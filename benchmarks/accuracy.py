@@ -19,20 +19,23 @@ rate's σ from the kept sub-series against ``fit_drift_period`` over all
 samples (what the master computed before), and the all-samples estimate's
 own scatter about the true ARW beside it.
 
-Part 2, end-to-end toe: per trial a vehicle with random toe and camber and
-four sensors, each calibrated by the recommended procedure, zeroed in the
-fixture (10 s still there; the reference is its last 2 s), carried to its
-wheel for the transfer time, then 10 s still on the wheel (the reading is its
-last 2 s). Errors of total toe (both axles) and individual toe (all wheels)
-against the truth, without drift correction, with the fitted drift, and with
-the fitted drift shrunk by the datasheet bias prior. The ARW floor beside
-each row is the p95 of the angle random walk alone between the reference and
-the reading: 1.96·ARW·√Δt per wheel, √2 times that for total toe.
+Part 2, end-to-end toe and camber (``run_trials``): per trial a vehicle with random toe and camber
+and four sensors, each calibrated by the recommended procedure on a platform tilted 0.3°, zeroed in
+the fixture after a 30 s dwell (the reference is its last 2 s), carried to its wheel for the transfer
+time, mounted with 0.15° clamp runout, then 3.5 s still, rolled 180°, 3.5 s still (the two-point
+runout step; readings are the last 2 s of each). Camber from gravity (``--camber``). Errors of total
+toe (both axles), toe and camber against the truth, without drift correction, with the fitted drift,
+and with the fitted drift shrunk by the datasheet bias prior (the shipped method, "recommended" in
+the JSON). The floor beside each row is the same run with the deterministic errors off; coverage is
+the fraction of errors within the stated 95% bound. ``benchmarks/error_budget.py`` switches each error
+source on alone (``Scenario``).
 
-    python benchmarks/accuracy.py [--trials N] [--toe-trials N] [--seed S] [--quick]
+    python benchmarks/accuracy.py [--trials N] [--toe-trials N] [--seed S] [--quick] [--json]
+                                  [--transfers 5,20] [--grades a,b] [--fixture-s S] [--wheel-s S]
 
-Defaults (500 trials per row, transfers 15/60/180 s) take about 4–5 minutes on
-a 2-core machine; ``--quick`` (40 trials, one transfer time) about 15 s.
+Defaults (500 trials per row, transfers 5/20/60/180 s) take most of an hour on a loaded 2-core
+machine (``--trials 200 --toe-trials 40 --skip-long``: 19 min); ``--quick`` (40 trials, one transfer
+time) a few minutes.
 """
 
 from __future__ import annotations
