@@ -742,12 +742,11 @@ def fit_gravity_reference(
     # tilts put the truth at different places between steps, so those biases average over the poses
     kk = np.outer(kv, kv)
     cov_c = cov[0:3, 0:3] + float(floor_g) ** 2 * (kk + (np.eye(3) - kk) / n)
-    g = float(np.linalg.norm(c))
     tilt = float(np.degrees(np.arcsin(min(float(np.linalg.norm(v)), 1.0))))  # |v| = sin τ in units of 1 g
     tilt_sigma = float(np.degrees(np.sqrt(np.trace(cov[3:5, 3:5]) / 2.0)))
     # gravity is 1 g: the bias along k is c's excess over cos τ (a bias along k would scale camber)
-    return GravityReference(c_g=c, cov_c_g2=cov_c, bias_g=c - np.cos(np.radians(tilt)) * kv, tilt_deg=tilt, tilt_sigma_deg=tilt_sigma,
-                            sigma_pose_g=sigma, dof=dof, floor_g=float(floor_g))
+    return GravityReference(c_g=c, cov_c_g2=cov_c, bias_g=c - np.cos(np.radians(tilt)) * kv, tilt_deg=tilt,
+                            tilt_sigma_deg=tilt_sigma, sigma_pose_g=sigma, dof=dof, floor_g=float(floor_g))
 
 
 def gravity_camber_deg(

@@ -343,7 +343,7 @@ class WheelEstimator:
             floor = quantisation_bias_deg(self.accel_noise_g, self.accel_resolution_g)
         else:
             floor = quantisation_bias_deg(float(np.sqrt(np.mean(std * std))), self.accel_resolution_g)
-        c, s = gravity_camber_deg(self.frame, ref, mean, self.side, sem, floor)
+        c, s = gravity_camber_deg(self.frame, ref, mean, self.side, sem, floor)  # type: ignore[arg-type]
         j = self.frame.j
         s_ref = math.degrees(math.sqrt(float(j @ ref.cov_c_g2 @ j)) / float(np.linalg.norm(mean - ref.bias_g)))
         return c, s, min(s_ref, s)
