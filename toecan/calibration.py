@@ -13,6 +13,12 @@ From ``k`` the rest follows (the frames of the paper, README "Conventions"): ``s
 the housing frame S in G, ``heading_deg`` and ``camber_deg`` turn gyro
 orientations and the vertical into the README's heading and camber.
 
+The same platform poses give camber from gravity (issue 10): ``fit_gravity_reference`` takes their
+mean accelerometer vectors apart into the housing normal plus the accelerometer bias (fixed in the
+sensor) and the platform's tilt (fixed in the world), and ``gravity_camber_deg`` measures a wheel's
+camber against it, free of drift. Every σ states what it covers: ``estimate_z_axis`` adds the gyro's
+datasheet scale-factor/cross-axis matrix and the bus quantisation (``quantisation_bias_deg``).
+
 Pure math: no CAN, no I/O. Angles in degrees on the API.
 """
 
@@ -35,11 +41,15 @@ __all__ = [
     "theorem1_z_axis",
     "ZAxisEstimate",
     "estimate_z_axis",
+    "quantisation_bias_deg",
     "check_plausible",
     "SensorFrame",
     "sensor_frame",
     "heading_deg",
     "camber_deg",
+    "GravityReference",
+    "fit_gravity_reference",
+    "gravity_camber_deg",
 ]
 
 Array = NDArray[np.float64]
@@ -223,6 +233,11 @@ class ZAxisEstimate:
             measured; fitted are the reference orientation (3), k (2) and the
             N − 1 turns.
         k_eig: the closed-form all-pairs eigenvector estimate the fit starts from.
+        sigma_noise_deg: the part of ``sigma_deg`` from the pose noise alone (per tangential axis).
+        sigma_gyro_deg: the part from the gyro's scale-factor/cross-axis matrix M, propagated from the
+            datasheet figures given (0 when none were): the fit sees the apparent axis, not k.
+        coverage_factor: the factor the pose-noise part was widened by so that 2.45σ holds 95% of the
+            errors although σ_pose was estimated from 2N − 4 residual degrees of freedom (1 when given).
     """
 
     k: Array
@@ -237,6 +252,9 @@ class ZAxisEstimate:
     sigma_estimated: bool
     dof: int
     k_eig: Array
+    sigma_noise_deg: float = 0.0
+    sigma_gyro_deg: float = 0.0
+    coverage_factor: float = 1.0
 
 
 def _skew(v: Array) -> Array:
@@ -317,7 +335,67 @@ def _jacobian(k: Array, psi: Array, basis: Array) -> Array:
     return J
 
 
-def estimate_z_axis(poses: ArrayLike, sigma_deg: float | None = None, max_iterations: int = 20) -> ZAxisEstimate:
+def _f2_quantile(p: float, dof: int) -> float:
+    """Quantile of the F(2, dof) law (closed form: P(F ≤ x) = 1 − (1 + 2x/dof)^(−dof/2))."""
+    return 0.5 * dof * ((1.0 - p) ** (-2.0 / dof) - 1.0)
+
+
+#: The 2-D 95% radius in units of the per-axis σ: √(χ²₂(0.95)) = √(−2 ln 0.05) ≈ 2.45.
+_R95 = float(np.sqrt(-2.0 * np.log(0.05)))
+
+
+def quantisation_bias_deg(std_deg: float, resolution_deg: float, observed: bool = False) -> float:
+    """1σ bias of the mean of samples quantised to ``resolution_deg`` steps with noise ``std_deg``.
+
+    The mean's bias is a periodic function of where the truth falls between steps, with harmonics of
+    amplitude ``Δ/(πm)·exp(−2π²m²σ²/Δ²)``; this is their RMS over that position (Δ/√12 at σ = 0,
+    negligible for σ ≳ Δ). Averaging more samples does not remove it. Any unit (degrees, g).
+    ``observed``: ``std_deg`` is the standard deviation of the quantised samples themselves, which
+    the steps inflate; Sheppard's correction σ² − Δ²/12 recovers the sensor's own noise.
+    """
+    if resolution_deg <= 0.0:
+        return 0.0
+    var = float(std_deg) ** 2 - (resolution_deg**2 / 12.0 if observed else 0.0)
+    r = max(var, 0.0) / resolution_deg**2
+    total = 0.0
+    for m in range(1, 40):
+        term = float(np.exp(-4.0 * np.pi**2 * m * m * r))
+        if term == 0.0:
+            break
+        total += term / (2.0 * np.pi**2 * m * m)
+    return float(np.sqrt(total) * resolution_deg)
+
+
+def _gyro_matrix_sensitivity(k: Array, psi: Array, basis: Array, J: Array) -> Array:
+    """d(k's tangential error, rad)/d(u = M·k, rad/rad): (2, 3).
+
+    A gyro that reports (I + M)·ω turns the pose reached after a turn ψ about k by the extra rotation
+    E = A·W(ψ)·M·k (in G0), W(ψ) = ∫₀^ψ Rot(k, ψ') dψ' = sin ψ·I + (1 − cos ψ)·[k]× + (ψ − sin ψ)·k·kᵀ.
+    Its tangential part depends only on ψ mod 360° (the path does not matter), its part along k only
+    shifts the turn. The pose's residual moves by Pᵢᵀ·W(ψᵢ)·u, and the fit's least-squares solution
+    maps that onto k.
+    """
+    K = _skew(k)
+    kk = np.outer(k, k)
+    rows = []
+    for p_i in psi:
+        W = np.sin(p_i) * np.eye(3) + (1.0 - np.cos(p_i)) * K + (p_i - np.sin(p_i)) * kk
+        P = rotation_about(k, float(p_i), degrees=False)
+        rows.append(P.T @ W)
+    D = np.vstack(rows)  # (3N, 3): residual change per unit u
+    step = np.linalg.pinv(J) @ D  # parameter change per unit u
+    return step[3:5, :]
+
+
+def estimate_z_axis(
+    poses: ArrayLike,
+    sigma_deg: float | None = None,
+    max_iterations: int = 20,
+    *,
+    gyro_scale_ppm: float = 0.0,
+    gyro_cross_axis_ppm: float = 0.0,
+    pose_floor_deg: float = 0.0,
+) -> ZAxisEstimate:
     """The housing z-axis ``k`` in G from N ≥ 3 flat poses on the platform, with its uncertainty.
 
     ``poses``: (N, 3) averaged Euler sets (yaw, pitch, roll, degrees) relative
@@ -348,8 +426,21 @@ def estimate_z_axis(poses: ArrayLike, sigma_deg: float | None = None, max_iterat
     Raises CalibrationError for fewer than 3 poses, non-finite input, a
     non-positive ``sigma_deg``, turns that all stay below ``MIN_TURN_DEG`` of
     each other, or a fitted k more than ``MAX_GYRO_TILT_DEG`` from the gyro z-axis.
+    ``gyro_scale_ppm`` / ``gyro_cross_axis_ppm``: the gyro's 1σ scale-factor and cross-axis errors
+    (datasheet figures, ppm), which no fit of Euler sets can remove: the turns are about the apparent
+    axis (I + M)·k. Their effect on k (``_gyro_matrix_sensitivity``) is added to the covariance.
+    With ``sigma_deg`` None the pose-noise part is widened by √(2·F₂,dof(0.95))/2.45 (1.310 at five
+    poses), so that 2.45σ still holds 95% of the errors with σ estimated from few residuals.
+    ``pose_floor_deg``: a per-pose, per-axis error the residuals cannot show (e.g. the quantisation
+    bias of averaged bus samples, ``quantisation_bias_deg``: the same at the 0° and 360° poses),
+    added in quadrature to the pose noise.
+
     It does not judge the residuals: call ``check_plausible`` for that.
     """
+    for name, v in (("gyro_scale_ppm", gyro_scale_ppm), ("gyro_cross_axis_ppm", gyro_cross_axis_ppm),
+                    ("pose_floor_deg", pose_floor_deg)):
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (np.isfinite(v) and v >= 0.0):
+            raise CalibrationError(f"{name} must be a finite number ≥ 0 (ppm, 1σ), got {v!r}")
     p = _pose_array(poses)
     if sigma_deg is not None:
         if not (np.isfinite(sigma_deg) and sigma_deg > 0.0):
@@ -406,7 +497,16 @@ def estimate_z_axis(poses: ArrayLike, sigma_deg: float | None = None, max_iterat
         estimated = False
     J = _jacobian(k, psi, basis)
     # Full rank once two poses are MIN_TURN_DEG apart (checked above).
-    cov = np.linalg.inv(J.T @ J)[3:5, 3:5] * sigma_pose**2
+    factor = float(np.sqrt(2.0 * _f2_quantile(0.95, dof)) / _R95) if estimated else 1.0
+    cov_noise = np.linalg.inv(J.T @ J)[3:5, 3:5] * ((factor * sigma_pose) ** 2 + float(pose_floor_deg) ** 2)
+    cov_gyro = np.zeros((2, 2))
+    if gyro_scale_ppm > 0.0 or gyro_cross_axis_ppm > 0.0:
+        s_m = np.full((3, 3), 1e-6 * float(gyro_cross_axis_ppm))
+        np.fill_diagonal(s_m, 1e-6 * float(gyro_scale_ppm))
+        cov_u = np.diag((s_m**2) @ (k**2))  # u = M·k, M's entries independent
+        G = _gyro_matrix_sensitivity(k, psi, basis, J)
+        cov_gyro = np.rad2deg(np.rad2deg(G @ cov_u @ G.T))
+    cov = cov_noise + cov_gyro
     return ZAxisEstimate(
         k=k,
         sigma_deg=float(np.sqrt(np.trace(cov) / 2.0)),
@@ -420,6 +520,9 @@ def estimate_z_axis(poses: ArrayLike, sigma_deg: float | None = None, max_iterat
         sigma_estimated=estimated,
         dof=dof,
         k_eig=k_eig,
+        sigma_noise_deg=float(np.sqrt(np.trace(cov_noise) / 2.0)),
+        sigma_gyro_deg=float(np.sqrt(np.trace(cov_gyro) / 2.0)),
+        coverage_factor=factor,
     )
 
 
@@ -549,3 +652,124 @@ def camber_deg(frame: SensorFrame, up_G: ArrayLike, side: Literal["left", "right
     y = -up_S[..., 1] if side == "left" else up_S[..., 1]
     out = np.rad2deg(np.arctan2(y, up_S[..., 2]))
     return float(out) if np.ndim(out) == 0 else out
+
+
+# ---------------------------------------------------------------------------
+# gravity: the housing normal as the accelerometer sees it, and camber from it
+
+
+@dataclass(frozen=True, eq=False)
+class GravityReference:
+    """The accelerometer's reading of the housing normal on the platform, for camber from gravity.
+
+    On the platform the still accelerometer reads ``a_i = c + R_iᵀ·v`` in G: ``c = k·cos τ + b`` is
+    fixed in the housing (the housing normal seen by gravity, plus the accelerometer bias b) and
+    ``v`` (in G0, perpendicular to the platform normal) is the platform's tilt τ, which turns with
+    the sensor. On a wheel the same accelerometer reads ``up_G + b``; with ``b̂ = c − ‖c‖·k̂``
+    (k̂ the gyro's z-axis), ``a − b̂ = up_G + (k̂ − k)`` to first order, so camber in the frame of k̂
+    comes out free of both b and k̂'s error (the gyro's scale-factor/cross-axis tilt of k̂ cancels).
+    The bias must be the same as on the platform: one power cycle (ZERO keeps it, a reboot does not).
+
+    Attributes: ``c_g`` (3,) in G, g; ``cov_c_g2`` (3, 3), g²; ``bias_g`` = b̂;
+    ``tilt_deg`` the platform's tilt from the vertical (τ) and ``tilt_sigma_deg``;
+    ``sigma_pose_g`` the per-axis noise of one pose's mean accelerometer vector (given or from the
+    residuals, ``dof`` = 3N − 5); ``floor_g`` the per-axis bias the residuals cannot show
+    (quantisation), included in ``cov_c_g2``.
+    """
+
+    c_g: Array
+    cov_c_g2: Array
+    bias_g: Array
+    tilt_deg: float
+    tilt_sigma_deg: float
+    sigma_pose_g: float
+    dof: int
+    floor_g: float
+
+
+def fit_gravity_reference(
+    poses_deg: ArrayLike,
+    accel_g: ArrayLike,
+    k: ArrayLike,
+    *,
+    sigma_pose_g: float | None = None,
+    floor_g: float = 0.0,
+) -> GravityReference:
+    """Fit ``a_i = c + R_iᵀ·v`` to the platform poses' mean accelerometer vectors (see ``GravityReference``).
+
+    ``poses_deg``: (N, 3) Euler sets of the z-axis calibration; ``accel_g``: (N, 3) their mean
+    accelerometer vectors in G; ``k``: the fitted housing z-axis in G. N ≥ 3 poses that turn by
+    at least ``MIN_TURN_DEG`` (the tilt is told from the housing-fixed c by the turns). σ of each
+    pose's mean: given, or from the residuals widened by the F(3, dof) bound's Student-like
+    factor √(dof/(dof − 2)) (few residuals underestimate it).
+    """
+    p = _pose_array(poses_deg)
+    a = np.asarray(accel_g, dtype=float)
+    if a.shape != p.shape or not np.all(np.isfinite(a)):
+        raise CalibrationError(f"accel_g must be a finite (N, 3) array like the poses, got shape {a.shape}")
+    kv = _vectors(k, "k")
+    kv = kv / np.linalg.norm(kv)
+    n = len(p)
+    Rs = euler_to_matrix(p[:, 0], p[:, 1], p[:, 2])
+    normal = np.mean(Rs @ kv, axis=0)  # the platform normal in G0
+    normal /= np.linalg.norm(normal)
+    B = _tangent_basis(normal).T  # (3, 2): v = B·w
+    rows = np.zeros((3 * n, 5))
+    for i in range(n):
+        rows[3 * i:3 * i + 3, 0:3] = np.eye(3)
+        rows[3 * i:3 * i + 3, 3:5] = Rs[i].T @ B
+    y = a.reshape(-1)
+    N = rows.T @ rows
+    if np.linalg.cond(N) > 1e8:
+        raise CalibrationError("the poses do not turn enough to tell the platform's tilt from the housing's normal")
+    sol = np.linalg.solve(N, rows.T @ y)
+    resid = y - rows @ sol
+    dof = 3 * n - 5
+    if sigma_pose_g is None:
+        s2 = float(resid @ resid) / dof if dof > 0 else 0.0
+        widen = dof / (dof - 2.0) if dof > 2 else 3.0
+        sigma = float(np.sqrt(s2 * widen))
+    else:
+        if not (np.isfinite(sigma_pose_g) and sigma_pose_g >= 0):
+            raise CalibrationError(f"sigma_pose_g must be ≥ 0, got {sigma_pose_g!r}")
+        sigma = float(sigma_pose_g)
+    if not (np.isfinite(floor_g) and floor_g >= 0):
+        raise CalibrationError(f"floor_g must be ≥ 0, got {floor_g!r}")
+    cov = np.linalg.inv(N) * sigma**2
+    c = sol[0:3]
+    v = B @ sol[3:5]
+    # the floor: along k (≈1 g at every pose) the same step bias at every pose; across k the poses'
+    # tilts put the truth at different places between steps, so those biases average over the poses
+    kk = np.outer(kv, kv)
+    cov_c = cov[0:3, 0:3] + float(floor_g) ** 2 * (kk + (np.eye(3) - kk) / n)
+    tilt = float(np.degrees(np.arcsin(min(float(np.linalg.norm(v)), 1.0))))  # |v| = sin τ in units of 1 g
+    tilt_sigma = float(np.degrees(np.sqrt(np.trace(cov[3:5, 3:5]) / 2.0)))
+    # gravity is 1 g: the bias along k is c's excess over cos τ (a bias along k would scale camber)
+    return GravityReference(c_g=c, cov_c_g2=cov_c, bias_g=c - np.cos(np.radians(tilt)) * kv, tilt_deg=tilt,
+                            tilt_sigma_deg=tilt_sigma, sigma_pose_g=sigma, dof=dof, floor_g=float(floor_g))
+
+
+def gravity_camber_deg(
+    frame: SensorFrame,
+    ref: GravityReference,
+    accel_mean_g: ArrayLike,
+    side: Literal["left", "right"],
+    accel_sem_g: ArrayLike | float = 0.0,
+    floor_g: float = 0.0,
+) -> tuple[float, float]:
+    """Camber (degrees) and its 1σ from a wheel's mean accelerometer vector and the platform's gravity.
+
+    ``camber_deg(frame, a − b̂)`` (``GravityReference``). σ: the lateral (housing y) error of the
+    wheel's mean (``accel_sem_g`` per G axis, plus a quantisation ``floor_g``) and of c, over 1 g.
+    """
+    a = _vectors(accel_mean_g, "accel_mean_g")
+    if a.shape != (3,):
+        raise CalibrationError(f"accel_mean_g must be one 3-vector, got shape {a.shape}")
+    up = a - ref.bias_g
+    c = float(camber_deg(frame, up, side))
+    g = float(np.linalg.norm(up))
+    j = frame.j
+    sem = np.broadcast_to(np.asarray(accel_sem_g, dtype=float), (3,))
+    var_now = float(np.sum((sem * j) ** 2)) + float(floor_g) ** 2
+    var_ref = float(j @ ref.cov_c_g2 @ j)
+    return c, float(np.degrees(np.sqrt(var_now + var_ref) / g))
