@@ -500,6 +500,14 @@ def test_on_host():
 """
 
 
+def _all_passed(path: Path, nodeids: list[str], root: Path) -> None:
+    """Play an inner run in which every item passed."""
+    with path.open("a") as f:
+        for nodeid in map(lambda n: _relative(n, root), nodeids):
+            for when in ("setup", "call", "teardown"):
+                f.write(_record(nodeid, when, "passed"))
+
+
 def test_the_uml_batch_runs_beside_the_host_tests_and_the_vcan_items_come_last(
     pytester: pytest.Pytester, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -514,10 +522,7 @@ def test_the_uml_batch_runs_beside_the_host_tests_and_the_vcan_items_come_last(
             time.sleep(0.01)
         seen["host ran during the batch"] = (root / "host-ran").exists()
         seen["thread"] = threading.current_thread().name
-        with path.open("a") as f:
-            for nodeid in map(lambda n: _relative(n, root), nodeids):
-                for when in ("setup", "call", "teardown"):
-                    f.write(_record(nodeid, when, "passed"))
+        _all_passed(path, nodeids, root)
 
     _fake_uml(monkeypatch, inner, status=0)
     result = pytester.runpytest_inprocess("-v", "-p", "no:cacheprovider")
@@ -536,10 +541,7 @@ def test_uml_foreground_runs_the_batch_at_the_first_vcan_test(
     def inner(path: Path, nodeids: list[str]) -> None:
         seen["host ran before the batch"] = (root / "host-ran").exists()
         seen["thread"] = threading.current_thread().name
-        with path.open("a") as f:
-            for nodeid in map(lambda n: _relative(n, root), nodeids):
-                for when in ("setup", "call", "teardown"):
-                    f.write(_record(nodeid, when, "passed"))
+        _all_passed(path, nodeids, root)
 
     _fake_uml(monkeypatch, inner, status=0)
     result = pytester.runpytest_inprocess("-v", "-p", "no:cacheprovider", "--uml-foreground")
