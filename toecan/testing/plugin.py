@@ -168,7 +168,8 @@ class VcanHarness:
 
     # -- background batch ---------------------------------------------------
     def _prepare(self, items: list[pytest.Item]) -> None:
-        """Decide the environment and, without kernel CAN, run the UML batch (in the background thread)."""
+        """Decide the environment and, without kernel CAN, run the UML batch (in the background thread, or
+        at the first vcan test with ``--uml-foreground``)."""
         env = self.environment()
         if env is not None and env.mode != "native" and not self._cancel.is_set():
             self._batch = UmlBatch(self.config, env, items, self.write_line, cancel=self._cancel)
@@ -219,9 +220,9 @@ class VcanHarness:
             return True
         if env.mode == "native":
             return None
-        if self._batch is None:
-            self._batch = UmlBatch(self.config, env, [i for i in item.session.items if _is_vcan(i)], self.write_line)
-            self._batch.run()
+        if self._batch is None:  # --uml-foreground: the batch was not started beside the host tests
+            self._prepare([i for i in item.session.items if _is_vcan(i)])
+        assert self._batch is not None
         reports.replay(item, self._batch.reports_for(item))
         _teardown_towards(item, nextitem)
         return True
