@@ -342,8 +342,9 @@ class WheelTrack:
         return (f"impossible jump: {step:.2f}° in {t - prev[0]:.3f} s "
                 f"(more than {self.config.max_rate_deg_per_s:g}°/s)")
 
-    def _reachable(self, since: tuple[float, Rot9], t: float, rows: Rot9) -> bool:  # t: the newest it can be
-        """Could the sensor have turned from ``since`` to ``rows`` by ``t`` at ``max_rate_deg_per_s``?"""
+    def _reachable(self, since: tuple[float, Rot9], t: float, rows: Rot9) -> bool:
+        """Could the sensor have turned from ``since`` to ``rows`` by ``t`` (the newest time ``rows`` can be
+        of) at ``max_rate_deg_per_s``?"""
         c = self.config
         dt = max(t - since[0], 1.0 / c.sample_rate_hz)
         return rotation_between_deg(since[1], rows) <= c.max_rate_deg_per_s * dt

@@ -31,9 +31,9 @@ loaded PC or User-Mode Linux descheduled it), senders in the same process
 (simulated sensors on a virtual bus) were frozen too and may not have sent
 their heartbeat yet when another frame moves bus time on: the supervisor
 then waits ``lost_after_s`` of wall time before it judges again, so a node
-that really stopped is lost at most that much later. Frame timestamps are only ever compared with each
-other (interfaces differ in their clocks' epochs); the wall clock only
-measures elapsed time (``time.monotonic``).
+that really stopped is lost at most that much later. Frame timestamps are
+only ever compared with each other (interfaces differ in their clocks'
+epochs); the wall clock only measures elapsed time (``time.monotonic``).
 
 SDO transfers to one node are serialised by that node's lock (canopen's SDO
 client is not safe for concurrent use); different nodes proceed in
