@@ -588,3 +588,16 @@ def test_a_sensor_never_sends_not_available_for_a_real_angle() -> None:
         assert abs(((yaw * lsb - x) + 180.0) % 360.0 - 180.0) <= lsb + 1e-9  # on the circle: at most one count
     assert _euler_counts((180.0, 0.0, -180.0)) == (32767, 0, -32767)
     assert _euler_counts((0.0, 90.0, 0.0))[1] == 16384  # pitch reaches its EDS limit, no further
+
+
+def test_freshness_is_judged_on_the_engines_clock_not_the_machines_uptime(monkeypatch: pytest.MonkeyPatch) -> None:
+    # The engine is driven on its own clock (1000 s + …); a machine booted a minute ago has a far smaller
+    # time.monotonic(). A sample's arrival must be stamped on the engine's clock, or every wheel says "no samples".
+    import toecan.master.readings as readings
+
+    monkeypatch.setattr(readings.time, "monotonic", lambda: 60.0)
+    w = Worker()
+    w.push(n=100)
+    w.track.set_reference()
+    w.push(n=100)
+    assert w.fr().valid, w.fr().reasons

@@ -284,16 +284,18 @@ class WheelTrack:
 
     # -- samples -------------------------------------------------------------
 
-    def accept(self, s: Sample) -> tuple[float, tuple[float, float, float], tuple[float, float, float]] | None:
+    def accept(self, s: Sample, now_mono: float) -> tuple[float, tuple[float, float, float], tuple[float, float, float]] | None:
         """The sample for the estimators as ``(t, euler_deg, accel_g)``, or None when it is kept out of them
-        (before the last restart, or bad input: counted and reported, see the module docstring)."""
+        (before the last restart, or bad input: counted and reported, see the module docstring).
+
+        ``now_mono`` is the engine's clock (the one ``live`` judges freshness on)."""
         if s.epoch <= self.discard_until_epoch:
             return None
         t = s.t_s
         if self.last_t is not None and t <= self.last_t:
             t = self.last_t + 1e-6  # sample times must increase for the estimators
         self.last_t = t
-        self.last_arrival = time.monotonic()
+        self.last_arrival = now_mono
         self.samples += 1
         self.fault = bool(s.status & _IMU_FAULT)
         rows = euler_rows(*s.euler_deg)
@@ -649,11 +651,11 @@ class ReadingsEngine:
                 self._publish(time.monotonic() if now_mono is None else now_mono)
                 fut.set_result(value)
             return
+        now = time.monotonic() if now_mono is None else now_mono
         if isinstance(item, SampleSet):
-            self._push(item)
+            self._push(item, now)
         elif isinstance(item, tuple) and item[0] == "notify":
             self._notify(item[1], item[2], item[3])
-        now = time.monotonic() if now_mono is None else now_mono
         if isinstance(item, SampleSet):
             if now - self._last_set_pub_mono >= self.config.reading_interval_s or self._fresh_bad:
                 # a wheel that turned invalid is said at once, not one interval later
@@ -663,7 +665,7 @@ class ReadingsEngine:
         elif item is not None or now - self._last_pub_mono >= self._idle_s:
             self._publish(now)
 
-    def _push(self, s: SampleSet) -> None:
+    def _push(self, s: SampleSet, now_mono: float) -> None:
         self.sets += 1
         self._epoch = s.epoch
         self._t = s.t_s
@@ -673,7 +675,7 @@ class ReadingsEngine:
         for wheel, sample in s.samples.items():
             track = self.tracks[wheel]
             anchoring.append((wheel, track, track.needs_anchor))
-            vetted = track.accept(sample)
+            vetted = track.accept(sample, now_mono)
             if vetted is not None:
                 accepted[wheel] = vetted
         # the wheels answered the same SYNC: the bank runs their due stationarity checks together
