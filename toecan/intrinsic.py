@@ -66,6 +66,10 @@ __all__ = [
     "calibrate_recording",
     "gauge_truth",
     "faces_procedure",
+    "find_closures",
+    "support_name",
+    "direction_spread",
+    "CLOSURE_WITHIN_DEG",
     "N_PARAMS",
     "MIN_POSES",
 ]
@@ -81,6 +85,8 @@ DEFAULT_MAX_SPREAD_DEG = 0.2
 #: the gravity directions of the poses must span all three axes: the smallest eigenvalue of their
 #: scatter matrix Σ u·uᵀ / N (1/3 for directions spread evenly, 0 for poses all on one face)
 MIN_DIRECTION_SPREAD = 0.05
+#: a pose within this of an earlier one returns to it (a closure; ``find_closures``)
+CLOSURE_WITHIN_DEG = 20.0
 _DEG_PER_H = math.radians(1.0) / 3600.0  # 1 °/h in rad/s
 _SEM_FLOOR = 1e-9  # g and rad
 _SYM = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
@@ -450,9 +456,17 @@ def _jacobian(prob: _Problem, p: Array, r0: Array) -> Array:
     return J
 
 
+def direction_spread(accel_g: ArrayLike) -> float:
+    """Smallest eigenvalue of the scatter Σ u·uᵀ / N of the poses' gravity directions (1/3 even, 0 one face)."""
+    a = np.asarray(accel_g, dtype=float).reshape(-1, 3)
+    if a.shape[0] == 0:
+        return 0.0
+    u = a / np.linalg.norm(a, axis=1)[:, None]
+    return float(np.linalg.eigvalsh((u.T @ u) / u.shape[0])[0])
+
+
 def _check_spread(u: Array) -> None:
-    S = (u.T @ u) / u.shape[0]
-    lam = float(np.linalg.eigvalsh(S)[0])
+    lam = direction_spread(u)
     if lam < MIN_DIRECTION_SPREAD:
         raise IntrinsicCalibrationError(
             f"the poses' gravity directions do not span all three axes (smallest spread {lam:.3f} < "
@@ -671,19 +685,24 @@ def gauge_truth(M: ArrayLike, M_a: ArrayLike | None = None) -> tuple[Array, Arra
     return np.linalg.inv(S), U @ np.linalg.inv(Fa), U
 
 
-def faces_procedure() -> tuple[list[tuple[str, float | tuple[float, float, float]]], list[tuple[int, int]]]:
-    """The recommended still poses: 29, on the level platform, each reached by one step from the last.
+def faces_procedure(stop_deg: float = 45.0) -> tuple[list[tuple[str, float | tuple[float, float, float]]], list[tuple[int, int]]]:
+    """The recommended still poses on the level platform, each reached by one step from the last.
 
     Steps are ``("turn", angle_deg)`` (about the platform normal) or ``("tip",
     support_rotvec_deg)`` (rolled over an edge onto a face or a 45° wedge:
     ``PlatformPlace.support_rotvec_deg``). Pose 0 lies on the base at the
     start; then four 90° turns back to the start (a closure: scale about z),
-    a roll in 45° stops about the housing y axis back onto the base, one
-    about x that stops on the side to roll about z in 45° stops round to that
-    side again, and on back onto the base. Gravity then visits every face and
-    the diagonals of all three planes; the closures are the returns.
-    Returns the steps and the closures (pairs of pose indices).
+    a roll in ``stop_deg`` stops about the housing y axis back onto the base, one
+    about x that stops on the side to roll about z in ``stop_deg`` stops round to that
+    side again, and on back onto the base. Gravity then visits every face (and with
+    45° stops the diagonals of all three planes); the closures are the returns.
+    ``stop_deg`` 45 (the default) gives 29 poses, 90 the quick 17-pose variant
+    (faces only: σ about 1.5× larger). Returns the steps and the closures (pairs of pose indices).
     """
+    if stop_deg not in (45.0, 90.0):
+        raise IntrinsicCalibrationError(f"stop_deg must be 45 or 90, got {stop_deg!r}")
+    n = int(round(360.0 / stop_deg))
+    quarter = n // 4
     steps: list[tuple[str, float | tuple[float, float, float]]] = [("turn", 90.0)] * 4
     closures = [(0, 4)]
 
@@ -698,17 +717,63 @@ def faces_procedure() -> tuple[list[tuple[str, float | tuple[float, float, float
         return _exp(v)
 
     start_y = 4
-    for k in range(1, 9):
-        steps.append(("tip", support(rot(1, 45.0 * k)) if k < 8 else (0.0, 0.0, 0.0)))
-    closures.append((start_y, start_y + 8))
-    base = start_y + 8
-    steps.append(("tip", support(rot(0, 45.0))))
-    steps.append(("tip", support(rot(0, 90.0))))
-    side = base + 2
-    for k in range(1, 9):
-        steps.append(("tip", support(rot(0, 90.0) @ rot(2, 45.0 * k)) if k < 8 else support(rot(0, 90.0))))
-    closures.append((side, side + 8))
-    for k in range(3, 9):
-        steps.append(("tip", support(rot(0, 45.0 * k)) if k < 8 else (0.0, 0.0, 0.0)))
-    closures.append((base, side + 8 + 6))
+    for k in range(1, n + 1):
+        steps.append(("tip", support(rot(1, stop_deg * k)) if k < n else (0.0, 0.0, 0.0)))
+    closures.append((start_y, start_y + n))
+    base = start_y + n
+    for k in range(1, quarter + 1):
+        steps.append(("tip", support(rot(0, stop_deg * k))))
+    side = base + quarter
+    for k in range(1, n + 1):
+        steps.append(("tip", support(rot(0, 90.0) @ rot(2, stop_deg * k)) if k < n else support(rot(0, 90.0))))
+    closures.append((side, side + n))
+    for k in range(quarter + 1, n + 1):
+        steps.append(("tip", support(rot(0, stop_deg * k)) if k < n else (0.0, 0.0, 0.0)))
+    closures.append((base, side + n + n - quarter))
     return steps, closures
+
+
+def find_closures(rotations: Sequence[ArrayLike], within_deg: float = CLOSURE_WITHIN_DEG) -> list[tuple[int, int]]:
+    """Closures from the poses' reported orientations: each pose that lies within ``within_deg`` of an
+    earlier one (not the one just before) returns to the latest such pose.
+
+    Distinct poses of the faces procedure are at least 45° apart, and the
+    reported orientation strays from the truth only by the gyro's scale and
+    cross-axis error and drift (a consumer unit's 1 %: 3.6° per turn round),
+    so 20° tells a return from a new pose on every grade. The node finds
+    its closures so, without being told the procedure.
+    """
+    Rs = [np.asarray(R, dtype=float).reshape(3, 3) for R in rotations]
+    out = []
+    lim = math.radians(within_deg)
+    for j in range(len(Rs)):
+        for i in range(j - 2, -1, -1):
+            if float(np.linalg.norm(_log(Rs[i].T @ Rs[j]))) < lim:
+                out.append((i, j))
+                break
+    return out
+
+
+_FACES = {(0, 0, -1): "base", (0, 0, 1): "top", (0, 1, 0): "left side", (0, -1, 0): "right side",
+          (1, 0, 0): "front", (-1, 0, 0): "back"}
+
+
+def support_name(support_rotvec_deg: ArrayLike) -> str:
+    """What a support rests the housing on, in words: "its left side", "a 45° wedge between its base and its front"…
+
+    The face down is the housing axis along gravity (x forward, y left, z up
+    when it lies on its base); a support between two faces is a 45° wedge.
+    """
+    v = np.radians(np.asarray(support_rotvec_deg, dtype=float).reshape(3))
+    down = _exp(v).T @ np.array([0.0, 0.0, -1.0])  # gravity in housing coordinates
+    near = [(axis, down[axis]) for axis in range(3) if abs(down[axis]) > 0.3]
+    faces = []
+    for axis, c in sorted(near, key=lambda ac: -abs(ac[1])):
+        key = [0, 0, 0]
+        key[axis] = 1 if c > 0 else -1
+        faces.append(_FACES[tuple(key)])  # type: ignore[index]
+    if len(faces) == 1:
+        return f"its {faces[0]}"
+    if len(faces) == 2:
+        return f"a 45° wedge between its {faces[0]} and its {faces[1]}"
+    return "a corner"

@@ -99,6 +99,7 @@ the IMU simulator (``toecan.simnode``) or a hardware driver.
 
 from __future__ import annotations
 
+import datetime
 import logging
 import math
 import struct
@@ -133,6 +134,9 @@ from toecan.protocol import (
     CalibrationSub,
     CalResultSub,
     EmcyCode,
+    IntrinsicCommand,
+    IntrinsicProcedureSub,
+    IntrinsicState,
     IntrinsicSub,
     ErrorRegister,
     FunctionCode,
@@ -144,7 +148,8 @@ from toecan.protocol import (
     StdObject,
     sensor_od,
 )
-from toecan.intrinsic import OrientationCorrector
+from toecan.intrinsic import IntrinsicCalibration, OrientationCorrector
+from toecan.intrinsicrun import ImuFigures, IntrinsicRun
 from toecan.sdoserver import SdoServer, decode_number, od_entry
 
 __all__ = [
@@ -397,7 +402,8 @@ _ST_STATIONARY, _ST_CAL_VALID, _ST_CAPTURE_BUSY, _ST_IMU_FAULT, _ST_SATURATED = 
 
 #: Objects whose SDO access reads the due samples first on a node without a sample thread.
 _SAMPLED_OBJECTS = frozenset(
-    (SensorObject.EULER, SensorObject.ACCEL, SensorObject.STATUS, SensorObject.COUNTER, SensorObject.CALIBRATION)
+    (SensorObject.EULER, SensorObject.ACCEL, SensorObject.STATUS, SensorObject.COUNTER, SensorObject.CALIBRATION,
+     SensorObject.INTRINSIC_PROCEDURE)
 )
 
 
@@ -548,6 +554,8 @@ class WheelSensorNode(LocalNode):
         self.last_nvm_load: NvmLoad | None = None
         """What the last boot or reset node found in non-volatile memory."""
         self._intrinsic: tuple[Array, Array, OrientationCorrector] | None = None  # (C_a, b_a, corrector) while 0x2210 is valid
+        figures = getattr(source, "imu_figures", None)
+        self._intrinsic_run = IntrinsicRun(self._rate_hz, figures if isinstance(figures, ImuFigures) else None)
         self._init_application_state()
 
     # ================================================================ lifecycle
@@ -836,6 +844,8 @@ class WheelSensorNode(LocalNode):
                 return int(self._cal_state)
             if sub == CalibrationSub.POSE_COUNT:
                 return len(self._poses)
+        if index == SensorObject.INTRINSIC_PROCEDURE:
+            return self._intrinsic_value(sub)
         if SensorObject.POSE_0 <= index < SensorObject.POSE_0 + NUM_POSES and sub != 0:
             n = index - SensorObject.POSE_0
             if n >= len(self._poses):
@@ -918,6 +928,10 @@ class WheelSensorNode(LocalNode):
             assert isinstance(value, int)
             self._calibration_command(value)
             return True
+        if index == SensorObject.INTRINSIC_PROCEDURE and sub == IntrinsicProcedureSub.COMMAND:
+            assert isinstance(value, int)
+            self._intrinsic_command(value)
+            return False
         if index in (SensorObject.INTRINSIC, SensorObject.INTRINSIC_SIGMA):
             if self._nmt.state != NmtState.PRE_OPERATIONAL:
                 raise _abort(SdoAbortCode.DEVICE_STATE)
@@ -997,6 +1011,84 @@ class WheelSensorNode(LocalNode):
         self._intrinsic = (C_a, b_a, OrientationCorrector(C_g))
         log.info("%s: intrinsic calibration of %s applied to the raw samples", self.name,
                  int(self._param(SensorObject.INTRINSIC, IntrinsicSub.DATE)))
+
+    # ============================================================ intrinsic procedure (0x2212)
+    def _intrinsic_value(self, sub: int) -> int | float | None:
+        run = self._intrinsic_run
+        last = run.last
+        values: dict[int, int | float] = {
+            IntrinsicProcedureSub.COMMAND: int(run.command),
+            IntrinsicProcedureSub.STATE: int(run.state),
+            IntrinsicProcedureSub.POSE_COUNT: run.poses,
+            IntrinsicProcedureSub.RECORDED_S: min(0xFFFF, int(run.recorded_s)),
+            IntrinsicProcedureSub.SPREAD: run.spread,
+            IntrinsicProcedureSub.CLOSURES: min(0xFF, len(run.closures)),
+            IntrinsicProcedureSub.CHI2: 0.0 if last is None else last.chi2_per_dof,
+            IntrinsicProcedureSub.RMS_NORM: 0.0 if last is None else last.rms_norm_g,
+            IntrinsicProcedureSub.RMS_DIRECTION: 0.0 if last is None else last.rms_direction_deg,
+        }
+        return values.get(sub)
+
+    def _intrinsic_command(self, command: int) -> None:
+        """0x2212 sub1 (see ``toecan.intrinsicrun``): refused with 0x08000022 while busy, faulted or in the wrong state."""
+        run = self._intrinsic_run
+        cmd = IntrinsicCommand(command)
+        if cmd == IntrinsicCommand.CANCEL:
+            run.cancel()
+        elif cmd != IntrinsicCommand.NONE:
+            if run.busy:
+                log.info("%s: intrinsic %s refused: a pose or the fit is running", self.name, cmd.name)
+                raise _abort(SdoAbortCode.DEVICE_STATE)
+            if cmd in (IntrinsicCommand.START, IntrinsicCommand.POSE) and "imu" in self._conditions:
+                log.info("%s: intrinsic %s refused: IMU fault", self.name, cmd.name)
+                raise _abort(SdoAbortCode.DEVICE_STATE)
+            if cmd != IntrinsicCommand.START and not run.recording:
+                log.info("%s: intrinsic %s refused: no recording (START first)", self.name, cmd.name)
+                raise _abort(SdoAbortCode.DEVICE_STATE)
+            if cmd == IntrinsicCommand.FIT and self._nmt.state != NmtState.PRE_OPERATIONAL:
+                log.info("%s: intrinsic FIT refused: not PRE-OPERATIONAL", self.name)
+                raise _abort(SdoAbortCode.DEVICE_STATE)
+            if cmd == IntrinsicCommand.START:
+                run.start()
+            elif cmd == IntrinsicCommand.POSE:
+                samples = int(self._param(SensorObject.INTRINSIC_PROCEDURE, IntrinsicProcedureSub.SAMPLES_PER_POSE))
+                limit = int(self._param(SensorObject.CALIBRATION, CalibrationSub.STATIONARITY_LIMIT)) * STATIONARITY_DEG_PER_LSB
+                run.pose(self.source_time_s(), samples, limit)
+            else:
+                day = int(self._param(SensorObject.INTRINSIC_PROCEDURE, IntrinsicProcedureSub.DATE))
+                date = (f"{day // 10000:04d}-{day // 100 % 100:02d}-{day % 100:02d}" if day
+                        else datetime.date.today().isoformat())
+                run.fit(date, self._intrinsic_fitted)
+        run.command = cmd
+
+    def _intrinsic_fitted(self, cal: IntrinsicCalibration | None, generation: int, error: str) -> None:
+        """The fit's worker is done (its thread, no lock held): write 0x2210/0x2211 if it passed and still may."""
+        with self._lock:
+            run = self._intrinsic_run
+            if cal is None:
+                coverage = "span" in error or "observable" in error
+                run.finish(generation, None, error,
+                           IntrinsicState.POOR_COVERAGE if coverage else IntrinsicState.FIT_FAILED)
+                return
+            if self._nmt.state != NmtState.PRE_OPERATIONAL:
+                run.finish(generation, cal, "the node left PRE-OPERATIONAL during the fit", IntrinsicState.INTERRUPTED)
+                return
+            values = [(SensorObject.INTRINSIC, s, float(v)) for s, v in zip(range(1, 19), cal.values())]
+            values += [(SensorObject.INTRINSIC_SIGMA, s, float(v)) for s, v in zip(range(1, 19), cal.sigmas()[:18])]
+            values.append((SensorObject.INTRINSIC, IntrinsicSub.DATE, int(cal.date.replace("-", ""))))
+            bad = [f"0x{i:04X} sub{s}" for i, s, v in values if not self._valid_stored(i, s, v)]
+            if bad:
+                run.finish(generation, cal, f"the fit is out of the objects' range ({', '.join(bad)})",
+                           IntrinsicState.FIT_FAILED)
+                return
+            if not run.finish(generation, cal, "", IntrinsicState.DONE):
+                return  # START, CANCEL or a reset since: that recording is gone
+            for i, s, v in values:
+                self._store_value(i, s, v)
+            self._store_value(SensorObject.INTRINSIC, IntrinsicSub.VALID, 1)
+            self._refresh_intrinsic()
+            log.info("%s: intrinsic calibration fitted from %d poses (χ²/dof %.2f) and applied; 0x1010 stores it",
+                     self.name, cal.poses, cal.chi2_per_dof)
 
     # ============================================================ parameters
     def _param(self, index: int, sub: int) -> int | float | str:
@@ -1213,6 +1305,8 @@ class WheelSensorNode(LocalNode):
         if current is not None and current.code == code and current.info == info:
             return
         self._conditions[name] = _Condition(int(code), int(register), int(info))
+        if name == "imu" and self._intrinsic_run.recording:
+            self._intrinsic_run.fail(IntrinsicState.IMU_FAULT, "IMU fault during the recording (EMCY 0x5000)")
         self._emcy.record(code, info)
         log.warning("%s: error 0x%04X (%s, info %d)", self.name, code, EmcyCode(code).name if code in EmcyCode._value2member_map_ else "?", info)
         if send and frames is not None and self._nmt.emcy_allowed:
@@ -1261,6 +1355,7 @@ class WheelSensorNode(LocalNode):
         self._saturated = False
         self._zero = None
         self._intrinsic = None
+        self._intrinsic_run.cancel()  # a fit still running is dropped when it ends
         self._last_raw: Array | None = None
         self._last_sample_t: float | None = None
         window = max(2, int(round(STATIONARY_WINDOW_S * self._rate_hz)))
@@ -1368,6 +1463,8 @@ class WheelSensorNode(LocalNode):
             t, euler, accel, fault = t[good], euler[good], accel[good], fault[good]
             if t.shape[0] == 0:
                 return
+        if self._intrinsic_run.recording:  # the intrinsic procedure records the raw samples
+            self._intrinsic_run.feed(t, euler, accel, fault)
         if self._intrinsic is not None:  # the intrinsic calibration acts on the raw samples, before eq. (1)
             C_a, b_a, corrector = self._intrinsic
             euler = corrector.push_euler(euler)

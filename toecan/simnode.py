@@ -62,10 +62,12 @@ from toecan.protocol import (
     SimActionState,
     SimActionSub,
     SimObject,
+    SimSupportSub,
     TrueMisalignmentSub,
     WheelTruthSub,
 )
-from toecan.sim import GRADES, SampleBlock, SimStateError, SimulatedSensor, Vehicle, VehicleFileError
+from toecan.intrinsicrun import ImuFigures
+from toecan.sim import ACCEL_LSB_G, EULER_LSB_DEG, GRADES, SampleBlock, SimStateError, SimulatedSensor, Vehicle, VehicleFileError
 from toecan.sim.motion import PlatformPlace, WheelPlace
 
 if TYPE_CHECKING:
@@ -125,6 +127,13 @@ class SimSource:
         self._pos = 0  # the first sample of ``_ahead`` not handed out
         self._rewind: dict[str, Any] | None = None  # the simulator's sampling state before ``_ahead`` was read
         self.closed = False
+
+    @property
+    def imu_figures(self) -> ImuFigures:
+        """The datasheet figures the node's intrinsic fit weighs by, and the grid the simulator's samples lie on."""
+        s = self.sensor
+        return ImuFigures(s.grade.arw_deg_per_rt_h, ACCEL_LSB_G if s.quantize else 0.0,
+                          EULER_LSB_DEG if s.quantize else 0.0)
 
     def read_until(self, t_s: float) -> SampleBlock:
         with self.lock:
@@ -455,6 +464,10 @@ class SimulatedSensorNode(WheelSensorNode):
         elif action == SimAction.BUMP:
             what = f"bump, {angle:.3f}° over {duration:.2f} s"
             do = lambda s: s.bump(angle, duration)  # noqa: E731
+        elif action == SimAction.TIP:
+            sup = tuple(self._p(SimObject.SUPPORT, s) for s in SimSupportSub)
+            what = f"tip onto support {sup[0]:.1f}/{sup[1]:.1f}/{sup[2]:.1f}° over {duration:.2f} s"
+            do = lambda s: s.tip(sup, duration)  # noqa: E731
         elif action == SimAction.INJECT_FAULT:
             what = "inject an IMU fault"
             do = lambda s: s.set_fault(True)  # noqa: E731

@@ -67,6 +67,7 @@ from .events import EventKind, MasterEvent
 from .ingest import IngestStats, Sample, SampleSet
 from .liftcontroller import LiftControllerOperator, PromptTimeoutError
 from .operator import Action, Instruction, Operator, SimOperator, TerminalOperator
+from .intrinsicstep import IntrinsicCoverageError, IntrinsicFitError, IntrinsicPlan, IntrinsicResult
 from .procedure import CalibrationResult, PoseRecord, ProcedureResult, RunoutResult, ZeroResult
 from .readings import LiveReading, WheelLive
 from .stream import Stream, Subscription
@@ -93,6 +94,10 @@ __all__ = [
     "SimOperator",
     "TerminalOperator",
     "CalibrationResult",
+    "IntrinsicPlan",
+    "IntrinsicResult",
+    "IntrinsicCoverageError",
+    "IntrinsicFitError",
     "PoseRecord",
     "ZeroResult",
     "RunoutResult",

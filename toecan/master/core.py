@@ -26,6 +26,7 @@ from .context import ProcedureContext
 from .errors import ConfigError, NodeNotFoundError
 from .events import EventKind, MasterEvent
 from .ingest import Ingest, IngestStats, SampleSet
+from .intrinsicstep import IntrinsicPlan, IntrinsicResult
 from .operator import Operator
 from .procedure import CalibrationResult, Procedure, ProcedureResult, RunoutResult, ZeroResult
 from .readings import LiveReading, ReadingsEngine
@@ -408,6 +409,12 @@ class AlignmentMaster:
                   plan: CalibrationPlan | None = None) -> dict[str, CalibrationResult]:
         """Step 1: z-axis calibration of the sensors on the platform (stored in each sensor)."""
         return self._procedure.calibrate(wheels, plan)
+
+    def intrinsic_calibrate(self, wheels: str | Iterable[str] | None = None,
+                            plan: IntrinsicPlan | None = None) -> dict[str, IntrinsicResult]:
+        """The intrinsic IMU calibration of the sensors on their faces (``toecan.master.intrinsicstep``):
+        fitted and stored in each sensor; their z-axis calibration must be repeated after it."""
+        return self._procedure.intrinsic_calibrate(wheels, plan)
 
     def zero(self, wheels: str | Iterable[str] | None = None) -> ZeroResult:
         """Step 2: the common heading reference in the zeroing fixture, with a drift dwell."""

@@ -30,7 +30,8 @@ import time
 from dataclasses import dataclass
 from typing import IO, Protocol, runtime_checkable
 
-from toecan.protocol import SimAction, SimActionState, SimActionSub, SimObject
+from toecan.intrinsic import support_name
+from toecan.protocol import SimAction, SimActionState, SimActionSub, SimObject, SimSupportSub
 
 from .errors import OperatorError, ProcedureAborted, ProcedureError
 
@@ -45,6 +46,7 @@ class Action(str, enum.Enum):
     PLACE_IN_FIXTURE = "place-in-fixture"  # put it in the zeroing fixture (x parallel to the runway)
     MOUNT = "mount"  # clamp it on its wheel, pendulum head hanging free
     ROLL_WHEEL = "roll-wheel"  # roll the vehicle so the wheels turn by angle_deg (runout)
+    TIP = "tip"  # intrinsic calibration: tip it over on the platform onto support_deg (a face or a 45° wedge)
 
 
 _TEXT = {
@@ -53,6 +55,7 @@ _TEXT = {
     Action.PLACE_IN_FIXTURE: "Put sensor(s) {w} in the zeroing fixture and let go",
     Action.MOUNT: "Clamp sensor(s) {w} on their wheels, pendulum heads hanging free",
     Action.ROLL_WHEEL: "Roll the vehicle so that the wheels turn by {a:.0f}°, then let it rest",
+    Action.TIP: "Tip sensor(s) {w} over on the platform onto {s}, and let go",
 }
 
 
@@ -62,7 +65,9 @@ class Instruction:
 
     ``step`` names the procedure step ("calibrate", "zero", …) and ``index``
     counts instructions within it, so scripted operators (tests) can act on
-    a particular one.
+    a particular one. ``support_deg`` (TIP): what the housing is to rest on,
+    its rotation vector in degrees from lying on its base
+    (``toecan.sim.motion.PlatformPlace.support_rotvec_deg``); the text names the face.
     """
 
     action: Action
@@ -70,11 +75,13 @@ class Instruction:
     angle_deg: float = 0.0
     step: str = ""
     index: int = 0
+    support_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     @property
     def text(self) -> str:
         direction = "counter-clockwise" if self.angle_deg > 0 else "clockwise"
-        return _TEXT[self.action].format(w=", ".join(self.wheels), a=self.angle_deg, d=direction)
+        face = support_name(self.support_deg) if self.action is Action.TIP else ""
+        return _TEXT[self.action].format(w=", ".join(self.wheels), a=self.angle_deg, d=direction, s=face)
 
 
 @runtime_checkable
@@ -141,6 +148,7 @@ _SIM_ACTION = {
     Action.PLACE_IN_FIXTURE: SimAction.PLACE_IN_FIXTURE,
     Action.MOUNT: SimAction.MOUNT,
     Action.ROLL_WHEEL: SimAction.ROLL_WHEEL,
+    Action.TIP: SimAction.TIP,
 }
 
 
@@ -167,6 +175,7 @@ class SimOperator:
         transfer_s: float = 1.5,
         mount_s: float = 2.0,
         roll_s: float = 2.0,
+        tip_s: float = 1.5,
         wobble_deg: float = 0.0,
         poll_s: float = 0.05,
         timeout_margin_s: float = 10.0,
@@ -178,6 +187,7 @@ class SimOperator:
         self.transfer_s = transfer_s
         self.mount_s = mount_s
         self.roll_s = roll_s
+        self.tip_s = tip_s
         self.wobble_deg = wobble_deg
         self.poll_s = poll_s
         self.timeout_margin_s = timeout_margin_s
@@ -195,6 +205,7 @@ class SimOperator:
             Action.PLACE_IN_FIXTURE: self.transfer_s,
             Action.MOUNT: self.mount_s,
             Action.ROLL_WHEEL: self.roll_s,
+            Action.TIP: self.tip_s,
         }[action]
 
     def perform(self, instruction: Instruction) -> None:
@@ -205,6 +216,9 @@ class SimOperator:
             self.sdo.sdo_write(wheel, SimObject.ACTION, SimActionSub.ANGLE, "f", float(instruction.angle_deg))
             self.sdo.sdo_write(wheel, SimObject.ACTION, SimActionSub.DURATION, "f", float(duration))
             self.sdo.sdo_write(wheel, SimObject.ACTION, SimActionSub.WOBBLE, "f", float(wobble))
+            if instruction.action is Action.TIP:
+                for sub, v in zip(SimSupportSub, instruction.support_deg):
+                    self.sdo.sdo_write(wheel, SimObject.SUPPORT, sub, "f", float(v))
         for wheel in instruction.wheels:
             self.sdo.sdo_write(wheel, SimObject.ACTION, SimActionSub.ACTION, "B", int(code))
         deadline = time.monotonic() + duration + self.timeout_margin_s

@@ -98,6 +98,7 @@ from .errors import (
     TurnTooSmallError,
 )
 from .events import EventKind
+from .intrinsicstep import IntrinsicPlan, IntrinsicResult, run_intrinsic
 from .operator import Action, Instruction
 from .readings import LiveReading
 from .supervision import StoredCalibration
@@ -728,6 +729,14 @@ class Procedure:
             link.calibration = StoredCalibration(r.k, r.x_axis, r.sigma_deg, True)
         finally:
             link.nmt(NmtCommand.START)
+
+    # -- intrinsic IMU calibration (rare: factory, yearly; toecan.master.intrinsicstep) ----------
+
+    def intrinsic_calibrate(self, wheels: str | Iterable[str] | None = None,
+                            plan: IntrinsicPlan | None = None) -> dict[str, IntrinsicResult]:
+        """The sensors on their faces on the platform, the fit on each node, stored; the z-axis must follow."""
+        ws = self._wheels(wheels)
+        return self._run("intrinsic", lambda: run_intrinsic(self, ws, plan or IntrinsicPlan()))
 
     # -- 2. zero -------------------------------------------------------------------
 

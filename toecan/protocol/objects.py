@@ -33,6 +33,10 @@ __all__ = [
     "CalResultSub",
     "IntrinsicSub",
     "INTRINSIC_VALUE_SUBS",
+    "IntrinsicProcedureSub",
+    "IntrinsicCommand",
+    "IntrinsicState",
+    "SimSupportSub",
     "MasterTotalsSub",
     "MASTER_WHEEL_SUB",
     "UncertaintySub",
@@ -96,6 +100,7 @@ class SensorObject(enum.IntEnum):
     CAL_RESULT = 0x2200
     INTRINSIC = 0x2210  # IntrinsicSub: the intrinsic IMU calibration (toecan.intrinsic)
     INTRINSIC_SIGMA = 0x2211  # 1σ of INTRINSIC sub1-18, same subs
+    INTRINSIC_PROCEDURE = 0x2212  # IntrinsicProcedureSub: the node records the faces and fits 0x2210/0x2211
 
 
 class MasterObject(enum.IntEnum):
@@ -128,6 +133,7 @@ class SimObject(enum.IntEnum):
     WHEEL_TRUTH = 0x5F01
     TRUE_MISALIGNMENT = 0x5F02
     PLATFORM = 0x5F03
+    SUPPORT = 0x5F04  # SimSupportSub: what the TIP action (SimAction 10) lays the sensor on
 
 
 class EulerSub(enum.IntEnum):
@@ -190,6 +196,52 @@ class IntrinsicSub(enum.IntEnum):
     GYRO_YZ = 18
     DATE = 19  # YYYYMMDD
     VALID = 20
+
+
+class IntrinsicProcedureSub(enum.IntEnum):
+    """Sub-indices of 0x2212: the intrinsic calibration procedure run on the node (``IntrinsicCommand``)."""
+
+    COMMAND = 1  # IntrinsicCommand, rw
+    STATE = 2  # IntrinsicState
+    POSE_COUNT = 3  # still poses recorded since START
+    SAMPLES_PER_POSE = 4  # rw, samples averaged per still pose
+    RECORDED_S = 5  # s recorded since START
+    SPREAD = 6  # REAL32: smallest eigenvalue of the poses' gravity-direction scatter (1/3 even, ≥ 0.05 needed)
+    CLOSURES = 7  # returns to an earlier pose found (closures of the fit)
+    CHI2 = 8  # REAL32: χ²/dof of the last fit
+    RMS_NORM = 9  # REAL32 g: RMS of |a'| − 1 g over the poses
+    RMS_DIRECTION = 10  # REAL32 deg: RMS of the gravity-direction residuals
+    DATE = 11  # rw YYYYMMDD the master gives the result (0: the node's own clock)
+
+
+class IntrinsicCommand(enum.IntEnum):
+    """0x2212 sub1."""
+
+    NONE = 0
+    START = 1  # a new recording: clears the poses (0x2210/0x2211 unchanged)
+    POSE = 2  # average the next sub4 samples as a still pose (the samples since the last one: the motion)
+    FIT = 3  # fit in the background (PRE-OPERATIONAL only); poll sub2
+    CANCEL = 4  # end the recording, nothing written
+
+
+class IntrinsicState(enum.IntEnum):
+    """0x2212 sub2; values >= 0x80 are errors (nothing written to 0x2210/0x2211)."""
+
+    IDLE = 0x00
+    RECORDING = 0x01  # ready for the next POSE
+    CAPTURING = 0x02
+    FITTING = 0x03
+    DONE = 0x04  # 0x2210/0x2211 hold the fit and it is applied (0x1010 stores it)
+    NOT_STILL = 0x81  # that pose was not still and is not kept; the recording goes on (POSE again)
+    POOR_COVERAGE = 0x82  # too few poses, or their gravity directions do not span the axes: add poses, FIT again
+    FIT_FAILED = 0x83  # no convergence, a parameter not observable, or a result out of range: the recording is kept
+    IMU_FAULT = 0x84  # the IMU failed during the recording: START again
+    RECORDING_FULL = 0x85  # longer or more poses than the node holds: START again
+    INTERRUPTED = 0x86  # the node left PRE-OPERATIONAL during the fit: its result was dropped; FIT again
+
+    @property
+    def is_error(self) -> bool:
+        return self >= 0x80
 
 
 #: Sub-indices of 0x2210 holding the 18 fitted values (and of 0x2211 their 1σ), in toecan.intrinsic's order.
@@ -340,6 +392,14 @@ class PlatformSub(enum.IntEnum):
 
     TILT = 1  # deg
     TILT_AZIMUTH = 2  # deg, direction the normal tilts towards
+
+
+class SimSupportSub(enum.IntEnum):
+    """Sub-indices of 0x5F04: the support of the TIP action, a rotation vector (deg) from lying on the base."""
+
+    X = 1
+    Y = 2
+    Z = 3
 
 
 def pose_index(pose: int) -> int:
@@ -499,6 +559,7 @@ class SimAction(enum.IntEnum):
     INJECT_FAULT = 7
     CLEAR_FAULT = 8
     POWER_CYCLE = 9
+    TIP = 10  # onto the support of 0x5F04 (a face or a 45° wedge), over Duration; 11-12 reserved (intrinsic)
 
 
 class SimActionState(enum.IntEnum):
