@@ -42,7 +42,7 @@ from toecan.intrinsic import (
 )
 from toecan.protocol import IntrinsicCommand, IntrinsicState
 
-__all__ = ["IntrinsicRun", "ImuFigures", "MAX_RECORDING_S", "MAX_POSES", "MAX_DEVIATION"]
+__all__ = ["IntrinsicRun", "ImuFigures", "MAX_RECORDING_S", "MAX_POSES", "MAX_DEVIATION", "MAX_CHI2_PER_DOF"]
 
 log = logging.getLogger("toecan.intrinsicrun")
 
@@ -54,6 +54,9 @@ MAX_RECORDING_S = 1200.0
 MAX_POSES = 64
 #: A fitted matrix further than this from the identity is a broken unit, not a calibration (as 0x2210 sub20 checks).
 MAX_DEVIATION = 0.2
+#: A fit whose χ²/dof exceeds this did not find a model of the poses (it stopped, or the motions wandered):
+#: honest fits of the simulated grades give 0.5–1.5.
+MAX_CHI2_PER_DOF = 25.0
 
 
 @dataclass(frozen=True)
@@ -195,6 +198,9 @@ class IntrinsicRun:
                           float(np.abs(cal.gyro_matrix - np.eye(3)).max()))
                 if not (np.isfinite(cal.values()).all() and np.isfinite(cal.sigmas()).all()):
                     raise IntrinsicCalibrationError("the fit gave values that are not finite")
+                if not cal.chi2_per_dof <= MAX_CHI2_PER_DOF:
+                    raise IntrinsicCalibrationError(f"the fit does not match the poses (χ²/dof {cal.chi2_per_dof:.3g} > "
+                                                    f"{MAX_CHI2_PER_DOF:g}): it did not converge")
                 if dev > MAX_DEVIATION:
                     raise IntrinsicCalibrationError(f"the fitted matrices are {dev:.3f} from the identity "
                                                     f"(more than {MAX_DEVIATION}): a broken unit, not a calibration")
@@ -228,7 +234,6 @@ class IntrinsicRun:
             self._fail(IntrinsicState.IMU_FAULT, "the IMU reported a fault during the recording", stop=True)
             return
         block = np.column_stack([t, euler, accel, np.zeros(t.shape[0])])
-        start = self._buf.n
         self._buf.extend(block)
         if self.recorded_s > MAX_RECORDING_S:
             self._fail(IntrinsicState.RECORDING_FULL, f"the recording is longer than {MAX_RECORDING_S:g} s", stop=True)
