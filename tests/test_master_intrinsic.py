@@ -9,7 +9,6 @@ z-axis calibration made in the old frame is voided.
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Any, Iterator
 
 import numpy as np
