@@ -86,6 +86,8 @@ def test_no_sensors_fails_with_a_clear_message() -> None:
         (["--boot-timeout", "inf"], "--boot-timeout must be a finite number"),
         (["--html", "/nonexistent-dir/report.html"], "--html /nonexistent-dir/report.html: the directory"),
         (["--spec", "no-such-spec"], "no-such-spec"),
+        (["--intrinsic", "--calibrate", "never"], "--intrinsic voids the sensors' z-axis calibration"),
+        (["--intrinsic", "--operator", "lift-controller"], "--intrinsic does not apply to --operator lift-controller"),
     ],
 )
 def test_bad_master_arguments_exit_2(argv: list[str], message: str) -> None:

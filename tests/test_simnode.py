@@ -115,8 +115,9 @@ def test_technician_actions_placements_and_their_errors(sim_sensors, canopen_net
     assert act(node, 2, 10.0) == 0x80  # no turning on a wheel
     assert act(node, 6, -1.0) == 0x81  # a bump of negative size
     assert act(node, 6, 0.05, duration_s=0.1) == 0  # a proper one
+    assert act(node, 10) == 0x80  # no tipping over onto a face on a wheel (the intrinsic calibration's faces)
     with pytest.raises(canopen.SdoAbortedError) as info:
-        node.sdo[0x5F00][1].raw = 10
+        node.sdo[0x5F00][1].raw = 200
     assert info.value.code == 0x06090030
     with pytest.raises(canopen.SdoAbortedError) as info:
         node.sdo[0x5F00][3].raw = 61.0
@@ -124,7 +125,7 @@ def test_technician_actions_placements_and_their_errors(sim_sensors, canopen_net
     with pytest.raises(canopen.SdoAbortedError) as info:
         node.sdo[0x5F02][1].raw = 0.0
     assert info.value.code == 0x06010002
-    assert node.sdo[0x5F00][1].raw == 6  # reads the last action
+    assert node.sdo[0x5F00][1].raw == 10  # reads the last action
 
 
 def test_injected_fault_and_power_cycle(sim_sensors, canopen_network, can_bus_config: BusConfig) -> None:

@@ -122,6 +122,8 @@ def run_master(
     spec: VehicleSpec | None = None,
     before: AlignmentResult | None = None,
     job: Job | None = None,
+    intrinsic: bool = False,
+    intrinsic_quick: bool = False,
 ) -> MasterRun:
     """Run the alignment master on a bus to the end and return its report.
 
@@ -137,6 +139,10 @@ def run_master(
     ``live_stops_on`` is raised (Ctrl-C: the run then ends normally, with the
     report); ``on_live_start()`` is called first. ``read_truth`` (default: with
     the sim operator) reads the simulated sensors' truth into the report.
+    ``intrinsic``: first the intrinsic IMU calibration of all four sensors
+    (``AlignmentMaster.intrinsic_calibrate``; ``intrinsic_quick``: its
+    17-pose plan), which voids their z-axis calibration, so the procedure
+    then calibrates all four (``calibrate`` False is then a ``ValueError``).
 
     Raises ``BusOpenError`` when the bus cannot be opened, ``ProcedureAborted``
     or another ``MasterError`` when the procedure fails; the bus is closed in
@@ -167,6 +173,14 @@ def run_master(
             raise ValueError(f"operator must be 'terminal', 'sim' or a factory, got {operator!r}")
         master.start()
         device.start()  # node 0x10: result PDOs and procedure objects for a lift controller
+        intrinsic_results = {}
+        if intrinsic:
+            from toecan.master import IntrinsicPlan
+
+            if calibrate is False:
+                raise ValueError("the intrinsic calibration voids the z-axis calibration: calibrate must not be False")
+            plan = IntrinsicPlan.quick() if intrinsic_quick else IntrinsicPlan()
+            intrinsic_results = master.intrinsic_calibrate(plan=plan)
         if calibrate is False and master.needs_calibration():
             raise CalibrationMissing(tuple(master.needs_calibration()))
         proc = master.run_procedure(calibrate=calibrate, runout=runout)
@@ -196,6 +210,8 @@ def run_master(
             "nodes": stats["nodes"],
             "bus_result_counter": counter,
         }
+        if intrinsic_results:
+            meta["intrinsic"] = {w: r.brief() for w, r in intrinsic_results.items()}
         if truth is not None:
             meta["truth_source"] = "simulated sensors' 0x5F01 (toe, camber)"
         report = AlignmentReport(after=result, spec=spec, before=before, truth=truth, meta=meta, job=job)

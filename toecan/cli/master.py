@@ -71,6 +71,7 @@ examples:
   toecan master --interface socketcan --channel vcan0 --operator sim --json
   toecan master --interface socketcan --channel can0                 # a technician at the terminal
   toecan master -i socketcan -c vcan0 --operator sim --sync-hz 25 --live --duration 30
+  toecan master -i socketcan -c vcan0 --operator sim --intrinsic     # intrinsic IMU calibration first
   toecan master -i socketcan -c can0 --operator lift-controller --bitrate 250000        # the service on a lift
   toecan master -i socketcan -c can0 --operator lift-controller --nmt managed --sync-hz 0 --plc-node-id 1 \\
       --plc-heartbeat-ms 500                                   # the PLC is NMT master and SYNC producer
@@ -119,6 +120,10 @@ def register(subparsers: Any) -> None:
     p.add_argument("--calibrate", choices=("auto", "always", "never"), default="auto",
                    help="z-axis calibration: auto = only sensors without a stored one (default)")
     p.add_argument("--no-runout", action="store_true", help="skip the runout compensation step")
+    p.add_argument("--intrinsic", action="store_true",
+                   help="first the intrinsic IMU calibration (the sensors on their faces on the platform, fitted "
+                        "and stored in each sensor; rare: factory, yearly); the z-axis calibration follows for all "
+                        "four. With --quick: 17 poses instead of 29")
     p.add_argument("--node-ids", help="node ids of FL,FR,RL,RR, comma separated, 1..127 but not 16 "
                                       "(the master's own; default 1,2,3,4)")
     p.add_argument("--sync-hz", type=float, default=100.0, help="SYNC rate in Hz, 0 = SYNC comes from another device "
@@ -154,6 +159,11 @@ def _check(args: argparse.Namespace) -> tuple[dict[str, int] | None, Any]:
     check_number(args.boot_timeout, "--boot-timeout", minimum=0, strict_minimum=True, unit=" seconds")
     check_interface(args.interface)
     check_output_file(args.html, "--html")
+    if args.intrinsic and args.calibrate == "never":
+        raise UsageError("--intrinsic voids the sensors' z-axis calibration: it cannot go with --calibrate never")
+    if args.intrinsic and args.operator == "lift-controller":
+        raise UsageError("--intrinsic does not apply to --operator lift-controller (the lift controller sends "
+                         "command 0x08 to node 0x10)")
     _check_service(args)
     spec = None
     if args.spec:
@@ -274,7 +284,8 @@ def run(args: argparse.Namespace) -> int:
                 calibrate={"auto": None, "always": True, "never": False}[args.calibrate],
                 runout=not args.no_runout, on_event=on_event,
                 live=args.live, live_s=args.duration, on_live_start=on_live_start, on_live=on_live,
-                live_stops_on=(KeyboardInterrupt, Interrupted), spec=spec, before=before, job=job)
+                live_stops_on=(KeyboardInterrupt, Interrupted), spec=spec, before=before, job=job,
+                intrinsic=args.intrinsic, intrinsic_quick=args.quick)
     except BusOpenError as exc:
         return _fail(str(exc), EXIT_FAILURE)
     except CalibrationMissing as exc:

@@ -122,6 +122,7 @@ from toecan.protocol import (
 from toecan.sdoserver import SdoServer, decode_number, od_entry
 
 from .errors import BusLostError, ConfigError, MasterError, ProcedureAborted
+from .intrinsicstep import IntrinsicPlan
 from .events import EventKind, MasterEvent
 from .readings import LiveReading
 
@@ -935,6 +936,7 @@ class MasterDevice:
             ProcedureCommand.MOUNT: ("mount", lambda: m.mount(wheels)),
             ProcedureCommand.RUNOUT: ("runout", lambda: m.runout(wheels)),
             ProcedureCommand.MEASURE: ("measure", lambda: m.measure()),
+            ProcedureCommand.INTRINSIC: ("intrinsic", lambda: m.intrinsic_calibrate(wheels)),
         }
         if cmd in single:
             return [single[cmd]]
@@ -1036,6 +1038,7 @@ class MasterDevice:
         expected = {
             ProcedureStep.CALIBRATE: 1 + len(self.master.config.calibration.turns_deg),
             ProcedureStep.ZERO: 1, ProcedureStep.MOUNT: 1, ProcedureStep.RUNOUT: 1,
+            ProcedureStep.INTRINSIC: 1 + len(IntrinsicPlan().steps()),
         }.get(self._step, 0)
         frac = min(self._prompts_in_step / (expected + 1), 0.95)
         self._progress = max(self._progress, min(99, int(100 * (i + frac) / n)))

@@ -145,6 +145,20 @@ class IntrinsicResult:
                 f"bias up to {self.accel_bias_g[ib] * 1e3:+.2f} ± {self.accel_bias_sigma_g[ib] * 1e3:.2f} mg, "
                 f"χ²/dof {self.chi2_per_dof:.2f}")
 
+    def brief(self) -> dict[str, Any]:
+        """The report's row: the largest corrections with their 1σ (ppm, mg) and the fit's quality."""
+        dg = np.abs(self.gyro_matrix - np.eye(3))
+        da = np.abs(self.accel_matrix - np.eye(3))
+        ig, ia = np.unravel_index(np.argmax(dg), dg.shape), np.unravel_index(np.argmax(da), da.shape)
+        ib = int(np.argmax(np.abs(self.accel_bias_g)))
+        return {"poses": self.poses, "closures": self.closures,
+                "gyro_ppm": round(float(dg[ig]) * 1e6, 1), "gyro_sigma_ppm": round(float(self.gyro_matrix_sigma[ig]) * 1e6, 1),
+                "accel_ppm": round(float(da[ia]) * 1e6, 1),
+                "accel_sigma_ppm": round(float(self.accel_matrix_sigma[ia]) * 1e6, 1),
+                "bias_mg": round(float(self.accel_bias_g[ib]) * 1e3, 3),
+                "bias_sigma_mg": round(float(self.accel_bias_sigma_g[ib]) * 1e3, 3),
+                "chi2_per_dof": round(self.chi2_per_dof, 3), "date": self.date}
+
     def to_dict(self) -> dict[str, Any]:
         return {
             "wheel": self.wheel, "date": self.date, "poses": self.poses, "closures": self.closures,

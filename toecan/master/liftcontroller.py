@@ -57,6 +57,7 @@ PROMPT_CODES: dict[Action, PromptCode] = {
     Action.PLACE_IN_FIXTURE: PromptCode.PLACE_IN_FIXTURE,
     Action.MOUNT: PromptCode.MOUNT,
     Action.ROLL_WHEEL: PromptCode.ROLL_WHEEL,
+    Action.TIP: PromptCode.TIP,
 }
 #: The prompt text of a redo offer: the slip, then what RETRY does.
 RETRY_TEXT = "{error} -- RETRY (0x3000 sub1 = 0x12) redoes {what}, ABORT (0x10) ends"

@@ -457,6 +457,7 @@ class ProcedureCommand(enum.IntEnum):
     MEASURE = 0x05  # all four
     FULL = 0x06  # calibrate where no calibration is stored, zero, mount, runout, measure
     FULL_WITH_CALIBRATION = 0x07  # calibrate all four, zero, mount, runout, measure
+    INTRINSIC = 0x08  # intrinsic IMU calibration of the wheels from sub2 on their faces (voids their z-axis)
     ABORT = 0x10
     RESET = 0x11
     RETRY = 0x12  # while a redo is offered (0x3001 sub1 = RETRY_OFFERED): redo that pose/step, keep what is done
@@ -481,6 +482,7 @@ class ProcedureStep(enum.IntEnum):
     MOUNT = 3
     RUNOUT = 4
     MEASURE = 5
+    INTRINSIC = 6
 
 
 class PromptCode(enum.IntEnum):
@@ -492,6 +494,7 @@ class PromptCode(enum.IntEnum):
     PLACE_IN_FIXTURE = 3
     MOUNT = 4
     ROLL_WHEEL = 5  # by 0x3001 sub3 deg
+    TIP = 10  # tip the sensors over on the platform onto the face sub6 names (the same number as SimAction.TIP)
     RETRY_OFFERED = 0x80  # not an action: a recoverable slip (text in sub6); RETRY (0x3000 sub1 = 0x12) redoes it
 
 
