@@ -144,3 +144,18 @@ def test_wheel_mask() -> None:
     assert wheel_mask(("FL",)) == 1 and wheel_mask(("FR", "RL")) == 0b0110 and wheel_mask([]) == 0
     with pytest.raises(ValueError, match="unknown wheel 'XX'"):
         wheel_mask(("XX",))
+
+
+def test_a_tip_of_the_intrinsic_calibration_is_prompt_10_naming_the_face() -> None:
+    """Every Action has its prompt code; the intrinsic step's TIP says in sub6 which face to put the sensor on."""
+    from toecan.master.liftcontroller import PROMPT_CODES
+
+    assert set(PROMPT_CODES) == set(Action)
+    op = LiftControllerOperator(StandIn())  # type: ignore[arg-type]
+    tip = Instruction(Action.TIP, ("FL",), 0.0, "intrinsic", 5, (90.0, 0.0, 0.0))
+    t, errors = _perform_in_thread(op, tip)
+    assert op.prompt_value(PromptSub.CODE) == PromptCode.TIP == 10
+    assert op.prompt_value(PromptSub.TEXT) == "Tip sensor(s) FL over on the platform onto its right side, and let go"
+    op.acknowledge(1)
+    t.join(timeout=5)
+    assert errors == []

@@ -67,6 +67,14 @@ non-volatile memory (``toecan.nvm``).
   sub20 is 1 the node applies it to its raw samples before eq. (1):
   accelerations ``C_a·(raw − b_a)``, orientations re-integrated through C_g
   from the first sample after it became valid (at boot: from power-on).
+- 0x2212 (the intrinsic procedure, ``toecan.intrinsicrun``): START records
+  the raw samples, POSE averages the next sub4 as a still pose (0x81 if it
+  moved: not kept, the recording goes on), FIT (PRE-OPERATIONAL only, else
+  0x08000022) fits in a worker thread and, if the fit passes, writes
+  0x2210/0x2211 with sub20 = 1 (applied at once; 0x1010 stores them);
+  state 0x82–0x86 say why not, and nothing is written. A command while a
+  pose or the fit runs, or START/POSE while the IMU fault is on, aborts
+  0x08000022; a reset drops the recording.
 - Non-volatile memory (``toecan.nvm``): 0x1010 sub1 "save" stores 0x1017,
   0x1800/0x1801 sub1-3,5, 0x2100 sub4-5, 0x2200 and 0x2210/0x2211; 0x1011 sub1 "load" erases
   them (the defaults apply after the next reset, CiA 301). Both are restored

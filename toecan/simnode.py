@@ -7,7 +7,10 @@
   technician: 0x5F00 action (write the parameters sub2/sub3/sub5, then the code
   in sub1, poll sub4 until idle; sub6 says where the sensor is), 0x5F01 the
   wheel truth used by MOUNT, 0x5F02 the true misalignment (read-only, for
-  tests), 0x5F03 the platform tilt used by PLACE. An action the simulator
+  tests), 0x5F03 the platform tilt used by PLACE, 0x5F04 the support TIP
+  (action 10: onto a face or a 45° wedge, the intrinsic calibration's faces)
+  lays the sensor on. The source tells the node's intrinsic fit the grade's
+  ARW and the samples' grid (``SimSource.imu_figures``). An action the simulator
   refuses where the sensor is ends in state 0x80, a value it rejects in 0x81;
   every action is logged (logger ``toecan.simnode``).
 - ``SimulatedSensors``: one to four of them on one python-can bus (the CLI

@@ -3,7 +3,8 @@
 The same flows as on the virtual bus, across processes and through the kernel
 (heartbeat via the broadcast manager): SDO read of the whole object
 dictionary, SYNC → TPDOs decoded with cantools (and seen by can-utils'
-candump), a short z-axis calibration by SDO, and persistence across a
+candump), a short z-axis calibration by SDO, the intrinsic procedure (0x2212)
+by SDO with its NVM round trip, and persistence across a
 ``kill -9`` and a restart with the same state directory. Inside User-Mode
 Linux frames are slow (~1,600/s), so one sensor and generous SDO timeouts.
 """
@@ -155,3 +156,58 @@ def test_stored_calibration_and_the_world_survive_kill_9(sim_sensors, canopen_ne
     assert node.sdo[0x5F00][6].raw == 1  # still on the platform …
     wait_until(lambda: abs(node.sdo[0x2000][1].phys) < 0.1, "yaw ≈ 0: a new G0 where it was left")
     assert struct.unpack("<f", node.sdo.upload(0x5F02, 7))[0] > 0.1  # … the same misaligned unit
+
+
+def test_intrinsic_procedure_by_sdo_across_processes_and_its_nvm_round_trip(sim_sensors, canopen_network) -> None:
+    """0x2212 driven by SDO through the kernel: the quick faces procedure (TIP = action 10 onto 0x5F04), the
+    fit on the node, 0x2210/0x2211 written and stored, and back after a power cycle."""
+    from toecan.intrinsic import faces_procedure
+
+    sim_sensors("FL", grade="industrial", seed=8)
+    node = client_node(canopen_network)
+    node.sdo[0x2212][4].raw = 30  # 0.3 s per pose at 100 Hz
+
+    def pose() -> int:
+        node.sdo[0x2212][1].raw = 2
+        wait_until(lambda: node.sdo[0x2212][2].raw != 2, "the pose")
+        return node.sdo[0x2212][2].raw
+
+    node.sdo[0x2212][1].raw = 1  # START
+    assert pose() == 1
+    for kind, arg in faces_procedure(90.0)[0]:
+        if kind == "turn":
+            assert act(node, 2, float(arg)) == 0
+        else:
+            for sub, v in zip((1, 2, 3), arg):
+                node.sdo[0x5F04][sub].raw = float(v)
+            assert act(node, 10) == 0
+        assert pose() == 1
+    assert node.sdo[0x2212][3].raw == 17 and node.sdo[0x2212][7].raw == 4 and node.sdo[0x2212][6].raw > 0.2
+    node.nmt.state = "OPERATIONAL"
+    time.sleep(0.3)
+    with pytest.raises(canopen.SdoAbortedError) as info:
+        node.sdo[0x2212][1].raw = 3  # FIT changes 0x2210: PRE-OPERATIONAL only
+    assert info.value.code == 0x08000022
+    node.nmt.state = "PRE-OPERATIONAL"
+    time.sleep(0.3)
+    node.sdo[0x2212][11].raw = 20261222
+    node.sdo[0x2212][1].raw = 3
+    wait_until(lambda: node.sdo[0x2212][2].raw != 3, "the fit", timeout_s=120.0)
+    assert node.sdo[0x2212][2].raw == 4 and 0.3 < node.sdo[0x2212][8].raw < 3.0
+    values = [node.sdo[0x2210][s].raw for s in range(1, 19)]
+    sigmas = [node.sdo[0x2211][s].raw for s in range(1, 19)]
+    assert node.sdo[0x2210][20].raw == 1 and node.sdo[0x2210][19].raw == 20261222
+    assert max(abs(v - i) for v, i in zip(values, [1, 0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0, 1, 1, 1, 0, 0, 0])) < 0.01
+    assert all(0 < s < 1e-3 for s in sigmas)
+    node.sdo[0x1010][1].raw = 0x65766173
+    node.sdo[0x5F00][1].raw = 9  # power cycle (answered before the reboot): the node boots from its NVM
+
+    def rebooted() -> bool:
+        try:  # the fit's state (4, done) is gone after a reset: 0 idle
+            return node.sdo[0x2212][2].raw == 0 and node.sdo[0x2210][20].raw == 1
+        except (canopen.SdoCommunicationError, canopen.SdoAbortedError):  # a request lost in the reboot
+            return False
+
+    wait_until(rebooted, "the reboot")
+    assert [node.sdo[0x2210][s].raw for s in range(1, 19)] == values
+    assert [node.sdo[0x2211][s].raw for s in range(1, 19)] == sigmas
