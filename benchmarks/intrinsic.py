@@ -47,8 +47,11 @@ from toecan.sim.technician import record_still_poses  # noqa: E402
 TARGETS = {"consumer": 0.05, "industrial": 0.003, "navigation": 0.001}  # issue 10, z-axis p95 (°)
 
 
-def five_poses(sensor: SimulatedSensor, corrector) -> tuple[np.ndarray, np.ndarray]:
-    """The recommended procedure, every sample read: pose means of the raw and of the corrected stream (bus LSB)."""
+def five_poses(sensor: SimulatedSensor, corrector, n_poses: int = 5, pose_samples: int = POSE_SAMPLES,
+               turn_s: float = TURN_S) -> tuple[np.ndarray, np.ndarray]:
+    """The recommended procedure, every sample read: pose means of the raw and of the corrected stream (bus LSB).
+
+    ``n_poses``: the reference and ``n_poses − 1`` CCW 90° turns (5: the recommended procedure)."""
     raw_poses, cor_poses = [], []
 
     def take(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -56,11 +59,11 @@ def five_poses(sensor: SimulatedSensor, corrector) -> tuple[np.ndarray, np.ndarr
         return b.t_s, b.euler_deg, corrector.push_euler(b.euler_deg), b.accel_g
 
     take(int(SETTLE_S * sensor.rate_hz))
-    for k in range(5):
+    for k in range(n_poses):
         if k:
-            sensor.turn(90.0, duration_s=TURN_S)
-            take(int((TURN_S + SETTLE_S) * sensor.rate_hz))
-        t, raw, cor, acc = take(POSE_SAMPLES)
+            sensor.turn(90.0, duration_s=turn_s)
+            take(int((turn_s + SETTLE_S) * sensor.rate_hz))
+        t, raw, cor, acc = take(pose_samples)
         a = quantize_accel_g(acc)
         raw_poses.append(window_estimate(t, quantize_euler_deg(raw), a).euler_mean_deg)
         cor_poses.append(window_estimate(t, quantize_euler_deg(cor), a).euler_mean_deg)
@@ -105,11 +108,33 @@ def run_grade(grade: str, trials: int, seed: int, bus_input: bool) -> dict[str, 
             "chi2": float(np.median(chi2))}
 
 
+def z_variants(grade: str, trials: int, seed: int, variants: list[tuple[int, float, float]]) -> dict:
+    """The z-axis error after the intrinsic calibration for other z-axis procedures (poses, s per pose, s per turn)."""
+    g = GRADES[grade]
+    steps, closures = faces_procedure()
+    out: dict[tuple[int, float, float], list[float]] = {v: [] for v in variants}
+    for ss in np.random.SeedSequence([seed, 5, zlib.crc32(grade.encode())]).spawn(trials):
+        sen = SimulatedSensor(g, seed=ss, quantize=False)
+        rec = record_still_poses(sen, steps)
+        b = rec.block
+        cal = calibrate_recording(b.t_s, b.euler_deg, b.accel_g, rec.windows, closures=closures,
+                                  arw_deg_per_rt_h=g.arw_deg_per_rt_h)
+        _, _, U = gauge_truth(sen.scale_factor_matrix, sen.accel_matrix)
+        for v in variants:
+            n, pose_s, turn_s = v
+            sen.power_on()
+            _, cor_p = five_poses(sen, cal.orientation_corrector(), n, int(round(pose_s * sen.rate_hz)), turn_s)
+            out[v].append(angle_between_deg(estimate_z_axis(cor_p).k, U @ sen.k_true))
+    return {v: np.array(e) for v, e in out.items()}
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--trials", type=int, default=None, help="trials per grade (default 40; --quick: 10)")
     ap.add_argument("--seed", type=int, default=20240601, help="master seed (default 20240601)")
     ap.add_argument("--quick", action="store_true", help="10 trials per grade")
+    ap.add_argument("--z-variants", metavar="GRADE", help="instead: the z-axis p95 after the intrinsic calibration "
+                    "for longer or larger z-axis procedures, on this grade")
     args = ap.parse_args(argv)
     trials = args.trials if args.trials is not None else (10 if args.quick else 40)
     if trials < 1:
@@ -118,6 +143,21 @@ def main(argv: list[str] | None = None) -> int:
     print(f"command: {' '.join(['python', 'benchmarks/intrinsic.py'] + (sys.argv[1:] if argv is None else argv))}")
     print(f"seed {args.seed}; {trials} trials per row; numpy {np.__version__}")
     print()
+    if args.z_variants:
+        grade = args.z_variants
+        variants = [(5, 2.0, 1.0), (5, 4.0, 1.0), (5, 1.0, 0.5), (9, 2.0, 1.0), (9, 1.0, 0.5), (13, 1.0, 0.5),
+                    (17, 1.0, 0.5)]
+        res = z_variants(grade, trials, args.seed, variants)
+        print(f"z-axis error after the intrinsic calibration (29-pose fit), {grade}: the reference and N−1 CCW 90° "
+              "turns; settle 0.5 s after each turn; INTEGER16 poses.")
+        print()
+        print("| poses | s per pose | s per turn | total s | p50 ° | p95 ° | target p95 ° | met |")
+        print("|---|---|---|---|---|---|---|---|")
+        for (n, pose_s, turn_s), e in res.items():
+            total = n * pose_s + (n - 1) * (turn_s + SETTLE_S) + SETTLE_S
+            print(f"| {n} | {pose_s:g} | {turn_s:g} | {total:.1f} | {pct(e, 50):.5f} | {pct(e, 95):.5f} "
+                  f"| {TARGETS[grade]:g} | {'yes' if pct(e, 95) <= TARGETS[grade] else 'no'} |")
+        return 0
     print("z-axis error of the recommended 5-pose procedure (°): before = raw stream vs the true normal in G; "
           "after = the node's corrected stream vs the normal in the calibrated frame G'. 'vs apparent' = before, "
           "against (I + M)·k. Parameter |z|: the fit's 18 matrix/bias parameters against the truth in its gauge.")

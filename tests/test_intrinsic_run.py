@@ -234,3 +234,13 @@ def test_a_pose_while_moving_is_0x81_and_keeps_nothing(rig: Rig) -> None:
     wait_until(lambda: state(rig) != 2, "the pose")
     assert state(rig) == 0x81 and rig.read(0x2212, 3) == 0
     assert rig.read(0x2212, 5) >= 0  # still recording: the samples count as motion
+
+
+def test_toecan_dump_names_the_procedure_objects() -> None:
+    from toecan.dump.interpret import ObjectNames
+
+    names = ObjectNames()
+    assert names.name(1, 0x2212, 1) == "Intrinsic procedure.Intrinsic command"
+    assert names.name(2, 0x2212, 2) == "Intrinsic procedure.Intrinsic state"
+    assert names.value(1, 0x2212, 6, bytes.fromhex("0000a03e")) == "0.3125"
+    assert names.name(1, 0x5F04, 2) == "Support.Support rotation y"
