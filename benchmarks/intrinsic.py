@@ -47,11 +47,11 @@ from toecan.sim.technician import record_still_poses  # noqa: E402
 TARGETS = {"consumer": 0.05, "industrial": 0.003, "navigation": 0.001}  # issue 10, z-axis p95 (°)
 
 
-def five_poses(sensor: SimulatedSensor, corrector, n_poses: int = 5, pose_samples: int = POSE_SAMPLES,
-               turn_s: float = TURN_S) -> tuple[np.ndarray, np.ndarray]:
+def five_poses(sensor: SimulatedSensor, corrector, turns: tuple[float, ...] = (90.0,) * 4,
+               pose_samples: int = POSE_SAMPLES, turn_s: float = TURN_S) -> tuple[np.ndarray, np.ndarray]:
     """The recommended procedure, every sample read: pose means of the raw and of the corrected stream (bus LSB).
 
-    ``n_poses``: the reference and ``n_poses − 1`` CCW 90° turns (5: the recommended procedure)."""
+    ``turns``: the turns after the reference (four CCW 90°: the recommended procedure)."""
     raw_poses, cor_poses = [], []
 
     def take(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -59,9 +59,9 @@ def five_poses(sensor: SimulatedSensor, corrector, n_poses: int = 5, pose_sample
         return b.t_s, b.euler_deg, corrector.push_euler(b.euler_deg), b.accel_g
 
     take(int(SETTLE_S * sensor.rate_hz))
-    for k in range(n_poses):
+    for k in range(len(turns) + 1):
         if k:
-            sensor.turn(90.0, duration_s=turn_s)
+            sensor.turn(turns[k - 1], duration_s=turn_s)
             take(int((turn_s + SETTLE_S) * sensor.rate_hz))
         t, raw, cor, acc = take(pose_samples)
         a = quantize_accel_g(acc)
@@ -108,11 +108,21 @@ def run_grade(grade: str, trials: int, seed: int, bus_input: bool) -> dict[str, 
             "chi2": float(np.median(chi2))}
 
 
-def z_variants(grade: str, trials: int, seed: int, variants: list[tuple[int, float, float]]) -> dict:
-    """The z-axis error after the intrinsic calibration for other z-axis procedures (poses, s per pose, s per turn)."""
+Variant = tuple[str, tuple[float, ...], float, float]  # name, turns (deg), s per pose, s per turn
+CCW4, ZIGZAG = (90.0,) * 4, (90.0, -180.0, 270.0, -180.0)  # headings 0, 90, 180, 270, 0 / 0, 90, −90, 180, 0
+Z_VARIANTS: list[Variant] = [
+    ("CCW 4×90° (recommended)", CCW4, 2.0, 1.0), ("CCW 4×90°, 4 s poses", CCW4, 4.0, 1.0),
+    ("CCW 4×90°, fast", CCW4, 1.0, 0.5), ("CCW 8×90°", (90.0,) * 8, 2.0, 1.0), ("CCW 8×90°, fast", (90.0,) * 8, 1.0, 0.5),
+    ("CCW 16×90°, fast", (90.0,) * 16, 1.0, 0.5), ("zigzag 0/90/−90/180/0", ZIGZAG, 2.0, 1.0),
+    ("zigzag, fast", ZIGZAG, 1.0, 0.5), ("zigzag twice, fast", ZIGZAG * 2, 1.0, 0.5),
+]
+
+
+def z_variants(grade: str, trials: int, seed: int, variants: list[Variant]) -> dict[Variant, np.ndarray]:
+    """The z-axis error after the intrinsic calibration for other z-axis procedures (``Z_VARIANTS``)."""
     g = GRADES[grade]
     steps, closures = faces_procedure()
-    out: dict[tuple[int, float, float], list[float]] = {v: [] for v in variants}
+    out: dict[Variant, list[float]] = {v: [] for v in variants}
     for ss in np.random.SeedSequence([seed, 5, zlib.crc32(grade.encode())]).spawn(trials):
         sen = SimulatedSensor(g, seed=ss, quantize=False)
         rec = record_still_poses(sen, steps)
@@ -121,9 +131,9 @@ def z_variants(grade: str, trials: int, seed: int, variants: list[tuple[int, flo
                                   arw_deg_per_rt_h=g.arw_deg_per_rt_h)
         _, _, U = gauge_truth(sen.scale_factor_matrix, sen.accel_matrix)
         for v in variants:
-            n, pose_s, turn_s = v
+            _, turns, pose_s, turn_s = v
             sen.power_on()
-            _, cor_p = five_poses(sen, cal.orientation_corrector(), n, int(round(pose_s * sen.rate_hz)), turn_s)
+            _, cor_p = five_poses(sen, cal.orientation_corrector(), turns, int(round(pose_s * sen.rate_hz)), turn_s)
             out[v].append(angle_between_deg(estimate_z_axis(cor_p).k, U @ sen.k_true))
     return {v: np.array(e) for v, e in out.items()}
 
@@ -145,18 +155,18 @@ def main(argv: list[str] | None = None) -> int:
     print()
     if args.z_variants:
         grade = args.z_variants
-        variants = [(5, 2.0, 1.0), (5, 4.0, 1.0), (5, 1.0, 0.5), (9, 2.0, 1.0), (9, 1.0, 0.5), (13, 1.0, 0.5),
-                    (17, 1.0, 0.5)]
-        res = z_variants(grade, trials, args.seed, variants)
-        print(f"z-axis error after the intrinsic calibration (29-pose fit), {grade}: the reference and N−1 CCW 90° "
-              "turns; settle 0.5 s after each turn; INTEGER16 poses.")
+        res = z_variants(grade, trials, args.seed, Z_VARIANTS)
+        print(f"z-axis error after the intrinsic calibration (29-pose fit), {grade}: the reference and the turns; "
+              "settle 0.5 s after each turn; INTEGER16 poses; against the normal in G'.")
         print()
-        print("| poses | s per pose | s per turn | total s | p50 ° | p95 ° | target p95 ° | met |")
-        print("|---|---|---|---|---|---|---|---|")
-        for (n, pose_s, turn_s), e in res.items():
+        print("| z-axis procedure | poses | s per pose | s per turn | total s | p50 ° | p95 ° | target p95 ° | met |")
+        print("|---|---|---|---|---|---|---|---|---|")
+        for (name, turns, pose_s, turn_s), e in res.items():
+            n = len(turns) + 1
             total = n * pose_s + (n - 1) * (turn_s + SETTLE_S) + SETTLE_S
-            print(f"| {n} | {pose_s:g} | {turn_s:g} | {total:.1f} | {pct(e, 50):.5f} | {pct(e, 95):.5f} "
+            print(f"| {name} | {n} | {pose_s:g} | {turn_s:g} | {total:.1f} | {pct(e, 50):.5f} | {pct(e, 95):.5f} "
                   f"| {TARGETS[grade]:g} | {'yes' if pct(e, 95) <= TARGETS[grade] else 'no'} |")
+            sys.stdout.flush()
         return 0
     print("z-axis error of the recommended 5-pose procedure (°): before = raw stream vs the true normal in G; "
           "after = the node's corrected stream vs the normal in the calibrated frame G'. 'vs apparent' = before, "
