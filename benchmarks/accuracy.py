@@ -63,11 +63,14 @@ from toecan.calibration import (
     theorem1_z_axis,
 )
 from toecan.estimators import EstimatorError, WheelEstimator, window_estimate
-from toecan.protocol import ACCEL_G_PER_LSB, EULER_DEG_PER_LSB
+from toecan.estimators.fullres import FullResWindow, full_res_window
+from toecan.intrinsic import IntrinsicCalibration, OrientationCorrector, calibrate_recording, faces_procedure, gauge_truth
+from toecan.protocol import ACCEL_G_PER_LSB, EULER_DEG_PER_LSB, FULLRES_G_PER_LSB, POSE_DEG_PER_LSB
 from toecan.geometry import angle_between_deg, unit
-from toecan.sim import GRADES, SimulatedSensor
+from toecan.sim import GRADES, SimulatedSensor, quantize_accel_g, quantize_euler_deg
 from toecan.sim.grades import ImuGrade
 from toecan.sim.motion import PlatformPlace
+from toecan.sim.technician import record_still_poses
 
 RATE_HZ = 100
 POSE_SAMPLES = 200  # 2 s per pose
@@ -332,6 +335,140 @@ RECOMMENDED_MODE = MODES[2]
 
 #: State the σ as before issue 10 (``--sigma before``): the z-axis from its residuals alone.
 HONEST = {"sigma": True}
+#: What the recommended procedure uses (issue 10, items 2, 4): each unit's intrinsic calibration (the
+#: faces procedure, fitted offline and written to the node, 0x2210/0x2211), and the node's
+#: full-resolution window means (0x2220) for the reference, the runout captures and the reading
+#: (``--no-intrinsic`` / ``--pdo-readings`` show the procedure without them).
+OPTIONS = {"intrinsic": True, "full_res": True}
+#: The master's window (``WheelEstimator`` window_samples): the samples the node's 0x2220 averages.
+WINDOW_SAMPLES = 200
+#: The sources a unit's intrinsic calibration removes: it is run when any of them is on.
+CALIBRATABLE = ("gyro scale factor", "gyro cross-axis", "accel bias", "accel scale factor", "accel cross-axis")
+
+
+class BenchNode:
+    """What the master sees of one simulated node: its PDO samples (INTEGER16 counts when ``quantize``),
+    its pose objects (the node's own mean at 1e-4°) and its full-resolution windows (0x2220), from the
+    IMU's samples after the node's intrinsic calibration (``cal``: C_a, b_a on the accelerometer, the
+    orientation increments re-integrated through C_g, from the power-on that follows the calibration).
+    """
+
+    def __init__(self, sensor: SimulatedSensor, cal: IntrinsicCalibration | None, quantize: bool,
+                 full_res: bool) -> None:
+        self.sensor = sensor
+        self.cal = cal
+        self.quantize = quantize
+        self.full_res = full_res
+        self.corrector: OrientationCorrector | None = None if cal is None else cal.orientation_corrector()
+
+    @property
+    def time_s(self) -> float:
+        return self.sensor.time_s
+
+    def _raw(self, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        b = self.sensor.read(n)
+        e, a = b.euler_deg, b.accel_g
+        if self.cal is not None and self.corrector is not None:
+            e, a = self.corrector.push_euler(e), self.cal.apply_accel(a)
+        return b.t_s, e, a
+
+    def read(self, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, FullResWindow | None]:
+        """The next ``n`` PDO samples and, with ``full_res``, the node's 0x2220 mean of the last window."""
+        t, e, a = self._raw(n)
+        fine = full_res_window(e[-WINDOW_SAMPLES:], a[-WINDOW_SAMPLES:]) if self.full_res else None
+        if self.quantize:
+            e, a = quantize_euler_deg(e), quantize_accel_g(a)
+        return t, e, a, fine
+
+    def pose(self, n: int) -> tuple[np.ndarray, float, np.ndarray]:
+        """A captured pose (0x2110+n: the node's mean, 1e-4°), its standard error (°, RMS over the axes)
+        and the mean acceleration the master pairs with it (0x2220's with ``full_res``, else the PDO's)."""
+        t, e, a = self._raw(n)
+        w = window_estimate(t, e, a)
+        sem = float(np.sqrt(np.mean(w.sem_deg**2)))
+        if self.full_res:
+            return np.rint(w.euler_mean_deg / POSE_DEG_PER_LSB) * POSE_DEG_PER_LSB, sem, \
+                full_res_window(e, a).accel_mean_g
+        if self.quantize:
+            e, a = quantize_euler_deg(e), quantize_accel_g(a)
+        w = window_estimate(t, e, a)
+        return w.euler_mean_deg, float(np.sqrt(np.mean(w.sem_deg**2))), w.accel_mean_g
+
+    def advance(self, dt_s: float) -> None:
+        """Let time pass; the node's corrector sees every sample while the housing moves."""
+        end = self.sensor.time_s + dt_s
+        if self.corrector is not None and self.sensor.busy_until_s > self.sensor.time_s:
+            stop = min(self.sensor.busy_until_s, end)
+            n = int(math.ceil((stop - self.sensor.time_s) * self.sensor.rate_hz)) + 1
+            self._raw(n)
+        self.sensor.advance(max(end - self.sensor.time_s, 0.0))
+
+    def turn(self, angle: float) -> None:
+        self.sensor.turn(angle, duration_s=TURN_S)
+        self.advance(TURN_S + SETTLE_S)
+
+
+def intrinsic_calibration(sensor: SimulatedSensor) -> IntrinsicCalibration:
+    """The unit's intrinsic calibration (the faces procedure on the platform, fitted on the node's own
+    samples, as ``benchmarks/intrinsic.py``), then a power-on: the field use starts from there."""
+    steps, closures = faces_procedure()
+    rec = record_still_poses(sensor, steps)
+    b = rec.block
+    cal = calibrate_recording(b.t_s, b.euler_deg, b.accel_g, rec.windows, closures=closures,
+                              arw_deg_per_rt_h=sensor.grade.arw_deg_per_rt_h)
+    sensor.power_on()
+    return cal
+
+
+def gyro_sigma_ppm(cal: IntrinsicCalibration | None, grade: ImuGrade) -> tuple[float, float]:
+    """The gyro matrix error the z-axis σ carries (ppm, scale and cross-axis): the calibration's 1σ (0x2211)
+    where the node has one, else the datasheet's."""
+    if cal is None:
+        return grade.scale_factor_ppm, grade.cross_axis_ppm
+    s = cal.gyro_matrix_sigma
+    off = ~np.eye(3, dtype=bool)
+    return float(np.sqrt(np.mean(np.diag(s) ** 2))) * 1e6, float(np.sqrt(np.mean(s[off] ** 2))) * 1e6
+
+
+def accel_sigma_ppm(cal: IntrinsicCalibration | None, grade: ImuGrade) -> np.ndarray:
+    """The accelerometer matrix error the gravity camber's σ carries (3×3 ppm): 0x2211's where calibrated,
+    else the datasheet's scale factor (diagonal) and cross-axis."""
+    if cal is not None:
+        return cal.accel_matrix_sigma * 1e6
+    m = np.full((3, 3), grade.accel_cross_axis_ppm)
+    np.fill_diagonal(m, grade.accel_scale_ppm)
+    return m
+
+
+def node_poses(node: BenchNode, accels: list) -> tuple[np.ndarray, float]:
+    """The recommended 5-pose procedure on a node: reference, four CCW 90° turns, 2 s per pose."""
+    node.advance(SETTLE_S)
+    poses, sems = [], []
+    for k in range(5):
+        if k:
+            node.turn(90.0)
+        p, sem, acc = node.pose(POSE_SAMPLES)
+        poses.append(p)
+        sems.append(sem)
+        accels.append(acc)
+    return np.array(poses), float(np.sqrt(np.mean(np.square(sems))))
+
+
+def node_calibrate(node: BenchNode, grade: ImuGrade) -> tuple[np.ndarray, float, np.ndarray, np.ndarray]:
+    """``_calibrate`` on a node: k, its σ (the gyro matrix left after the intrinsic calibration, the pose
+    objects' rounding or the PDO's quantisation), the poses and their accelerations."""
+    accels: list = []
+    poses, sem = node_poses(node, accels)
+    if not HONEST["sigma"]:
+        est = estimate_z_axis(poses)
+    else:
+        if node.full_res:
+            floor = POSE_DEG_PER_LSB / math.sqrt(12.0)
+        else:
+            floor = quantisation_bias_deg(sem * math.sqrt(POSE_SAMPLES), EULER_DEG_PER_LSB) if node.quantize else 0.0
+        sp, sc = gyro_sigma_ppm(node.cal, grade)
+        est = estimate_z_axis(poses, gyro_scale_ppm=sp, gyro_cross_axis_ppm=sc, pose_floor_deg=floor)
+    return est.k, est.sigma_deg, poses, np.array(accels)
 
 
 def _calibrate(sen: SimulatedSensor, grade: ImuGrade) -> tuple[np.ndarray, float, np.ndarray, np.ndarray]:
@@ -341,10 +478,13 @@ def _calibrate(sen: SimulatedSensor, grade: ImuGrade) -> tuple[np.ndarray, float
 
 
 def gravity_reference(poses: np.ndarray, accels: np.ndarray, k: np.ndarray, grade: ImuGrade,
-                      quantized: bool) -> GravityReference:
+                      quantized: bool, full_res: bool = False) -> GravityReference:
     """What the master fits from the calibration poses (``fit_gravity_reference``), with the grade's
-    accelerometer noise for the quantisation floor."""
-    floor = quantisation_bias_deg(grade.accel_noise_g, ACCEL_G_PER_LSB) if quantized else 0.0
+    accelerometer noise for the quantisation floor (the 0x2220 step's with ``full_res``)."""
+    if full_res:
+        floor = quantisation_bias_deg(0.0, FULLRES_G_PER_LSB)  # 0x2220's rounding of a mean: LSB/√12
+    else:
+        floor = quantisation_bias_deg(grade.accel_noise_g, ACCEL_G_PER_LSB) if quantized else 0.0
     return fit_gravity_reference(poses, accels, k, floor_g=floor)
 
 
@@ -370,6 +510,8 @@ def run_trials(
     tilt = PLATFORM_TILT_DEG if "platform tilt" in on else 0.0
     runout = RUNOUT_DEG if "runout" in on else 0.0
     zaxis_only = on == frozenset(["z-axis error"])
+    full_res = OPTIONS["full_res"]
+    intrinsic = OPTIONS["intrinsic"] and (zaxis_only or any(src in on for src in CALIBRATABLE))
     transfers = sorted(transfers)
     out = Trials(scenario, camber_method, transfers)
     for T in transfers:
@@ -384,61 +526,76 @@ def run_trials(
         readings = {(T, m): {} for T in transfers for m in MODES}
         for w, s in zip(WHEELS, wheel_ss):
             place = PlatformPlace(tilt_deg=tilt, tilt_azimuth_deg=tilt_az[w])
-            kw = dict(seed=s, misalignment_deg=grade.misalignment_deg, quantize=quantize, place=place)
+            kw = dict(seed=s, misalignment_deg=grade.misalignment_deg, quantize=False, place=place)
             if zaxis_only:  # the full grade's calibration, measured with an error-free twin
                 twin_place = PlatformPlace(tilt_deg=PLATFORM_TILT_DEG, tilt_azimuth_deg=tilt_az[w])
-                twin = SimulatedSensor(grade, **{**kw, "quantize": True, "place": twin_place})
-                k_est, k_sig, _, _ = _calibrate(twin, grade)
+                twin = SimulatedSensor(grade, **{**kw, "place": twin_place})
+                twin_cal = intrinsic_calibration(twin) if intrinsic else None
+                tnode = BenchNode(twin, twin_cal, True, full_res)
+                k_est, k_sig, _, _ = node_calibrate(tnode, grade)
+                # the twin's axis is in its calibrated frame G′ = U·G: back to G, where the error-free twin
+                # measures (the angle to the truth is the same)
+                U = np.eye(3) if twin_cal is None else gauge_truth(twin.scale_factor_matrix, twin.accel_matrix)[2]
+                k_est = U.T @ k_est
                 sen = SimulatedSensor(sgrade, **{**kw, "seed": s.spawn(1)[0]}, R_SG=twin.R_SG)
+                node = BenchNode(sen, None, quantize, full_res)
                 acc: list = []
-                poses = recommended_poses(sen, acc)[0]  # its own gravity reference, the twin's axis
+                poses = node_poses(node, acc)[0]  # its own gravity reference, the twin's axis
                 accels = np.array(acc)
                 k_true = sen.k_true
-                assert np.allclose(k_true, twin.k_true)
+                assert np.allclose(sen.k_true, twin.k_true)
+                cal = None
             else:
                 sen = SimulatedSensor(sgrade, **kw)
-                k_est, k_sig, poses, accels = _calibrate(sen, grade)
-                k_true = sen.k_true
+                cal = intrinsic_calibration(sen) if intrinsic else None
+                node = BenchNode(sen, cal, quantize, full_res)
+                k_est, k_sig, poses, accels = node_calibrate(node, grade)
+                # the housing normal in the calibrated frame G′ (the intrinsic calibration's gauge)
+                U = np.eye(3) if cal is None else gauge_truth(sen.scale_factor_matrix, sen.accel_matrix)[2]
+                k_true = U @ sen.k_true
             out.z_err.append(float(angle_between_deg(k_est, k_true)))
             out.z_sigma.append(float(k_sig))
             use_est = "z-axis error" in on
             frame = sensor_frame(k_est if use_est else k_true)
             sen.place_in_fixture(duration_s=2.0)
-            sen.advance(2.0 + SETTLE_S)
-            fixture = sen.read(int(procedure.fixture_s * RATE_HZ))
+            node.advance(2.0 + SETTLE_S)
+            ft, fe, fa, ffine = node.read(int(procedure.fixture_s * RATE_HZ))
             t_end_fixture = sen.time_s
             sen.mount(w, toe_true[w], camber_true[w], runout, duration_s=MOUNT_S)
-            gref = gravity_reference(poses, accels, frame.k, grade, quantize) if camber_method == "gravity" else None
+            gref = gravity_reference(poses, accels, frame.k, grade, quantize, full_res) \
+                if camber_method == "gravity" else None
             zeroed = WheelEstimator(w, frame, arw_deg_per_rt_h=grade.arw_deg_per_rt_h,
+                                    window_samples=WINDOW_SAMPLES,
                                     bias_prior_deg_per_h=grade.turn_on_bias_deg_per_h,
                                     camber_source=camber_method,  # type: ignore[arg-type]
                                     calibration_sigma_deg=k_sig if use_est else 0.0,
                                     gravity_reference=gref, accel_noise_g=grade.accel_noise_g,
                                     euler_noise_deg=grade.euler_noise_deg,
                                     resolution_deg=EULER_DEG_PER_LSB if quantize else 0.0,
-                                    accel_resolution_g=ACCEL_G_PER_LSB if quantize else 0.0)
+                                    accel_resolution_g=ACCEL_G_PER_LSB if quantize else 0.0,
+                                    accel_matrix_sigma_ppm=accel_sigma_ppm(cal, grade))
             try:
-                zeroed.push_block(fixture.t_s, fixture.euler_deg, fixture.accel_g)
-                zeroed.set_reference()
+                zeroed.push_block(ft, fe, fa)
+                zeroed.set_reference(fine=ffine)
             except EstimatorError as exc:
                 zeroed_error: EstimatorError | None = exc
             else:
                 zeroed_error = None
             for T in transfers:
-                sen.advance(max(t_end_fixture + T - sen.time_s, 0.0))
+                node.advance(max(t_end_fixture + T - sen.time_s, 0.0))
                 est = copy.deepcopy(zeroed)  # the same zeroing, seen by one estimator per transfer time
                 try:
                     if zeroed_error is not None:
                         raise zeroed_error
-                    block = sen.read(int(procedure.wheel_s * RATE_HZ))
-                    est.push_block(block.t_s, block.euler_deg, block.accel_g)
+                    bt, be, ba, fine = node.read(int(procedure.wheel_s * RATE_HZ))
+                    est.push_block(bt, be, ba)
                     if runout:
-                        est.capture_runout(0)
+                        est.capture_runout(0, fine=fine)
                         sen.roll_wheel(180.0, duration_s=ROLL_S)
-                        sen.advance(ROLL_S + SETTLE_S)
-                        block = sen.read(int(procedure.wheel_s * RATE_HZ))
-                        est.push_block(block.t_s, block.euler_deg, block.accel_g)
-                        est.capture_runout(1)
+                        node.advance(ROLL_S + SETTLE_S)
+                        bt, be, ba, fine = node.read(int(procedure.wheel_s * RATE_HZ))
+                        est.push_block(bt, be, ba)
+                        est.capture_runout(1, fine=fine)
                 except EstimatorError as exc:  # a still block judged not still: the wheel has no reading
                     out.rejected += 1
                     if verbose:
@@ -447,9 +604,9 @@ def run_trials(
                         readings[(T, m)][w] = WheelReading.missing()
                     continue
                 pos = 1 if runout else 0
-                readings[(T, MODES[0])][w] = est.reading(pos, drift_correction=False)
-                readings[(T, MODES[1])][w] = est.reading(pos, drift_correction=True, use_prior=False)
-                readings[(T, MODES[2])][w] = est.reading(pos, drift_correction=True, use_prior=True)
+                readings[(T, MODES[0])][w] = est.reading(pos, drift_correction=False, fine=fine)
+                readings[(T, MODES[1])][w] = est.reading(pos, drift_correction=True, use_prior=False, fine=fine)
+                readings[(T, MODES[2])][w] = est.reading(pos, drift_correction=True, use_prior=True, fine=fine)
         for (T, m), wheel_readings in readings.items():
             res = compute_alignment(wheel_readings)
             for a, (l, r) in (("front", ("FL", "FR")), ("rear", ("RL", "RR"))):
@@ -630,6 +787,10 @@ def main(argv: list[str] | None = None) -> int:
                     help="print the README's table from a --json output (and --before ROWS.json) and exit")
     ap.add_argument("--before", metavar="ROWS.json", default=None, help="with --tables: rows to compare coverage with")
     ap.add_argument("--skip-long", action="store_true", help="leave out part 3 (long still periods)")
+    ap.add_argument("--no-intrinsic", action="store_true",
+                    help="toe runs without the units' intrinsic calibration (σ from the datasheet figures)")
+    ap.add_argument("--pdo-readings", action="store_true",
+                    help="readings from the PDO samples' means, not the nodes' full-resolution windows (0x2220)")
     ap.add_argument("--json-out", metavar="ROWS.json", default=None,
                     help="also write the --json rows of this run to a file (for --tables)")
     ap.add_argument("--json", action="store_true",
@@ -657,6 +818,8 @@ def main(argv: list[str] | None = None) -> int:
         ap.error("--fixture-s must be ≥ 3 s and --wheel-s ≥ 3.5 s (settle 1.5 s + the 2 s window)")
     procedure = Procedure(args.fixture_s, args.wheel_s)
     HONEST["sigma"] = args.sigma == "honest"
+    OPTIONS["intrinsic"] = not args.no_intrinsic
+    OPTIONS["full_res"] = not args.pdo_readings
     try:
         transfers = ([20.0] if args.quick else list(TRANSFERS)) if args.transfers is None else \
             [float(x) for x in args.transfers.split(",") if x]

@@ -13,6 +13,7 @@ from toecan.alignment import AXLES, WHEELS, truth_result
 from toecan.cli import main
 from toecan.cli.demo import text_summary
 from toecan.demo import DEMO_GRADE, LIVE_HEADER, errors_deg, format_errors, format_live_row, run_demo
+from toecan.protocol import EULER_DEG_PER_LSB
 from toecan.sim import Vehicle
 
 
@@ -41,6 +42,13 @@ def test_the_demo_measures_the_vehicle_within_0_02_deg_and_reports_json_and_text
         assert m["total_toe_deg"][a] == pytest.approx(t["total_toe_deg"][a], abs=0.02)
     assert m["thrust_angle_deg"] == pytest.approx(t["thrust_angle_deg"], abs=0.02)
     assert result.within(0.02) and d["demo"]["within_0_02_deg"] is True
+    # full resolution (issue 10, item 4): the readings are the sensors' own window means (0x2220), so the
+    # navigation grade's errors stay well inside one INTEGER16 count (0.0055°); from the PDOs' counts the
+    # same run missed by up to 1.1 counts in toe and 27 in camber (MasterConfig(full_resolution=False))
+    lsb = EULER_DEG_PER_LSB
+    for w in WHEELS:
+        assert abs(d["errors"]["toe_deg"][w]) < 0.25 * lsb and abs(d["errors"]["camber_deg"][w]) < 0.25 * lsb, w
+    assert live and all(lw.full_resolution for lw in live[0].wheels.values())  # type: ignore[attr-defined]
     assert d["demo"]["bus"]["lost_frames"] == 0 and d["demo"]["bus"]["sync_mode"] == "observed"
     assert set(d["demo"]["calibrations"]) == set(WHEELS)
 

@@ -756,11 +756,15 @@ def gravity_camber_deg(
     side: Literal["left", "right"],
     accel_sem_g: ArrayLike | float = 0.0,
     floor_g: float = 0.0,
+    accel_matrix_sigma: ArrayLike | None = None,
 ) -> tuple[float, float]:
     """Camber (degrees) and its 1σ from a wheel's mean accelerometer vector and the platform's gravity.
 
     ``camber_deg(frame, a − b̂)`` (``GravityReference``). σ: the lateral (housing y) error of the
-    wheel's mean (``accel_sem_g`` per G axis, plus a quantisation ``floor_g``) and of c, over 1 g.
+    wheel's mean (``accel_sem_g`` per G axis, plus a quantisation ``floor_g``) and of c, over 1 g;
+    and the accelerometer matrix error left uncalibrated, ``accel_matrix_sigma`` (3×3, 1σ of each
+    element of M_a, dimensionless): c absorbs M_a·k, so what remains is M_a·(u − k) with u the
+    direction of gravity on the wheel, whose lateral part is Σᵢⱼ jᵢ·δMᵢⱼ·(u − k)ⱼ.
     """
     a = _vectors(accel_mean_g, "accel_mean_g")
     if a.shape != (3,):
@@ -772,4 +776,8 @@ def gravity_camber_deg(
     sem = np.broadcast_to(np.asarray(accel_sem_g, dtype=float), (3,))
     var_now = float(np.sum((sem * j) ** 2)) + float(floor_g) ** 2
     var_ref = float(j @ ref.cov_c_g2 @ j)
+    if accel_matrix_sigma is not None:
+        S = np.broadcast_to(np.asarray(accel_matrix_sigma, dtype=float), (3, 3))
+        d = up / g - frame.k
+        var_now += float(np.sum((j[:, None] * S * d[None, :]) ** 2)) * g * g
     return c, float(np.degrees(np.sqrt(var_now + var_ref) / g))

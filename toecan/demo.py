@@ -254,6 +254,7 @@ def run_demo(
         cfg = MasterConfig.quick(arw_deg_per_rt_h=g.arw_deg_per_rt_h, bias_prior_deg_per_h=g.turn_on_bias_deg_per_h,
                                  gyro_scale_ppm=g.scale_factor_ppm, gyro_cross_axis_ppm=g.cross_axis_ppm,
                                  accel_noise_g=g.accel_noise_g, euler_noise_deg=g.euler_noise_deg,
+                                 accel_scale_ppm=g.accel_scale_ppm, accel_cross_axis_ppm=g.accel_cross_axis_ppm,
                                  # 2 s per pose and a 2 s window: camber from gravity averages the accelerometer
                                  calibration=CalibrationPlan(samples_per_capture=200), window_s=2.0)
     vspec = VehicleSpec.load(spec) if isinstance(spec, str) else spec

@@ -67,6 +67,17 @@ non-volatile memory (``toecan.nvm``).
   sub20 is 1 the node applies it to its raw samples before eq. (1):
   accelerations ``C_a·(raw − b_a)``, orientations re-integrated through C_g
   from the first sample after it became valid (at boot: from power-on).
+- 0x2220 (the full-resolution window): the node keeps its last
+  ``FULLRES_MAX_SAMPLES`` output samples (Euler set as TPDO1 sends it, after
+  ZERO and the intrinsic calibration; acceleration as TPDO2) before they are
+  rounded to INTEGER16 counts. Writing sub1 = 1 (LATCH) averages the last
+  sub2 of them (circular mean, ``geometry.mean_euler``) into sub5–13 at
+  1e-5° / 1e-6 g, with the sample counter then (sub4) and the state (sub3:
+  1, 0x81 fewer samples held, 0x82 a flagged sample among them); the subs read
+  afterwards all belong to that window. ZERO empties the buffer (its samples
+  are of the old G0). What the master reads for the reference, the runout
+  captures and the final reading, so a reading's floor is the sensor's noise,
+  not the PDO's step.
 - Non-volatile memory (``toecan.nvm``): 0x1010 sub1 "save" stores 0x1017,
   0x1800/0x1801 sub1-3,5, 0x2100 sub4-5, 0x2200 and 0x2210/0x2211; 0x1011 sub1 "load" erases
   them (the defaults apply after the next reset, CiA 301). Both are restored
@@ -84,8 +95,8 @@ flags and feeds captures. One lock guards the node's state; frames are sent
 outside it. A node made with ``sample_thread=False`` has no thread of its
 own: its owner calls ``tick()`` (the sample thread's step) regularly — the
 simulated sensors' runner drives all its nodes from one thread, at a lower
-rate — and every SYNC (in OPERATIONAL) and every SDO request to 0x2000–0x2003
-or 0x2100 first reads the samples due by then, so TPDOs and those SDO answers
+rate — and every SYNC (in OPERATIONAL) and every SDO request to 0x2000–0x2003,
+0x2100 or 0x2220 first reads the samples due by then, so TPDOs and those SDO answers
 carry the latest sample, ZERO takes the latest window, and a capture gets the
 same samples as with a thread of its own (it takes the first ``sub4`` samples
 stamped after the command, however they are read). Other SDO requests (the
@@ -125,6 +136,9 @@ from toecan.nvm import NodeNvm, NvmError, NvmLoad, NvmStatus
 from toecan.protocol import (
     ACCEL_G_PER_LSB,
     EULER_DEG_PER_LSB,
+    FULLRES_DEG_PER_LSB,
+    FULLRES_G_PER_LSB,
+    FULLRES_MAX_SAMPLES,
     NUM_POSES,
     POSE_DEG_PER_LSB,
     STATIONARITY_DEG_PER_LSB,
@@ -133,6 +147,9 @@ from toecan.protocol import (
     CalibrationSub,
     CalResultSub,
     EmcyCode,
+    FullResCommand,
+    FullResState,
+    FullResSub,
     IntrinsicSub,
     ErrorRegister,
     FunctionCode,
@@ -397,8 +414,79 @@ _ST_STATIONARY, _ST_CAL_VALID, _ST_CAPTURE_BUSY, _ST_IMU_FAULT, _ST_SATURATED = 
 
 #: Objects whose SDO access reads the due samples first on a node without a sample thread.
 _SAMPLED_OBJECTS = frozenset(
-    (SensorObject.EULER, SensorObject.ACCEL, SensorObject.STATUS, SensorObject.COUNTER, SensorObject.CALIBRATION)
+    (SensorObject.EULER, SensorObject.ACCEL, SensorObject.STATUS, SensorObject.COUNTER, SensorObject.CALIBRATION,
+     SensorObject.FULLRES)
 )
+
+
+class _FineBuffer:
+    """The node's last ``size`` output samples at full resolution (Euler set, acceleration, fault flag) in
+    a ring: one row written per sample, read only by a LATCH (0x2220)."""
+
+    def __init__(self, size: int) -> None:
+        self._buf = np.zeros((size, 7))
+        self._count = 0
+        self._next = 0
+
+    def clear(self) -> None:
+        self._count = self._next = 0
+
+    def extend(self, euler: Array, accel: Array, fault: NDArray[np.bool_]) -> None:
+        size, n = self._buf.shape[0], euler.shape[0]
+        if n >= size:
+            euler, accel, fault, n = euler[-size:], accel[-size:], fault[-size:], size
+        i = self._next
+        k = min(n, size - i)
+        b = self._buf
+        b[i:i + k, 0:3], b[i:i + k, 3:6], b[i:i + k, 6] = euler[:k], accel[:k], fault[:k]
+        if k < n:
+            b[:n - k, 0:3], b[:n - k, 3:6], b[:n - k, 6] = euler[k:], accel[k:], fault[k:]
+        self._next = (i + n) % size
+        self._count = min(size, self._count + n)
+
+    def last(self, n: int) -> Array:
+        """The last min(n, held) rows, oldest first."""
+        n = min(n, self._count)
+        idx = (self._next - n + np.arange(n)) % self._buf.shape[0]
+        return self._buf[idx]
+
+
+@dataclass(frozen=True)
+class _Latched:
+    """A LATCH's result (0x2220 sub3–13) in counts."""
+
+    state: int
+    counter: int
+    count: int
+    euler: tuple[int, int, int]
+    accel: tuple[int, int, int]
+    std: int
+    accel_std: int
+
+
+def _latch(rows: Array, wanted: int, counter: int) -> _Latched:
+    """0x2220's means of ``rows`` (``_FineBuffer.last``): circular mean Euler set, mean acceleration,
+    per-sample standard deviations (RMS of the three axes), rounded to the object's LSBs."""
+    n = rows.shape[0]
+    if n == 0:
+        return _Latched(int(FullResState.SHORT), counter, 0, (0, 0, 0), (0, 0, 0), 0, 0)
+    e, a = rows[:, 0:3], rows[:, 3:6]
+    mean = mean_euler(e)
+    dev = wrap_deg(e - mean)
+    a_mean = a.mean(axis=0)
+    ddof = 1 if n > 1 else 0
+    std = float(np.sqrt(np.mean(np.var(dev, axis=0, ddof=ddof))))
+    a_std = float(np.sqrt(np.mean(np.var(a, axis=0, ddof=ddof))))
+    state = FullResState.FAULT if rows[:, 6].any() else FullResState.SHORT if n < wanted else FullResState.LATCHED
+    em = wrap_deg(mean)
+    return _Latched(
+        int(state), counter, n,
+        (int(round(em[0] / FULLRES_DEG_PER_LSB)), int(round(float(mean[1]) / FULLRES_DEG_PER_LSB)),
+         int(round(em[2] / FULLRES_DEG_PER_LSB))),
+        (int(round(float(a_mean[0]) / FULLRES_G_PER_LSB)), int(round(float(a_mean[1]) / FULLRES_G_PER_LSB)),
+         int(round(float(a_mean[2]) / FULLRES_G_PER_LSB))),
+        min(0xFFFFFFFF, int(round(std / FULLRES_DEG_PER_LSB))), min(0xFFFFFFFF, int(round(a_std / FULLRES_G_PER_LSB))),
+    )
 
 
 def _sdo_index(request: bytes | bytearray) -> int | None:
@@ -491,6 +579,9 @@ class WheelSensorNode(LocalNode):
     _zero: Array | None
     _window: _Window
     _capture: _Capture | None
+    _fine: _FineBuffer
+    _fine_command: int
+    _fine_latched: "_Latched | None"
 
     def __init__(
         self,
@@ -836,6 +927,8 @@ class WheelSensorNode(LocalNode):
                 return int(self._cal_state)
             if sub == CalibrationSub.POSE_COUNT:
                 return len(self._poses)
+        if index == SensorObject.FULLRES and sub != 0:
+            return self._fullres_value(sub)
         if SensorObject.POSE_0 <= index < SensorObject.POSE_0 + NUM_POSES and sub != 0:
             n = index - SensorObject.POSE_0
             if n >= len(self._poses):
@@ -848,6 +941,23 @@ class WheelSensorNode(LocalNode):
             if sub == PoseSub.SAMPLES:
                 return pose.samples
         return None
+
+    def _fullres_value(self, sub: int) -> int | None:
+        """0x2220 sub1, 3–13 (sub2 is a stored parameter: None)."""
+        if sub == FullResSub.COMMAND:
+            return self._fine_command
+        if sub == FullResSub.SAMPLES:
+            return None
+        f = self._fine_latched
+        if f is None:
+            return int(FullResState.EMPTY) if sub == FullResSub.STATE else 0
+        if FullResSub.YAW <= sub <= FullResSub.ROLL:
+            return f.euler[sub - FullResSub.YAW]
+        if FullResSub.ACCEL_X <= sub <= FullResSub.ACCEL_Z:
+            return f.accel[sub - FullResSub.ACCEL_X]
+        values: dict[int, int] = {FullResSub.STATE: f.state, FullResSub.COUNTER: f.counter, FullResSub.COUNT: f.count,
+                                  FullResSub.STD_DEV: f.std, FullResSub.ACCEL_STD_DEV: f.accel_std}
+        return values.get(sub)
 
     def _tpdo_payload(self, pdo: _Tpdo, status: list[int]) -> bytes:
         """The bytes of a TPDO: every mapped value packed by one struct (this runs at the SYNC rate).
@@ -918,6 +1028,13 @@ class WheelSensorNode(LocalNode):
             assert isinstance(value, int)
             self._calibration_command(value)
             return True
+        if index == SensorObject.FULLRES and sub == FullResSub.COMMAND:
+            assert isinstance(value, int)
+            self._fine_command = value
+            if value == FullResCommand.LATCH:
+                wanted = int(self._param(SensorObject.FULLRES, FullResSub.SAMPLES))
+                self._fine_latched = _latch(self._fine.last(wanted), wanted, self._counter)
+            return False
         if index in (SensorObject.INTRINSIC, SensorObject.INTRINSIC_SIGMA):
             if self._nmt.state != NmtState.PRE_OPERATIONAL:
                 raise _abort(SdoAbortCode.DEVICE_STATE)
@@ -1120,6 +1237,7 @@ class WheelSensorNode(LocalNode):
             self._poses.clear()
             self._cal_state = CalibrationState.IDLE
             self._window.clear()
+            self._fine.clear()
             self._stationary = False
             if self._last_raw is not None:
                 self._publish_euler(self._to_output(self._last_raw[None, :])[0])
@@ -1266,6 +1384,9 @@ class WheelSensorNode(LocalNode):
         window = max(2, int(round(STATIONARY_WINDOW_S * self._rate_hz)))
         self._window = _Window(window)  # output Euler sets, for the stationary bit
         self._raw_window = _Window(window)  # the IMU's own, for ZERO
+        self._fine = _FineBuffer(FULLRES_MAX_SAMPLES)  # the outputs before rounding, for 0x2220
+        self._fine_command = 0
+        self._fine_latched = None
         self._cal_command = 0
         self._cal_state = CalibrationState.IDLE
         self._poses: list[Pose] = []
@@ -1384,6 +1505,7 @@ class WheelSensorNode(LocalNode):
         self._have_sample = True
         self._window.extend(out)
         self._raw_window.extend(euler)
+        self._fine.extend(out, accel, fault)
         limit = int(self._param(SensorObject.CALIBRATION, CalibrationSub.STATIONARITY_LIMIT)) * STATIONARITY_DEG_PER_LSB
         self._stationary = self._window.full and _within(self._window, out[-1], limit)
         if clipped_any and not self._saturated:

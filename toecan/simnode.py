@@ -238,6 +238,7 @@ class SimulatedSensorNode(WheelSensorNode):
                 seed=np.random.SeedSequence([seed, node_id]),
                 misalignment_deg=misalignment_deg,
                 rate_hz=rate_hz,
+                quantize=False,  # the IMU's own output: the node rounds it for its PDOs (0x2220 keeps it whole)
                 name=f"{wheel} (node {node_id})",
             )
         self.sensor = sensor
@@ -341,7 +342,8 @@ class SimulatedSensorNode(WheelSensorNode):
                 log.info("%s: IMU rate %g Hz (the saved world had %s Hz)", self.world_path, rate, world.get("rate_hz"))
             world["rate_hz"] = rate
             sensor = SimulatedSensor.from_world_state(
-                world, seed=np.random.SeedSequence([seed, node_id, boots]), name=f"{self.wheel} (node {node_id})"
+                world, seed=np.random.SeedSequence([seed, node_id, boots]), name=f"{self.wheel} (node {node_id})",
+                quantize=False,
             )
             self.boots = boots
         except Exception as exc:  # any content of the file is data: whatever is wrong, start afresh

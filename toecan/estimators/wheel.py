@@ -26,6 +26,7 @@ from toecan.geometry_twins import HeadingPlane, Rot9, Vec3, camber_of, euler_row
 from toecan.protocol import ACCEL_G_PER_LSB, EULER_DEG_PER_LSB
 
 from .drift import DriftEstimator
+from .fullres import FullResWindow, refine
 from .runout import RunoutCompensator
 from .samples import EstimatorError, check_samples, one_sample
 from .stationarity import StationarityDetector
@@ -59,6 +60,13 @@ class WheelEstimator:
     a bias prior makes the gyro's σ whole; the gyro's alone without a
     reference). ``accel_noise_g`` / ``euler_noise_deg``: the datasheet noise
     per sample for the quantisation bias of the means (else the window's spread).
+    ``accel_matrix_sigma_ppm`` (3×3, ppm): the accelerometer matrix error left uncalibrated (the 1σ
+    of the node's intrinsic calibration 0x2211, or the datasheet's scale/cross-axis figures without
+    one), in the gravity camber's σ.
+
+    Full resolution: ``set_reference``, ``reading`` and ``capture_runout`` take the node's own mean of
+    the window's samples (``FullResWindow``, object 0x2220) in place of the mean of their PDO counts;
+    the σ then carries that mean's steps instead of the PDO's.
 
     Sigmas (1σ, degrees): heading = √(sem_ref² + sem_now² + (σ_rate·Δt)² +
     q²·Δt) with the errors of the two window means about k (standard error
@@ -99,6 +107,7 @@ class WheelEstimator:
         accel_noise_g: float | None = None,
         euler_noise_deg: float | None = None,
         accel_resolution_g: float = ACCEL_G_PER_LSB,
+        accel_matrix_sigma_ppm: ArrayLike | None = None,
     ) -> None:
         try:
             self.side = wheel_side(wheel)
@@ -136,6 +145,13 @@ class WheelEstimator:
         self.accel_noise_g = accel_noise_g
         self.accel_resolution_g = float(accel_resolution_g)
         self.euler_noise_deg = euler_noise_deg
+        ams = None
+        if accel_matrix_sigma_ppm is not None:
+            ams = np.broadcast_to(np.asarray(accel_matrix_sigma_ppm, dtype=float), (3, 3)).copy()
+            if not (np.isfinite(ams).all() and (ams >= 0).all()):
+                raise EstimatorError(f"accel_matrix_sigma_ppm must be ≥ 0, got {accel_matrix_sigma_ppm!r}")
+        self.accel_matrix_sigma_ppm: Array | None = ams
+        self._ref_res = self.resolution_deg  # the steps of the reference window's mean
         # the accelerometer over the open still period (gravity does not drift: the longer the better):
         # n, Σa, Σa² per axis, reset when the sensor moves
         self._still_acc: list[float] = [0.0] * 7
@@ -239,8 +255,9 @@ class WheelEstimator:
 
     # -- procedure ---------------------------------------------------------
 
-    def set_reference(self, up_G0: ArrayLike | None = None) -> None:
-        """Take the current window as the reference pose (sensor still in the zeroing fixture)."""
+    def set_reference(self, up_G0: ArrayLike | None = None, fine: FullResWindow | None = None) -> None:
+        """Take the current window as the reference pose (sensor still in the zeroing fixture); ``fine``:
+        the node's full-resolution mean of the same samples, used in place of theirs."""
         if not self.window.full:
             raise EstimatorError(
                 f"{self.wheel}: the averaging window holds {len(self.window)} of {self.window.length} samples"
@@ -248,6 +265,9 @@ class WheelEstimator:
         if not self.stationary:
             raise EstimatorError(f"{self.wheel}: the sensor is not still; the reference needs a settled sensor")
         w = self.window.estimate()
+        if fine is not None:
+            w = refine(w, fine)
+        self._ref_res = self.resolution_deg if fine is None else fine.euler_lsb_deg
         self.R_ref = w.R_mean
         self.t_ref_s = w.t_mean_s
         if up_G0 is None:
@@ -265,8 +285,8 @@ class WheelEstimator:
         assert self.R_ref is not None and self.up_G0 is not None and self._ref_window is not None
         d = self._ref_derived
         if d is None or d[0] is not self.R_ref or d[1] is not self.up_G0 or d[2] is not self.frame \
-                or d[3] != self.resolution_deg:
-            ref, res = self._ref_window, self.resolution_deg
+                or d[3] != self._ref_res:
+            ref, res = self._ref_window, self._ref_res
             up = self.up_G0
             plane = HeadingPlane(self.frame, rows_of(self.R_ref), (float(up[0]), float(up[1]), float(up[2])))
             d = (self.R_ref, self.up_G0, self.frame, res, plane,
@@ -274,18 +294,20 @@ class WheelEstimator:
             self._ref_derived = d
         return d[4], d[5], d[6]
 
-    def _raw_reading(self, drift_correction: bool | None = None, use_prior: bool = True) -> WheelReading:
+    def _raw_reading(self, drift_correction: bool | None = None, use_prior: bool = True,
+                     fine: FullResWindow | None = None) -> WheelReading:
         correct = self.drift_correction if drift_correction is None else bool(drift_correction)
         if self.R_ref is None or self.t_ref_s is None or self._ref_window is None or self.up_G0 is None:
             return WheelReading.missing()
-        w = self.window.estimate()
+        w_pdo = self.window.estimate()
+        w = w_pdo if fine is None else refine(w_pdo, fine)
         dt = w.t_mean_s - self.t_ref_s
         plane, ref_err_k, ref_err_i = self._reference_derived()
         h = plane.heading_deg(rows_of(w.R_mean))  # calibration.heading_deg(frame, R_ref, R_mean, up_G0)
         rate, rate_sigma = self.drift.estimate(use_prior)
         q = self.drift.arw_estimate_deg_per_rt_h / 60.0
         k_now, i_now = self.frame.k, self.frame.i
-        res = self.resolution_deg
+        res = self.resolution_deg if fine is None else fine.euler_lsb_deg
         var_h = ref_err_k**2 + w.mean_error_about_deg(k_now, res, self.euler_noise_deg) ** 2 + q * q * abs(dt)
         if correct:
             h -= rate * dt
@@ -305,7 +327,7 @@ class WheelEstimator:
             if prior is not None:  # the roll drift is not corrected: the turn-on bias about x integrates
                 var_c += (prior / 3600.0 * dt) ** 2
             if self.camber_source == "gravity" and self.gravity_reference is not None:
-                c_a, s_a, s_ref = self._gravity_camber(w)
+                c_a, s_a, s_ref = self._gravity_camber(w_pdo, fine)
                 if prior is None or s_a <= 0.0:  # the gyro's σ leaves its drift out (or gravity is exact)
                     c, var_c, common_c = c_a, s_a * s_a, s_ref
                 elif var_c <= 0.0:  # an exact gyro (no noise figure at all): nothing to add
@@ -326,9 +348,12 @@ class WheelEstimator:
         h = wrap(h)
         return WheelReading(h, c, math.sqrt(var_h), math.sqrt(var_c), valid=bool(valid), camber_common_sigma_deg=common_c)
 
-    def _gravity_camber(self, w: WindowEstimate) -> tuple[float, float, float]:
+    def _gravity_camber(self, w: WindowEstimate, fine: FullResWindow | None = None) -> tuple[float, float, float]:
         """Camber from gravity over the open still period (the window if shorter): value, 1σ, and the
-        part of that σ every reading shares (the platform's gravity reference)."""
+        part of that σ every reading shares (the platform's gravity reference). With ``fine`` (the
+        node's full-resolution mean of the window ``w``'s samples) the still period's mean is moved by
+        the difference between the two means of the window: the PDO's rounding error, which is the
+        same for every sample of a still period (the truth does not move), is what it removes."""
         ref = self.gravity_reference
         assert ref is not None
         n, sx, sy, sz, sxx, syy, szz = self._still_acc
@@ -339,31 +364,40 @@ class WheelEstimator:
         else:
             n, mean, std = float(w.n), w.accel_mean_g, w.accel_std_g
         sem = std / math.sqrt(n)
+        lsb = self.accel_resolution_g
+        if fine is not None:
+            mean = mean + (fine.accel_mean_g - w.accel_mean_g)
+            lsb = fine.accel_lsb_g
         if self.accel_noise_g is not None:
-            floor = quantisation_bias_deg(self.accel_noise_g, self.accel_resolution_g)
+            floor = quantisation_bias_deg(self.accel_noise_g, lsb)
         else:
-            floor = quantisation_bias_deg(float(np.sqrt(np.mean(std * std))), self.accel_resolution_g)
-        c, s = gravity_camber_deg(self.frame, ref, mean, self.side, sem, floor)  # type: ignore[arg-type]
+            floor = quantisation_bias_deg(float(np.sqrt(np.mean(std * std))), lsb)
+        ams = None if self.accel_matrix_sigma_ppm is None else self.accel_matrix_sigma_ppm * 1e-6
+        c, s = gravity_camber_deg(self.frame, ref, mean, self.side, sem, floor,  # type: ignore[arg-type]
+                                  accel_matrix_sigma=ams)
         j = self.frame.j
         s_ref = math.degrees(math.sqrt(float(j @ ref.cov_c_g2 @ j)) / float(np.linalg.norm(mean - ref.bias_g)))
         return c, s, min(s_ref, s)
 
     def reading(
-        self, position: int = 0, *, drift_correction: bool | None = None, use_prior: bool = True
+        self, position: int = 0, *, drift_correction: bool | None = None, use_prior: bool = True,
+        fine: FullResWindow | None = None,
     ) -> WheelReading:
         """The wheel's reading now, runout-compensated at ``position`` once runout was captured.
 
         ``drift_correction`` / ``use_prior`` override the estimator's settings
-        for this reading (so one estimator can show what the correction buys).
+        for this reading (so one estimator can show what the correction buys);
+        ``fine``: the node's full-resolution mean of the window's samples.
         """
-        r = self._raw_reading(drift_correction, use_prior)
+        r = self._raw_reading(drift_correction, use_prior, fine)
         if self.runout.ready and r.valid:
             return self.runout.compensate(r, position)
         return r
 
-    def capture_runout(self, position: int) -> WheelReading:
-        """Store the current (uncompensated) reading at wheel position 0 or 1; returns it."""
-        r = self._raw_reading()
+    def capture_runout(self, position: int, fine: FullResWindow | None = None) -> WheelReading:
+        """Store the current (uncompensated) reading at wheel position 0 or 1 (with ``fine``: at the
+        node's full resolution); returns it."""
+        r = self._raw_reading(fine=fine)
         if not r.valid:
             raise EstimatorError(f"{self.wheel}: no valid reading to capture for runout (not still or no reference)")
         self.runout.add(position, r)

@@ -106,7 +106,12 @@ class MasterConfig:
       scale-factor and cross-axis errors: no z-axis fit can remove them, so they widen the
       calibration's σ; None = 0), ``accel_noise_g`` / ``euler_noise_deg`` (noise per sample of
       the accelerometer and of the fusion's Euler output, for the bias that averaging INTEGER16
-      samples leaves; None = from the samples, conservatively); ``camber_source``
+      samples leaves; None = from the samples, conservatively); ``accel_scale_ppm`` /
+      ``accel_cross_axis_ppm`` (1σ accelerometer scale-factor and cross-axis errors left
+      uncalibrated, which tilt gravity camber; None = 0); ``full_resolution`` (read the
+      sensors' full-resolution window means, object 0x2220, for the reference, the runout
+      captures and the measurement, so their floor is the sensor's noise, not the INTEGER16
+      PDO's step; a sensor without the object is read from its PDOs); ``camber_source``
       ("gravity", the default: the accelerometer against the platform's gravity reference, fused
       with the gyro's roll where that is better; the gyro's alone where there is no reference);
       ``reading_interval_s`` how often a live reading is published.
@@ -157,6 +162,9 @@ class MasterConfig:
     camber_source: Literal["gyro", "accel", "gravity"] = "gravity"
     accel_noise_g: float | None = None
     euler_noise_deg: float | None = None
+    accel_scale_ppm: float | None = None
+    accel_cross_axis_ppm: float | None = None
+    full_resolution: bool = True
     reading_interval_s: float = 0.1
     calibration: CalibrationPlan = field(default_factory=CalibrationPlan)
     max_residual_deg: float = DEFAULT_MAX_RESIDUAL_DEG
@@ -200,7 +208,7 @@ class MasterConfig:
         _positive("fixture_dwell_s", self.fixture_dwell_s, allow_zero=True)
         _positive("reanchor_sigma_deg", self.reanchor_sigma_deg, allow_zero=True)
         for name in ("arw_deg_per_rt_h", "bias_prior_deg_per_h", "gyro_scale_ppm", "gyro_cross_axis_ppm",
-                     "accel_noise_g", "euler_noise_deg"):
+                     "accel_noise_g", "euler_noise_deg", "accel_scale_ppm", "accel_cross_axis_ppm"):
             if getattr(self, name) is not None:
                 _positive(name, getattr(self, name), allow_zero=True)
         if isinstance(self.nmt_startup, bool) or not isinstance(self.nmt_startup, int) \

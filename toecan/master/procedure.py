@@ -63,6 +63,7 @@ from toecan.calibration import (
     theorem1_z_axis,
 )
 from toecan.estimators import EstimatorError
+from toecan.estimators.fullres import FullResWindow
 from toecan.geometry import angle_between_deg, axis_angle, euler_to_matrix
 from toecan.protocol import (
     ACCEL_G_PER_LSB,
@@ -749,6 +750,7 @@ class Procedure:
             self._zero_sensor(w)
         self._progress("averaging the reference")
         self._wait_settled(wheels, check)
+        fine = self._full_res(wheels)
 
         def reference() -> dict[str, float]:
             out = {}
@@ -756,7 +758,7 @@ class Procedure:
                 tr = self.ctx.engine.tracks[w]
                 assert tr.estimator is not None
                 window = tr.estimator.window.estimate()  # the window set_reference takes
-                tr.set_reference()
+                tr.set_reference(fine[w])
                 out[w] = window.sem_about_deg(tr.estimator.frame.k)
             return out
 
@@ -842,11 +844,13 @@ class Procedure:
 
         eng.call(clear)
         self._wait(wheels, lambda lw: lw.valid, "valid readings", check)
+        fine = self._full_res(wheels)
 
         def first() -> None:
             # (a re-anchored wheel's offsets cancel in the half-difference and stay in the mean)
             for w in wheels:
-                eng.tracks[w].estimator.capture_runout(0)  # type: ignore[union-attr]
+                tr = eng.tracks[w]
+                tr.estimator.capture_runout(0, fine=tr.set_fine(fine[w]))  # type: ignore[union-attr]
 
         try:
             eng.call(first)
@@ -856,6 +860,7 @@ class Procedure:
         self._perform(Action.ROLL_WHEEL, wheels, angle)
         self._progress("waiting for the wheels to rest")
         self._wait(wheels, lambda lw: lw.settled and lw.alive and lw.reasons == (), "wheels at rest", check)
+        fine = self._full_res(wheels)
 
         def second() -> dict[str, RunoutResult]:
             out = {}
@@ -863,7 +868,7 @@ class Procedure:
                 tr = eng.tracks[w]
                 est = tr.estimator
                 assert est is not None
-                est.capture_runout(1)
+                est.capture_runout(1, fine=tr.set_fine(fine[w]))
                 tr.position = 1
                 out[w] = RunoutResult(w, est.runout.runout_heading_deg, est.runout.runout_camber_deg)
             return out
@@ -893,8 +898,21 @@ class Procedure:
             raise StepOrderError(f"{', '.join(missing)} not mounted", hint="zero and mount all four sensors first")
         try:
             r = self._wait(WHEELS, lambda lw: lw.valid, "valid readings on all four wheels", check, timeout_s)
+            if self.ctx.config.full_resolution:  # the final readings at the sensors' own resolution
+                fine = self._full_res(WHEELS)
+                eng = self.ctx.engine
+                eng.call(lambda: [eng.tracks[w].set_fine(fine[w]) for w in WHEELS])
+                r = self._wait(WHEELS, lambda lw: lw.valid, "valid readings on all four wheels", check, timeout_s)
         except SettleTimeoutError as exc:
             raise MeasurementError(exc.detail, hint=exc.hint) from None
         self._done("measure", t0)
         return r
+
+    def _full_res(self, wheels: Iterable[str]) -> dict[str, FullResWindow | None]:
+        """Each sensor's full-resolution mean of the master's window (0x2220, latched now), or None per
+        wheel where it is off in the config or the sensor has none (its PDOs then)."""
+        cfg = self.ctx.config
+        if not cfg.full_resolution:
+            return {w: None for w in wheels}
+        return {w: self.ctx.links[w].read_full_res(cfg.window_samples) for w in wheels}
 

@@ -53,6 +53,7 @@ runout step (the old runout belongs to the old reference).
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import queue
@@ -70,6 +71,7 @@ import numpy as np
 from toecan.alignment import WHEELS, AlignmentResult, WheelReading, compute_alignment
 from toecan.calibration import GravityReference, SensorFrame
 from toecan.estimators import EstimatorError, Rot9, StationarityDetector, WheelBank, WheelEstimator
+from toecan.estimators.fullres import FullResWindow
 from toecan.geometry_twins import euler_rows, rotation_between_deg
 from toecan.protocol import NmtState, StatusFlag
 
@@ -124,6 +126,7 @@ class WheelLive:
     drift_sigma_deg_per_s: float
     samples: int
     rejected: Mapping[str, int] = field(default_factory=lambda: MappingProxyType({}))  # bad samples refused, per kind
+    full_resolution: bool = False  # the reading is of the sensor's full-resolution window (0x2220), not its PDOs
 
 
 @dataclass(frozen=True)
@@ -139,6 +142,16 @@ class LiveReading:
     @property
     def valid(self) -> bool:
         return all(w.valid for w in self.wheels.values())
+
+
+def _accel_matrix_ppm(config: MasterConfig) -> np.ndarray | None:
+    """The accelerometer matrix error the gravity camber's σ carries (3×3 ppm): the datasheet's scale
+    factor on the diagonal and cross-axis off it; None when neither is configured."""
+    if config.accel_scale_ppm is None and config.accel_cross_axis_ppm is None:
+        return None
+    m = np.full((3, 3), float(config.accel_cross_axis_ppm or 0.0))
+    np.fill_diagonal(m, float(config.accel_scale_ppm or 0.0))
+    return m
 
 
 def detector_for(config: MasterConfig) -> StationarityDetector:
@@ -199,6 +212,9 @@ class WheelTrack:
         self._offset_c = 0.0
         self._offset_sigma = 0.0
         self._offset_sigma_c = 0.0
+        # the sensor's full-resolution window (0x2220) latched in the current still period: the readings
+        # use its mean while the sensor stays still (the truth does not move), at its time
+        self.fine: FullResWindow | None = None
 
     @property
     def estimator(self) -> WheelEstimator | None:
@@ -225,6 +241,7 @@ class WheelTrack:
             gravity_reference=self.gravity,
             accel_noise_g=c.accel_noise_g,
             euler_noise_deg=c.euler_noise_deg,
+            accel_matrix_sigma_ppm=_accel_matrix_ppm(c),
         )
 
     # -- state changes -------------------------------------------------------
@@ -250,6 +267,7 @@ class WheelTrack:
         self.reanchored = False
         self._offset_h = self._offset_c = self._offset_sigma = self._offset_sigma_c = 0.0
         self.position = 0
+        self.fine = None
         self._prev = self._jumped = None  # a new G0 (ZERO, reboot): the next sample starts the jump check
 
     def recalibrated(self, frame: SensorFrame, sigma_deg: float = 0.0) -> None:
@@ -363,6 +381,7 @@ class WheelTrack:
         """After the bank took this wheel's sample: motion since the last valid reading, re-anchoring."""
         if not self.still:
             self.moved_since_valid = True
+            self.fine = None
         if self.needs_anchor and self.settled:
             self._reanchor()
 
@@ -408,10 +427,20 @@ class WheelTrack:
 
     # -- procedure operations --------------------------------------------------
 
-    def set_reference(self) -> None:
+    def set_fine(self, fine: FullResWindow | None) -> FullResWindow | None:
+        """Keep the sensor's full-resolution window just latched (None: read from the PDOs) for the
+        readings of this still period, stamped with the mean time of the window it stands for."""
+        est = self.estimator
+        if fine is None or est is None or not self.still or not len(est.window):
+            self.fine = None
+        else:
+            self.fine = dataclasses.replace(fine, t_mean_s=est.window.estimate().t_mean_s)
+        return self.fine
+
+    def set_reference(self, fine: FullResWindow | None = None) -> None:
         if self.estimator is None:
             raise EstimatorError(f"{self.wheel}: no calibration, no reference possible")
-        self.estimator.set_reference()
+        self.estimator.set_reference(fine=self.set_fine(fine))
         self.referenced = True
         self.reference_lost = False
         self.needs_anchor = False
@@ -472,7 +501,7 @@ class WheelTrack:
         reading = WheelReading.missing()
         est = self.estimator
         if est is not None and self.referenced and not self.needs_anchor and not self.reference_lost and len(est.window):
-            raw = est.reading(self.position)
+            raw = est.reading(self.position, fine=self.fine)
             if math.isfinite(raw.heading_deg) and math.isfinite(raw.camber_deg):
                 if self.reanchored:
                     raw = WheelReading(
@@ -510,6 +539,7 @@ class WheelTrack:
             drift_sigma_deg_per_s=rate_sigma,
             samples=self.samples,
             rejected=MappingProxyType(dict(self.rejected)),
+            full_resolution=self.fine is not None and reading.valid,
         )
 
 

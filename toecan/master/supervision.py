@@ -64,9 +64,16 @@ import numpy as np
 from canopen.sdo.exceptions import SdoAbortedError, SdoCommunicationError
 
 from toecan.calibration import SensorFrame, sensor_frame
+from toecan.estimators.fullres import FullResWindow
 from toecan.geometry import angle_between_deg
 from toecan.protocol import (
+    FULLRES_DEG_PER_LSB,
+    FULLRES_G_PER_LSB,
     STATIONARITY_DEG_PER_LSB,
+    FullResCommand,
+    FullResState,
+    FullResSub,
+    SdoAbortCode,
     CalibrationSub,
     CalResultSub,
     FunctionCode,
@@ -226,6 +233,7 @@ class NodeLink:
         self.nmt_request: int | None = None
         self.adopt_mono = -math.inf  # when an adoption was last queued (heartbeat-driven retries)
         self.adopt_every = ADOPT_RETRY_S  # doubles after each failed adoption, up to 60 s
+        self.no_full_res = False  # the sensor answered 0x2220 with "no such object"
 
     def __repr__(self) -> str:
         return f"NodeLink({self.wheel}, id {self.node_id}, alive={self.alive}, configured={self.configured})"
@@ -291,6 +299,32 @@ class NodeLink:
             raise SdoError(f"cannot encode {value!r} for 0x{index:04X} sub{subindex}: {exc}",
                            wheel=self.wheel, index=index, subindex=subindex) from None
         self._transfer(index, subindex, data)
+
+    def read_full_res(self, samples: int) -> FullResWindow | None:
+        """LATCH the sensor's mean of its last ``samples`` samples (0x2220) and read it: the Euler set
+        and acceleration at 1e-5° / 1e-6 g, finer than the INTEGER16 PDOs. None when the sensor has no
+        0x2220 (abort 0x06020000: a sensor of the contract before it, or a third party's; its PDOs are
+        used then) or the window was short or held a flagged sample."""
+        if self.no_full_res:
+            return None
+        try:
+            self.write(SensorObject.FULLRES, FullResSub.SAMPLES, "H", samples)
+            self.write(SensorObject.FULLRES, FullResSub.COMMAND, "B", FullResCommand.LATCH)
+            if int(self.read(SensorObject.FULLRES, FullResSub.STATE, "B")) != FullResState.LATCHED:
+                return None
+            n = int(self.read(SensorObject.FULLRES, FullResSub.COUNT, "H"))
+            e = [float(self.read(SensorObject.FULLRES, s, "i")) * FULLRES_DEG_PER_LSB
+                 for s in (FullResSub.YAW, FullResSub.PITCH, FullResSub.ROLL)]
+            a = [float(self.read(SensorObject.FULLRES, s, "i")) * FULLRES_G_PER_LSB
+                 for s in (FullResSub.ACCEL_X, FullResSub.ACCEL_Y, FullResSub.ACCEL_Z)]
+        except SdoError as exc:
+            if exc.abort_code in (SdoAbortCode.NO_OBJECT, SdoAbortCode.NO_SUB_INDEX):
+                if not self.no_full_res:
+                    log.info("%s: node %d has no 0x2220: readings from its PDOs", self.wheel, self.node_id)
+                self.no_full_res = True
+                return None
+            raise
+        return FullResWindow(np.array(e), np.array(a), n)
 
     def probe(self, timeout_s: float = 0.3) -> bool:
         """One quick SDO read of 0x1000: does the node answer at all?"""

@@ -18,6 +18,12 @@ __all__ = [
     "EULER_DEG_PER_LSB",
     "ACCEL_G_PER_LSB",
     "POSE_DEG_PER_LSB",
+    "FULLRES_DEG_PER_LSB",
+    "FULLRES_G_PER_LSB",
+    "FULLRES_MAX_SAMPLES",
+    "FullResSub",
+    "FullResCommand",
+    "FullResState",
     "STATIONARITY_DEG_PER_LSB",
     "RESULT_DEG_PER_LSB",
     "NOT_AVAILABLE",
@@ -76,6 +82,9 @@ BITRATE = 500_000  # bit/s on a real bus; irrelevant on vcan
 EULER_DEG_PER_LSB = 180 / 32768  # 0x2000: INTEGER16 Euler angles
 ACCEL_G_PER_LSB = 16 / 32768  # 0x2001: INTEGER16 acceleration
 POSE_DEG_PER_LSB = 1e-4  # 0x2110..0x2117: INTEGER32/UNSIGNED32 pose angles
+FULLRES_DEG_PER_LSB = 1e-5  # 0x2220 sub6-8, 12: INTEGER32/UNSIGNED32 full-resolution window means
+FULLRES_G_PER_LSB = 1e-6  # 0x2220 sub9-11, 13: INTEGER32/UNSIGNED32 full-resolution acceleration
+FULLRES_MAX_SAMPLES = 1000  # 0x2220 sub2's upper limit (the node's buffer: 10 s at 100 Hz)
 STATIONARITY_DEG_PER_LSB = 1e-3  # 0x2100 sub5
 RESULT_DEG_PER_LSB = 1e-3  # master results 0x2000..0x2002, 0x2010, 0x2011
 NOT_AVAILABLE = -32768  # INTEGER16 master result "not available" (0x8000)
@@ -96,6 +105,7 @@ class SensorObject(enum.IntEnum):
     CAL_RESULT = 0x2200
     INTRINSIC = 0x2210  # IntrinsicSub: the intrinsic IMU calibration (toecan.intrinsic)
     INTRINSIC_SIGMA = 0x2211  # 1σ of INTRINSIC sub1-18, same subs
+    FULLRES = 0x2220  # FullResSub: the node's full-resolution window, latched by SDO
 
 
 class MasterObject(enum.IntEnum):
@@ -190,6 +200,41 @@ class IntrinsicSub(enum.IntEnum):
     GYRO_YZ = 18
     DATE = 19  # YYYYMMDD
     VALID = 20
+
+
+class FullResSub(enum.IntEnum):
+    """Sub-indices of 0x2220: the mean of the node's last N samples at full resolution (not the PDO's
+    INTEGER16 counts), latched by LATCH so every sub read afterwards belongs to the same window."""
+
+    COMMAND = 1  # FullResCommand
+    SAMPLES = 2  # N to average, 2..FULLRES_MAX_SAMPLES
+    STATE = 3  # FullResState
+    COUNTER = 4  # the 0x2003 sample counter at the latch (the last TPDO sent before it)
+    COUNT = 5  # samples averaged
+    YAW = 6  # FULLRES_DEG_PER_LSB, as TPDO1's Euler angles (after ZERO and the intrinsic calibration)
+    PITCH = 7
+    ROLL = 8
+    ACCEL_X = 9  # FULLRES_G_PER_LSB, as TPDO2's acceleration
+    ACCEL_Y = 10
+    ACCEL_Z = 11
+    STD_DEV = 12  # per-sample std dev of the Euler angles (RMS of the three), FULLRES_DEG_PER_LSB
+    ACCEL_STD_DEV = 13  # per-sample std dev of the acceleration (RMS of the three), FULLRES_G_PER_LSB
+
+
+class FullResCommand(enum.IntEnum):
+    """Values of 0x2220 sub1."""
+
+    NONE = 0
+    LATCH = 1  # average the last SAMPLES samples now
+
+
+class FullResState(enum.IntEnum):
+    """Values of 0x2220 sub3."""
+
+    EMPTY = 0  # nothing latched since boot
+    LATCHED = 1  # the means are of SAMPLES samples, none flagged
+    SHORT = 0x81  # fewer samples than SAMPLES were held (COUNT says how many); the means are of those
+    FAULT = 0x82  # a flagged (IMU fault) sample lies in the window; the means are not to be used
 
 
 #: Sub-indices of 0x2210 holding the 18 fitted values (and of 0x2211 their 1σ), in toecan.intrinsic's order.
