@@ -68,6 +68,7 @@ from toecan.geometry import angle_between_deg, axis_angle, euler_to_matrix
 from toecan.protocol import (
     ACCEL_G_PER_LSB,
     EULER_DEG_PER_LSB,
+    FULLRES_G_PER_LSB,
     POSE_DEG_PER_LSB,
     STORE_SIGNATURE,
     CalibrationCommand,
@@ -119,7 +120,8 @@ _POLL_S = 0.02
 
 @dataclass(frozen=True)
 class PoseRecord:
-    """One captured pose as read from 0x2110+n: mean Euler set (deg), spread (deg), samples, accel (g)."""
+    """One captured pose as read from 0x2110+n: mean Euler set (deg), spread (deg), samples, accel (g;
+    ``accel_full_res``: the sensor's own mean, 0x2220, else the mean of its PDO samples)."""
 
     index: int
     euler_deg: tuple[float, float, float]
@@ -127,6 +129,7 @@ class PoseRecord:
     samples: int
     accel_g: tuple[float, float, float] | None
     attempts: int
+    accel_full_res: bool = False
 
 
 @dataclass(frozen=True)
@@ -633,6 +636,13 @@ class Procedure:
         e = tuple(float(link.read(obj, s, "i")) * POSE_DEG_PER_LSB for s in (PoseSub.YAW, PoseSub.PITCH, PoseSub.ROLL))
         std = float(link.read(obj, PoseSub.STD_DEV, "I")) * POSE_DEG_PER_LSB
         n = int(link.read(obj, PoseSub.SAMPLES, "H"))
+        # the accelerometer over the pose (the gravity reference): the sensor's own mean of its last
+        # samples-per-capture samples, latched now (the sensor still rests where it was captured), else
+        # the mean of its PDO samples over the capture
+        fine = link.read_full_res(max(n, 2)) if self.ctx.config.full_resolution and n >= 2 else None
+        if fine is not None:
+            return PoseRecord(index, e, std, n, tuple(float(x) for x in fine.accel_mean_g),  # type: ignore[arg-type]
+                              attempts, accel_full_res=True)
         track = self.ctx.engine.tracks[wheel]
         acc = self.ctx.engine.call(lambda: track.accel_mean(t0, t1))
         a = None if acc is None else (float(acc[0]), float(acc[1]), float(acc[2]))
@@ -642,8 +652,11 @@ class Procedure:
         cfg = self.ctx.config
         eulers = np.array([p.euler_deg for p in poses])
         try:
-            # the datasheet's gyro matrix and the bus LSB's quantisation bias (the residuals show neither)
-            if cfg.euler_noise_deg is not None:
+            # the datasheet's gyro matrix and the bus LSB's quantisation bias (the residuals show neither);
+            # a sensor with 0x2220 averages its own unrounded samples: its poses carry their 1e-4° step
+            if all(p.accel_full_res for p in poses):
+                floor = quantisation_bias_deg(0.0, POSE_DEG_PER_LSB)
+            elif cfg.euler_noise_deg is not None:
                 floor = quantisation_bias_deg(cfg.euler_noise_deg, EULER_DEG_PER_LSB)
             else:
                 floor = max(quantisation_bias_deg(p.std_deg, EULER_DEG_PER_LSB) for p in poses)
@@ -688,7 +701,9 @@ class Procedure:
             noise = cfg.accel_noise_g
             try:
                 gravity = fit_gravity_reference(eulers, np.array([p.accel_g for p in poses]), est.k)
-                if noise is None:  # the bus LSB's bias, for the noise the residuals show per sample
+                if all(p.accel_full_res for p in poses):  # the sensors' own means: their 1e-6 g steps
+                    floor = quantisation_bias_deg(0.0, FULLRES_G_PER_LSB)
+                elif noise is None:  # the bus LSB's bias, for the noise the residuals show per sample
                     n = min(p.samples for p in poses) or 1
                     floor = quantisation_bias_deg(gravity.sigma_pose_g * np.sqrt(n), ACCEL_G_PER_LSB)
                 else:
@@ -750,7 +765,7 @@ class Procedure:
             self._zero_sensor(w)
         self._progress("averaging the reference")
         self._wait_settled(wheels, check)
-        fine = self._full_res(wheels)
+        fine = self._full_res(wheels, check)
 
         def reference() -> dict[str, float]:
             out = {}
@@ -844,7 +859,7 @@ class Procedure:
 
         eng.call(clear)
         self._wait(wheels, lambda lw: lw.valid, "valid readings", check)
-        fine = self._full_res(wheels)
+        fine = self._full_res(wheels, check)
 
         def first() -> None:
             # (a re-anchored wheel's offsets cancel in the half-difference and stay in the mean)
@@ -860,7 +875,7 @@ class Procedure:
         self._perform(Action.ROLL_WHEEL, wheels, angle)
         self._progress("waiting for the wheels to rest")
         self._wait(wheels, lambda lw: lw.settled and lw.alive and lw.reasons == (), "wheels at rest", check)
-        fine = self._full_res(wheels)
+        fine = self._full_res(wheels, check)
 
         def second() -> dict[str, RunoutResult]:
             out = {}
@@ -899,7 +914,7 @@ class Procedure:
         try:
             r = self._wait(WHEELS, lambda lw: lw.valid, "valid readings on all four wheels", check, timeout_s)
             if self.ctx.config.full_resolution:  # the final readings at the sensors' own resolution
-                fine = self._full_res(WHEELS)
+                fine = self._full_res(WHEELS, check)
                 eng = self.ctx.engine
                 eng.call(lambda: [eng.tracks[w].set_fine(fine[w]) for w in WHEELS])
                 r = self._wait(WHEELS, lambda lw: lw.valid, "valid readings on all four wheels", check, timeout_s)
@@ -908,11 +923,24 @@ class Procedure:
         self._done("measure", t0)
         return r
 
-    def _full_res(self, wheels: Iterable[str]) -> dict[str, FullResWindow | None]:
+    def _full_res(self, wheels: tuple[str, ...], check: Callable[[], None]) -> dict[str, FullResWindow | None]:
         """Each sensor's full-resolution mean of the master's window (0x2220, latched now), or None per
-        wheel where it is off in the config or the sensor has none (its PDOs then)."""
+        wheel where it is off in the config or the sensor has none (its PDOs then); each stamped with
+        its window's mean time on the master's clock (the last sample then, less half a window).
+
+        The SDO burst may hold samples up (a SYNC answered late, a window that cannot say "still" for a
+        moment): the wheels are waited for to settle again before the caller uses the means."""
         cfg = self.ctx.config
+        out: dict[str, FullResWindow | None] = {w: None for w in wheels}
         if not cfg.full_resolution:
-            return {w: None for w in wheels}
-        return {w: self.ctx.links[w].read_full_res(cfg.window_samples) for w in wheels}
+            return out
+        for w in wheels:
+            fine = self.ctx.links[w].read_full_res(cfg.window_samples)
+            last_t = self.ctx.engine.tracks[w].last_t  # (a float the readings thread writes: read as is)
+            if fine is not None and last_t is not None:
+                half = 0.5 * (cfg.window_samples - 1) / cfg.sample_rate_hz
+                out[w] = replace(fine, t_mean_s=last_t - half)
+        if any(f is not None for f in out.values()):
+            self._wait_settled(wheels, check)
+        return out
 

@@ -433,8 +433,10 @@ class WheelTrack:
         est = self.estimator
         if fine is None or est is None or not self.still or not len(est.window):
             self.fine = None
-        else:
+        elif fine.t_mean_s is None:
             self.fine = dataclasses.replace(fine, t_mean_s=est.window.estimate().t_mean_s)
+        else:
+            self.fine = fine
         return self.fine
 
     def set_reference(self, fine: FullResWindow | None = None) -> None:

@@ -234,6 +234,7 @@ class NodeLink:
         self.adopt_mono = -math.inf  # when an adoption was last queued (heartbeat-driven retries)
         self.adopt_every = ADOPT_RETRY_S  # doubles after each failed adoption, up to 60 s
         self.no_full_res = False  # the sensor answered 0x2220 with "no such object"
+        self.full_res_samples: tuple[int, int] | None = None  # (boots, 0x2220 sub2) last written
 
     def __repr__(self) -> str:
         return f"NodeLink({self.wheel}, id {self.node_id}, alive={self.alive}, configured={self.configured})"
@@ -308,11 +309,12 @@ class NodeLink:
         if self.no_full_res:
             return None
         try:
-            self.write(SensorObject.FULLRES, FullResSub.SAMPLES, "H", samples)
+            if self.full_res_samples != (self.boots, samples):  # sub2 is not stored: a reboot resets it
+                self.write(SensorObject.FULLRES, FullResSub.SAMPLES, "H", samples)
+                self.full_res_samples = (self.boots, samples)
             self.write(SensorObject.FULLRES, FullResSub.COMMAND, "B", FullResCommand.LATCH)
             if int(self.read(SensorObject.FULLRES, FullResSub.STATE, "B")) != FullResState.LATCHED:
-                return None
-            n = int(self.read(SensorObject.FULLRES, FullResSub.COUNT, "H"))
+                return None  # (LATCHED: sub5, the samples averaged, is the sub2 asked for)
             e = [float(self.read(SensorObject.FULLRES, s, "i")) * FULLRES_DEG_PER_LSB
                  for s in (FullResSub.YAW, FullResSub.PITCH, FullResSub.ROLL)]
             a = [float(self.read(SensorObject.FULLRES, s, "i")) * FULLRES_G_PER_LSB
@@ -324,7 +326,7 @@ class NodeLink:
                 self.no_full_res = True
                 return None
             raise
-        return FullResWindow(np.array(e), np.array(a), n)
+        return FullResWindow(np.array(e), np.array(a), samples)
 
     def probe(self, timeout_s: float = 0.3) -> bool:
         """One quick SDO read of 0x1000: does the node answer at all?"""
