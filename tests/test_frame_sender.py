@@ -125,3 +125,81 @@ def test_the_windows_running_extremes_equal_a_full_pass() -> None:
             if len(w) and rng.random() < 0.7:
                 a = w.array()
                 assert w.widest() == pytest.approx(float((a.max(0) - a.min(0)).max()), abs=1e-12), (trial, step)
+
+
+def test_a_batch_goes_out_at_its_end_in_order_and_periodic_frames_keep_their_period_and_data() -> None:
+    """``batch()`` queues this thread's frames and sends them in one ``sendmmsg``, the same datagrams in the
+    same order (more than fit one call too); ``send_periodic`` sends at once, then every period, carries
+    what ``update`` gave it, and ends with ``stop``."""
+    group, port = _group("ipv4")
+    bus = open_bus(interface="udp_multicast", channel=group, port=port)
+    plain = can.Bus(interface="udp_multicast", channel=group, port=port)
+    sender = open_frame_sender(bus)
+    try:
+        assert isinstance(sender, UdpFrameSender)
+        frames = [(0x181 + i % 4, bytes([i % 256]) * (i % 9)) for i in range(70)]  # over two sendmmsg calls
+
+        def received(n: int, timeout: float = 10.0) -> list[tuple[int, bytes]]:
+            got: list[tuple[int, bytes]] = []
+            deadline = time.monotonic() + timeout
+            while len(got) < n and time.monotonic() < deadline:
+                m = plain.recv(0.2)
+                if m is not None:
+                    got.append((m.arbitration_id, bytes(m.data)))
+            return got
+
+        with sender.batch():
+            sender.send(frames[:40])
+            with sender.batch():  # nested: sent at the outer end
+                sender.send(frames[40:])
+            assert plain.recv(0.3) is None  # nothing before the batch ends
+        assert received(len(frames)) == frames
+
+        task = sender.send_periodic(0x701, b"\x7f", 0.1)
+        first = received(1, 2.0)
+        t0 = time.monotonic()
+        assert first == [(0x701, b"\x7f")]
+        task.update(b"\x05")
+        later = received(5, 5.0)
+        assert len(later) == 5 and later[-1] == (0x701, b"\x05") and set(later) <= {(0x701, b"\x7f"), (0x701, b"\x05")}
+        assert time.monotonic() - t0 >= 0.35  # every 0.1 s, not in a burst
+        task.stop()
+        time.sleep(0.3)
+        while plain.recv(0.05) is not None:
+            pass
+        assert plain.recv(0.5) is None  # stopped
+        assert bus.recv(0.2) is None  # the sending bus heard none of it
+    finally:
+        if sender is not None:
+            sender.close()
+        plain.shutdown()
+        bus.shutdown()
+
+
+def test_toecan_sim_heartbeats_go_out_from_its_sender_and_it_does_not_hear_them() -> None:
+    group, port = _group("ipv4")
+    sims = SimulatedSensors(interface="udp_multicast", channel=group, bus_kwargs={"port": port}, wheels="FL,FR").start()
+    plain = can.Bus(interface="udp_multicast", channel=group, port=port)
+    try:
+        assert sims.network is not None
+        heard = _Heard(sims.network.bus)
+        beats: list[tuple[int, bytes]] = []
+        deadline = time.monotonic() + 30
+        while len(beats) < 10 and time.monotonic() < deadline:
+            m = plain.recv(0.5)
+            if m is not None and m.arbitration_id in (0x701, 0x702):
+                beats.append((m.arbitration_id, bytes(m.data)))
+        assert {b[0] for b in beats} == {0x701, 0x702} and {b[1] for b in beats} == {b"\x7f"}  # PRE-OPERATIONAL
+        plain.send(can.Message(arbitration_id=0x000, data=b"\x01\x01", is_extended_id=False))  # NMT start node 1
+        wait_until(lambda: sims["FL"].nmt_state == 0x05, "FL OPERATIONAL", 20)
+        deadline = time.monotonic() + 30
+        states = set()
+        while (0x701, b"\x05") not in states and time.monotonic() < deadline:
+            m = plain.recv(0.5)
+            if m is not None and m.arbitration_id == 0x701:
+                states.add((m.arbitration_id, bytes(m.data)))
+        assert (0x701, b"\x05") in states  # the heartbeat follows the NMT state
+        assert not [i for i in heard.ids if 0x701 <= i <= 0x77F], "the sim received its own heartbeats"
+    finally:
+        plain.shutdown()
+        sims.stop()

@@ -130,6 +130,23 @@ def test_a_node_without_a_sample_thread_starts_none() -> None:
         rig.close()
 
 
+def test_a_tick_skips_the_read_only_within_its_period_of_the_last_one(fake: NodeOnFakeClock) -> None:
+    """``tick(skip_within_s)``: nothing is read when a SYNC or SDO read happened less than that long ago,
+    and it reads what is due once that time has passed (what the runner's 25 Hz ticks do beside SYNC)."""
+    fake.node.tick(skip_within_s=0.04)
+    assert fake.source.reads == 1  # never read before: reads
+    fake.clock.t += 0.03
+    fake.node.tick(skip_within_s=0.04)
+    assert fake.source.reads == 1  # read 0.03 s ago
+    fake.clock.t += 0.011
+    fake.node.tick(skip_within_s=0.04)
+    assert fake.source.reads == 2  # 0.041 s since the last read
+    fake.clock.t += 0.001
+    fake.node.tick()
+    assert fake.source.reads == 3  # no skip asked for: always reads
+    assert fake.node._last_sample_t == pytest.approx(0.04)  # nothing lost: every sample due by now (k = 4) read
+
+
 def capture_pose(tick_every_s: float) -> Any:
     """CAPTURE of 20 samples commanded at fake time 1.005 s after start, the node ticked as given."""
     rig = NodeOnFakeClock()

@@ -527,6 +527,7 @@ class WheelSensorNode(LocalNode):
         self._param_cache: dict[tuple[int, int], tuple[bytes | None, Any]] = {}
         self._lock = threading.RLock()
         self._read_lock = threading.Lock()  # one reader of the source at a time, blocks ingested in order
+        self._read_s = -math.inf  # node clock of the last read of the source
         self._source_failed = False
         self._nmt = NmtSlave(
             self.name, node_id, self._lock, on_state_change=self._nmt_changed,
@@ -1295,12 +1296,17 @@ class WheelSensorNode(LocalNode):
                 delay = 0.0
             self._stop_event.wait(max(delay, 0.0))
 
-    def tick(self) -> None:
+    def tick(self, skip_within_s: float = 0.0) -> None:
         """One step of the sample thread: deferred actions (``call_soon``), then the samples due by now.
 
         A node made with ``sample_thread=False`` needs its owner to call this
         regularly: it raises the no-data fault and sends the EMCYs of
         conditions that appear while nobody sends SYNC or SDO. Never raises.
+        ``skip_within_s``: read nothing if a SYNC or SDO request read the
+        source less than that long ago (node clock, s): what is due then is
+        read by the next tick or SYNC, so an owner ticking every ``skip_within_s``
+        still bounds the delay of an EMCY by its tick period, and costs
+        nothing between SYNCs at the IMU rate.
         """
         while self._deferred:
             fn = self._deferred.popleft()
@@ -1308,7 +1314,7 @@ class WheelSensorNode(LocalNode):
                 fn()
             except Exception:
                 log.exception("%s: deferred action failed", self.name)
-        if self._running:
+        if self._running and not (skip_within_s > 0 and self.source_time_s() - self._read_s < skip_within_s):
             self._sample()
 
     def _sample(self) -> None:
@@ -1316,7 +1322,7 @@ class WheelSensorNode(LocalNode):
         frames: list[tuple[int, bytes]] = []
         try:
             with self._read_lock:
-                now = self.source_time_s()
+                now = self._read_s = self.source_time_s()
                 try:
                     block = self.source.read_until(now)
                     t, euler, accel, fault = self._unpack(block)

@@ -37,6 +37,7 @@ reproducible.
 from __future__ import annotations
 
 import bisect
+import contextlib
 import json
 import logging
 import math
@@ -512,6 +513,25 @@ def _filtered_network(bus: can.BusABC) -> canopen.Network:
     return FilteredNetwork(bus)
 
 
+def _batch_sync_answers(network: canopen.Network, sender: Any, nodes: Sequence[SimulatedSensorNode]) -> None:
+    """Have the TPDOs every node sends for one SYNC go out in one system call (``UdpFrameSender.batch``).
+
+    The Notifier thread hands a SYNC to each node in turn; each sends its TPDOs through the sender,
+    which queues them while the SYNC is being dispatched and sends them all, in the same order, at
+    the end. Only SYNC: an SDO answer and the EMCY of the same request keep their order on the bus.
+    """
+    notify = network.notify
+
+    def batched_notify(can_id: int, data: bytearray, timestamp: float) -> None:
+        if any(node._sync_cob == can_id for node in nodes):
+            with sender.batch():
+                notify(can_id, data, timestamp)
+        else:
+            notify(can_id, data, timestamp)
+
+    network.notify = batched_notify  # type: ignore[method-assign]
+
+
 def parse_wheels(text: str | Sequence[str]) -> list[str]:
     """``"FL,FR"`` or ``["FL", "FR"]`` → ``["FL", "FR"]``, checked (1–4 distinct wheels)."""
     items = [w.strip().upper() for w in (text.split(",") if isinstance(text, str) else text) if w.strip()]
@@ -661,6 +681,9 @@ class SimulatedSensors:
                 from toecan.canbus import open_frame_sender
 
                 self._sender = open_frame_sender(network.bus)
+            if self._sender is not None:
+                _batch_sync_answers(network, self._sender, list(nodes.values()))
+                network.send_periodic = self._sender.send_periodic  # type: ignore[method-assign]  # heartbeats
             for node in nodes.values():
                 if self._sender is not None:
                     node.frame_sender = self._sender.send
@@ -678,17 +701,23 @@ class SimulatedSensors:
         return self
 
     def _run_ticks(self, nodes: list[SimulatedSensorNode]) -> None:
-        """The one thread that answers every node's SYNCs as they come and samples them at ``tick_hz``."""
+        """The one thread that answers every node's SYNCs as they come and samples them at ``tick_hz``.
+
+        A tick skips the read of a node a SYNC or SDO request read within the tick period (it has
+        nothing or a sample due, which the next SYNC or tick reads): at 100 Hz SYNC the ticks cost
+        nothing, and while the bus is quiet they read as before."""
         period = 1.0 / self.tick_hz
         next_tick = time.monotonic()
+        batch = self._sender.batch if self._sender is not None else contextlib.nullcontext
         while not self._tick_stop.is_set():
             self._tick_wake.clear()  # before answering: a SYNC queued from now on wakes the next wait
-            for node in nodes:
-                node.answer_syncs()
+            with batch():  # every node's TPDOs of the queued SYNCs in one system call
+                for node in nodes:
+                    node.answer_syncs()
             now = time.monotonic()
             if now >= next_tick:
                 for node in nodes:
-                    node.tick()
+                    node.tick(skip_within_s=period)
                 next_tick += period
                 if next_tick < now - 10 * period:  # fell far behind (machine busy): do not catch up tick by tick
                     next_tick = now
