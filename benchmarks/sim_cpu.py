@@ -153,9 +153,11 @@ def main() -> int:
         for b in busy:
             b.kill()
             b.wait()
-        network.disconnect()
-        child.send_signal(signal.SIGTERM)
-        child.wait(timeout=30)
+        try:
+            network.disconnect()
+        finally:  # the simulator ends whatever happened here (a failure above left it running before)
+            child.send_signal(signal.SIGTERM)
+            child.wait(timeout=30)
     wall = t1 - t0
     syncs = args.sync_hz * wall
     print(f"toecan sim --wheels {args.wheels} --rate-hz {args.rate_hz or 'default'}, SYNC {args.sync_hz:g} Hz, "

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 import random
+import threading
 import time
 
 import can
@@ -169,6 +170,44 @@ def test_a_batch_goes_out_at_its_end_in_order_and_periodic_frames_keep_their_per
             pass
         assert plain.recv(0.5) is None  # stopped
         assert bus.recv(0.2) is None  # the sending bus heard none of it
+    finally:
+        if sender is not None:
+            sender.close()
+        plain.shutdown()
+        bus.shutdown()
+
+
+def test_batches_of_several_threads_at_once_arrive_whole() -> None:
+    """The SYNC answers, the tick thread and the periodic frames send at the same time: every datagram arrives
+    intact (the sendmmsg buffers are shared), each thread's frames in their order."""
+    group, port = _group("ipv4")
+    bus = open_bus(interface="udp_multicast", channel=group, port=port)
+    plain = can.Bus(interface="udp_multicast", channel=group, port=port, receive_own_messages=False)
+    sender = open_frame_sender(bus)
+    try:
+        assert isinstance(sender, UdpFrameSender)
+        n_threads, rounds = 4, 50
+
+        def hammer(k: int) -> None:
+            for r in range(rounds):
+                with sender.batch():
+                    sender.send([(0x181 + k, bytes([r, k, 1])), (0x281 + k, bytes([r, k, 2, 3, 4, 5, 6, 7]))])
+
+        threads = [threading.Thread(target=hammer, args=(k,)) for k in range(n_threads)]
+        for t in threads:
+            t.start()
+        got: list[tuple[int, bytes]] = []
+        deadline = time.monotonic() + 20
+        while len(got) < 2 * n_threads * rounds and time.monotonic() < deadline:
+            m = plain.recv(0.2)  # a datagram mixed from two batches would not unpack: CanOperationError
+            if m is not None:
+                got.append((m.arbitration_id, bytes(m.data)))
+        for t in threads:
+            t.join()
+        for k in range(n_threads):
+            mine = [g for g in got if g[0] in (0x181 + k, 0x281 + k)]
+            assert mine == [f for r in range(rounds)
+                            for f in ((0x181 + k, bytes([r, k, 1])), (0x281 + k, bytes([r, k, 2, 3, 4, 5, 6, 7])))]
     finally:
         if sender is not None:
             sender.close()

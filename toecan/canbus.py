@@ -398,6 +398,7 @@ class _MultiMessage:
 
     def __init__(self, fd: int, sendmmsg: Any, slots: int = 32, size: int = 256) -> None:
         self._fd, self._sendmmsg, self.slots, self.size = fd, sendmmsg, slots, size
+        self._lock = threading.Lock()
         self._buffers = [ctypes.create_string_buffer(size) for _ in range(slots)]
         self._iov = (_Iovec * slots)()
         self._msgs = (_Mmsghdr * slots)()
@@ -418,7 +419,14 @@ class _MultiMessage:
         return cls(fd, fn)
 
     def send(self, datagrams: list[bytes]) -> None:
-        """Send them in order (several calls if they do not fit); ``OSError`` as ``sendmmsg`` reports it."""
+        """Send them in order (several calls if they do not fit); ``OSError`` as ``sendmmsg`` reports it.
+
+        One caller at a time: the buffers are shared (the SYNC answers, the tick thread's and the
+        periodic frames' thread all send)."""
+        with self._lock:
+            self._send(datagrams)
+
+    def _send(self, datagrams: list[bytes]) -> None:
         start = 0
         while start < len(datagrams):
             chunk = datagrams[start:start + self.slots]
