@@ -36,6 +36,8 @@ import can
 import canopen
 import numpy as np
 
+from toecan.canbus import open_bus
+
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 
 
@@ -108,7 +110,9 @@ def main() -> int:
     counts = {"tpdo": 0}
     n_wheels = len(args.wheels.split(","))
     node_ids = list(range(1, n_wheels + 1))  # toecan sim's default ids FL=1 FR=2 RL=3 RR=4
-    network = canopen.Network(can.Bus(interface="udp_multicast", channel=args.group))
+    # group-isolated (toecan.canbus): a plain python-can bus hears every group joined on its port on this host,
+    # other runs' traffic included
+    network = canopen.Network(open_bus(interface="udp_multicast", channel=args.group))
     busy: list[subprocess.Popen[bytes]] = []
     rtts: list[float] = []
     timeouts = 0
