@@ -21,7 +21,7 @@ import canopen
 import pytest
 
 from test_master_device import (
-    CMD, DONE, ERR_CODE, ERROR, FULL, FULL_CAL, IDLE, LOCAL_CONTROL, MASTER_EDS, MEASURE, NA, PROC, PROMPT, P_ACK,
+    CALIBRATE, CMD, DONE, ERR_CODE, ERROR, FULL, FULL_CAL, IDLE, LOCAL_CONTROL, MASTER_EDS, MEASURE, NA, PROC, PROMPT, P_ACK,
     P_CODE, P_SEQ, P_WHEELS, P_ANGLE, RESET, STATE, WAITING, WSTATUS, Capture, Plc, Technician,
 )
 from test_master_rig import fast_config
@@ -333,8 +333,10 @@ def test_nmt_startup_other_than_bit_0_is_refused_not_ignored() -> None:
 def test_a_replaced_sensor_is_configured_again_and_counts_as_not_calibrated() -> None:
     with service(fast_config()) as s:
         plc, master = s.plc, s.master
-        assert plc.run(FULL_CAL, Technician(plc.network)) == DONE, plc.sdo(PROC, 9)
+        # the four calibrated first (the calibration step alone: the measurement after it is not what this is about)
+        assert plc.run(CALIBRATE, Technician(plc.network)) == DONE, plc.sdo(PROC, 9)
         assert plc.sdo(WSTATUS, 1) & 0x06 == 0x06  # configured, calibrated
+        assert master.needs_calibration() == ()
         boots = master.node("FL").boots
         # FL's sensor swapped for a new one (its own memory: no calibration); it boots on the same node id
         s.sims["FL"].stop()
