@@ -68,11 +68,14 @@ def test_sigterm_and_sigint_shut_down_cleanly_with_exit_0(sig: signal.Signals, c
         (["--vehicle", "/nonexistent/car.json"], "vehicle file /nonexistent/car.json not found"),
     ],
 )
-def test_bad_arguments_exit_2_with_a_clear_message(args: list[str], message: str) -> None:
-    done = toecan_sim("-i", "virtual", "-c", channel(), *args)
-    assert done.returncode == 2
-    assert message in done.stderr and "Traceback" not in done.stderr
-    assert done.stdout == ""
+def test_bad_arguments_exit_2_with_a_clear_message(args: list[str], message: str,
+                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    # in this process (``python -m toecan`` is ``raise SystemExit(main())``; the next test checks a real
+    # process's exit status 2): a child process per case cost 2-3 s of interpreter start-up each
+    assert main(["sim", "-i", "virtual", "-c", channel(), *args]) == 2
+    out, err = capsys.readouterr()
+    assert message in err and "Traceback" not in err
+    assert out == ""
 
 
 def test_bad_vehicle_file_and_missing_bus_configuration(tmp_path: Path) -> None:
