@@ -89,7 +89,7 @@ def test_every_dbc_pdo_message_is_an_eds_tpdo() -> None:
     eds_pdos = {p.tpdo_cob_id(od, n) for _, _, od in _devices() for n in _tpdo_numbers(od)}
     dbc_pdos = {m.frame_id for m in p.dbc().messages if str(p.classify_cob_id(m.frame_id)[0]).endswith(("PDO1", "PDO2", "PDO3", "PDO4"))}
     assert dbc_pdos == eds_pdos
-    assert len(eds_pdos) == 11
+    assert len(eds_pdos) == 12
 
 
 def test_pdo_message_names_and_transmitters_name_the_wheel() -> None:
@@ -98,7 +98,8 @@ def test_pdo_message_names_and_transmitters_name_the_wheel() -> None:
         assert db.get_message_by_frame_id(0x180 + node).name == f"{wheel}_Euler"
         assert db.get_message_by_frame_id(0x280 + node).name == f"{wheel}_Accel"
         assert db.get_message_by_frame_id(0x180 + node).senders == [wheel]
-    assert [db.get_message_by_frame_id(c).name for c in (0x190, 0x290, 0x390)] == ["Master_Toe", "Master_Camber", "Master_Totals"]
+    assert [db.get_message_by_frame_id(c).name for c in (0x190, 0x290, 0x390, 0x490)] == [
+        "Master_Toe", "Master_Camber", "Master_Totals", "Master_Steering"]
 
 
 @pytest.mark.parametrize("who, node", ALL_NODES.items())
@@ -133,7 +134,7 @@ def test_nmt_and_sync_messages() -> None:
 
 def test_master_results_mark_not_available() -> None:
     db = p.dbc()
-    for cob in (0x190, 0x290, 0x390):
+    for cob in (0x190, 0x290, 0x390, 0x490):
         for s in db.get_message_by_frame_id(cob).signals:
             if s.length == 16:
                 assert {int(k): str(v) for k, v in s.choices.items()} == {p.NOT_AVAILABLE: "not available"}, s.name

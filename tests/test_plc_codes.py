@@ -110,11 +110,11 @@ def test_master_refuses_a_sync_rate_over_the_share_and_names_the_rate_that_fits(
     rc = main(["master", "-i", "virtual", "-c", "budget", "--bitrate", "125000", "--sync-hz", "100",
                "--operator", "lift-controller"])
     err = capsys.readouterr().err
-    assert rc == 2 and "97% of 125 kbit/s" in err and "--sync-hz 50 fits" in err, err
-    rc = main(["master", "-i", "virtual", "-c", "budget", "--bitrate", "125000", "--sync-hz", "50",
+    assert rc == 2 and "98% of 125 kbit/s" in err and "--sync-hz 49 fits" in err, err
+    rc = main(["master", "-i", "virtual", "-c", "budget", "--bitrate", "125000", "--sync-hz", "49",
                "--bus-share", "0.3", "--operator", "lift-controller"])
     err = capsys.readouterr().err
-    assert rc == 2 and "--sync-hz 29 fits" in err, err
+    assert rc == 2 and "--sync-hz 28 fits" in err, err
 
 
 @pytest.mark.parametrize("argv,text", [

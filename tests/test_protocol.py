@@ -104,7 +104,8 @@ MASTER_CONTRACT = [
     (0x1800, 1, UNSIGNED32, "rw", False, "tpdo1", None, None),
     (0x1801, 1, UNSIGNED32, "rw", False, "tpdo2", None, None),
     (0x1802, 1, UNSIGNED32, "rw", False, "tpdo3", None, None),
-    *[(0x1800 + n, 2, UNSIGNED8, "rw", False, 10, None, None) for n in range(3)],  # every 10th SYNC
+    (0x1803, 1, UNSIGNED32, "rw", False, "tpdo4", None, None),
+    *[(0x1800 + n, 2, UNSIGNED8, "rw", False, 10, None, None) for n in range(4)],  # every 10th SYNC
     *[(0x2000, i, INTEGER16, "ro", True, p.NOT_AVAILABLE, R, "deg") for i in (1, 2, 3, 4)],
     *[(0x2001, i, INTEGER16, "ro", True, p.NOT_AVAILABLE, R, "deg") for i in (1, 2, 3, 4)],
     *[(0x2002, i, INTEGER16, "ro", True, p.NOT_AVAILABLE, R, "deg") for i in (1, 2, 3)],
@@ -114,10 +115,23 @@ MASTER_CONTRACT = [
     *[(0x2011, i, INTEGER16, "ro", True, p.NOT_AVAILABLE, R, "deg") for i in (1, 2)],
     (0x3006, 0, UNSIGNED8, "const", False, 0x13, None, None),
     *[(0x3006, i, UNSIGNED32, "ro", False, 0, None, None) for i in range(1, 0x14)],  # 09..13: refused input
+    # the steering sweep (issue 15): caster, SAI (TPDO4), included angle, cross, toe-out on turns, 1σ, validity
+    *[(index, i, INTEGER16, "ro", True, p.NOT_AVAILABLE, R, "deg") for index in (0x3020, 0x3021, 0x3022, 0x3023)
+      for i in (1, 2)],
+    *[(0x3024, i, INTEGER16, "ro", True, p.NOT_AVAILABLE, R, "deg") for i in (1, 2, 3)],
+    *[(0x3025, i, INTEGER16, "ro", True, p.NOT_AVAILABLE, R, "deg") for i in range(1, 11)],
+    (0x3026, 0, UNSIGNED16, "ro", False, 0, None, None),
+    (0x3027, 1, UNSIGNED8, "ro", False, 0, None, None),
+    *[(0x3027, i, REAL32, "ro", False, 0, None, "deg") for i in (2, 3, 4)],
+    (0x3027, 5, UNSIGNED8, "ro", False, 0, None, None),
+    (0x3027, 6, UNSIGNED8, "rw", False, 10, None, "deg"),
+    (0x3027, 7, UNSIGNED8, "ro", False, 1, None, None),
+    (0x3027, 8, UNSIGNED8, "ro", False, 0, None, None),
 ]
 MASTER_TPDO1 = [(0x2000, i, 16) for i in (1, 2, 3, 4)]
 MASTER_TPDO2 = [(0x2001, i, 16) for i in (1, 2, 3, 4)]
 MASTER_TPDO3 = [(0x2002, 1, 16), (0x2002, 2, 16), (0x2002, 3, 16), (0x2003, 0, 8), (0x2004, 0, 8)]
+MASTER_TPDO4 = [(0x3020, 1, 16), (0x3020, 2, 16), (0x3021, 1, 16), (0x3021, 2, 16)]
 
 
 def _var(od: canopen.ObjectDictionary, index: int, sub: int) -> ODVariable:
@@ -126,7 +140,8 @@ def _var(od: canopen.ObjectDictionary, index: int, sub: int) -> ODVariable:
 
 
 def _expected_default(marker: object, node_id: int) -> object:
-    symbolic = {"emcy": 0x80, "sdo_rx": 0x600, "sdo_tx": 0x580, "tpdo1": 0x180, "tpdo2": 0x280, "tpdo3": 0x380}
+    symbolic = {"emcy": 0x80, "sdo_rx": 0x600, "sdo_tx": 0x580, "tpdo1": 0x180, "tpdo2": 0x280, "tpdo3": 0x380,
+                "tpdo4": 0x480}
     return symbolic[marker] + node_id if isinstance(marker, str) and marker in symbolic else marker
 
 
@@ -202,8 +217,8 @@ def test_sensor_tpdos(node_id: int) -> None:
 
 def test_master_tpdos() -> None:
     od = p.master_od()
-    assert [p.tpdo_cob_id(od, n) for n in (1, 2, 3)] == [0x190, 0x290, 0x390]
-    assert [p.tpdo_mapping(od, n) for n in (1, 2, 3)] == [MASTER_TPDO1, MASTER_TPDO2, MASTER_TPDO3]
+    assert [p.tpdo_cob_id(od, n) for n in (1, 2, 3, 4)] == [0x190, 0x290, 0x390, 0x490]
+    assert [p.tpdo_mapping(od, n) for n in (1, 2, 3, 4)] == [MASTER_TPDO1, MASTER_TPDO2, MASTER_TPDO3, MASTER_TPDO4]
 
 
 @pytest.mark.parametrize("eds", EDS_FILES)
@@ -486,9 +501,10 @@ def _pdo_messages() -> list:
 
 
 def test_every_pdo_message_has_a_codec_accessor() -> None:
-    names = {c.name for n in SENSOR_IDS for c in p.sensor_codecs(n)} | {c.name for c in p.master_codecs()}
+    names = {c.name for n in SENSOR_IDS for c in p.sensor_codecs(n)} | {c.name for c in p.master_codecs()} | {
+        p.master_steering_codec().name}
     assert names == {m.name for m in _pdo_messages()}
-    assert len(names) == 11
+    assert len(names) == 12
 
 
 @pytest.mark.parametrize("name", sorted(m.name for m in p.dbc().messages))

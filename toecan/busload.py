@@ -4,8 +4,8 @@ Pure arithmetic (no CAN): a classical CAN frame with an 11-bit identifier and
 ``n`` data bytes is 47 + 8n bits, plus at most one stuff bit per four of the
 34 + 8n bits stuffing applies to (the worst case a load budget must assume).
 Per SYNC: the SYNC frame (0 bytes) and each sensor's TPDO1 and TPDO2 (8 bytes
-each); every ``result_every``-th SYNC the master's three result TPDOs
-(8 bytes each); per heartbeat period one 1-byte heartbeat from each sensor
+each); every ``result_every``-th SYNC the master's four result TPDOs
+(8 bytes each: toe, camber, totals, and the steering sweep's caster/SAI); per heartbeat period one 1-byte heartbeat from each sensor
 and from the master. SDO traffic (configuration, captures) comes in bursts
 and is left out: the share keeps room for it and for the other devices.
 """
@@ -15,12 +15,14 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-__all__ = ["frame_bits", "BusLoad", "bus_load", "max_sync_hz", "DEFAULT_SHARE", "BITRATES"]
+__all__ = ["frame_bits", "BusLoad", "bus_load", "max_sync_hz", "DEFAULT_SHARE", "BITRATES", "RESULT_TPDOS"]
 
 #: The share of the bit rate toecan's periodic frames may take by default (the rest: SDO, the PLC, others).
 DEFAULT_SHARE = 0.5
 #: The bit rates of CiA 301's table the README's budget shows.
 BITRATES = (125_000, 250_000, 500_000, 1_000_000)
+#: The master's result TPDOs sent every ``result_every``-th SYNC (0x190, 0x290, 0x390, 0x490).
+RESULT_TPDOS = 4
 
 
 def frame_bits(data_bytes: int) -> int:
@@ -43,7 +45,7 @@ class BusLoad:
 
 
 def _bits_per_s(sync_hz: float, sensors: int, result_every: int, heartbeat_ms: int) -> float:
-    per_sync = frame_bits(0) + 2 * sensors * frame_bits(8) + 3 * frame_bits(8) / result_every
+    per_sync = frame_bits(0) + 2 * sensors * frame_bits(8) + RESULT_TPDOS * frame_bits(8) / result_every
     heartbeats = (sensors + 1) * frame_bits(1) * 1000.0 / heartbeat_ms
     return sync_hz * per_sync + heartbeats
 

@@ -72,6 +72,14 @@ from .objects import (
     MasterTotalsSub,
     MASTER_WHEEL_SUB,
     UncertaintySub,
+    SteeringSub,
+    CrossSub,
+    ToeOutOnTurnsSub,
+    SteeringUncertaintySub,
+    SteeringValidityFlag,
+    SweepSub,
+    SweepPhase,
+    SweepMethod,
     ProcedureSub,
     PromptSub,
     BusStatisticsSub,
@@ -104,6 +112,7 @@ from .codec import (
     PdoLengthError,
     sensor_codecs,
     master_codecs,
+    master_steering_codec,
 )
 
 __all__ = [
@@ -144,6 +153,14 @@ __all__ = [
     "MasterTotalsSub",
     "MASTER_WHEEL_SUB",
     "UncertaintySub",
+    "SteeringSub",
+    "CrossSub",
+    "ToeOutOnTurnsSub",
+    "SteeringUncertaintySub",
+    "SteeringValidityFlag",
+    "SweepSub",
+    "SweepPhase",
+    "SweepMethod",
     "ProcedureSub",
     "PromptSub",
     "BusStatisticsSub",
@@ -191,4 +208,5 @@ __all__ = [
     "PdoLengthError",
     "sensor_codecs",
     "master_codecs",
+    "master_steering_codec",
 ]

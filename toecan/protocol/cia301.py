@@ -72,9 +72,11 @@ class StdObject(enum.IntEnum):
     TPDO1_COMM = 0x1800
     TPDO2_COMM = 0x1801
     TPDO3_COMM = 0x1802  # master only
+    TPDO4_COMM = 0x1803  # master only (steering results)
     TPDO1_MAPPING = 0x1A00
     TPDO2_MAPPING = 0x1A01
     TPDO3_MAPPING = 0x1A02  # master only
+    TPDO4_MAPPING = 0x1A03  # master only
     NMT_STARTUP = 0x1F80  # master only (CiA 302-2): bit 0 = 1 NMT master, 0 managed device
 
 

@@ -20,7 +20,7 @@ from .objects import DEFAULT_NODE_IDS, MASTER_NODE_ID, NODE_WHEELS
 if TYPE_CHECKING:  # imported lazily: loading cantools costs ~0.3 s
     import cantools.database
 
-__all__ = ["PdoCodec", "PdoLengthError", "sensor_codecs", "master_codecs"]
+__all__ = ["PdoCodec", "PdoLengthError", "sensor_codecs", "master_codecs", "master_steering_codec"]
 
 
 class PdoLengthError(ToecanError, ValueError):
@@ -294,3 +294,10 @@ def master_codecs(node_id: int = MASTER_NODE_ID) -> tuple[PdoCodec, PdoCodec, Pd
     return tuple(  # type: ignore[return-value]
         PdoCodec(_message(fc + base), fc + node_id) for fc in (FunctionCode.TPDO1, FunctionCode.TPDO2, FunctionCode.TPDO3)
     )
+
+
+@functools.lru_cache(maxsize=None)
+def master_steering_codec(node_id: int = MASTER_NODE_ID) -> PdoCodec:
+    """The master's TPDO4 codec: caster FL, FR, SAI FL, FR of the last steering sweep (0x3020, 0x3021)."""
+    _check_node_id(node_id)
+    return PdoCodec(_message(FunctionCode.TPDO4 + MASTER_NODE_ID), FunctionCode.TPDO4 + node_id)

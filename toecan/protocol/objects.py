@@ -36,6 +36,14 @@ __all__ = [
     "MasterTotalsSub",
     "MASTER_WHEEL_SUB",
     "UncertaintySub",
+    "SteeringSub",
+    "CrossSub",
+    "ToeOutOnTurnsSub",
+    "SteeringUncertaintySub",
+    "SteeringValidityFlag",
+    "SweepSub",
+    "SweepPhase",
+    "SweepMethod",
     "ProcedureSub",
     "PromptSub",
     "BusStatisticsSub",
@@ -101,7 +109,7 @@ class SensorObject(enum.IntEnum):
 class MasterObject(enum.IntEnum):
     """Result and procedure-control objects of the alignment master (eds/toe_master.eds).
 
-    Reserved: 0x2012..0x201F further results, 0x3008..0x30FF further procedure objects.
+    Reserved: 0x2012..0x201F further results, 0x3008..0x301F and 0x3028..0x30FF further procedure objects.
     """
 
     TOE = 0x2000
@@ -119,6 +127,15 @@ class MasterObject(enum.IntEnum):
     WHEEL_MALFORMED = 0x3005  # sub = MASTER_WHEEL_SUB[wheel]
     BUS_STATISTICS = 0x3006
     SERVICE = 0x3007  # ServiceSub: bus state, reconnections, lift controller, NMT requests
+    # the steering sweep's results (issue 15); TPDO4 0x490 carries CASTER and SAI
+    CASTER = 0x3020  # SteeringSub
+    SAI = 0x3021  # SteeringSub
+    INCLUDED_ANGLE = 0x3022  # SteeringSub
+    CROSS = 0x3023  # CrossSub
+    TOE_OUT_ON_TURNS = 0x3024  # ToeOutOnTurnsSub
+    STEERING_UNCERTAINTY = 0x3025  # SteeringUncertaintySub
+    STEERING_VALIDITY = 0x3026  # SteeringValidityFlag
+    SWEEP = 0x3027  # SweepSub: the caster sweep's phase, target and live steer angles
 
 
 class SimObject(enum.IntEnum):
@@ -222,6 +239,74 @@ class UncertaintySub(enum.IntEnum):
     TOTAL_TOE_FRONT = 9
     TOTAL_TOE_REAR = 10
     THRUST_ANGLE = 11
+
+
+class SteeringSub(enum.IntEnum):
+    """Sub-indices of the master's 0x3020 (caster), 0x3021 (SAI), 0x3022 (included angle): the front wheels."""
+
+    FL = 1
+    FR = 2
+
+
+class CrossSub(enum.IntEnum):
+    """Sub-indices of the master's 0x3023 (left minus right)."""
+
+    CASTER = 1
+    SAI = 2
+
+
+class ToeOutOnTurnsSub(enum.IntEnum):
+    """Sub-indices of the master's 0x3024: the outer wheel's steer angle with the inner one at INNER."""
+
+    LEFT_TURN = 1  # FR outer, FL inner
+    RIGHT_TURN = 2  # FL outer, FR inner
+    INNER = 3  # the inner wheel's measured angle
+
+
+class SteeringUncertaintySub(enum.IntEnum):
+    """Sub-indices of the master's 0x3025 (1-sigma, 0.001 deg)."""
+
+    CASTER_FL = 1
+    CASTER_FR = 2
+    SAI_FL = 3
+    SAI_FR = 4
+    INCLUDED_ANGLE_FL = 5
+    INCLUDED_ANGLE_FR = 6
+    CROSS_CASTER = 7
+    CROSS_SAI = 8
+    TOE_OUT_ON_TURNS_LEFT = 9
+    TOE_OUT_ON_TURNS_RIGHT = 10
+
+
+class SweepSub(enum.IntEnum):
+    """Sub-indices of the master's 0x3027 (the caster sweep)."""
+
+    PHASE = 1  # SweepPhase
+    TARGET = 2  # REAL32 deg, + = to the left
+    STEER_FL = 3  # REAL32 deg, live
+    STEER_FR = 4  # REAL32 deg, live
+    AT_TARGET = 5  # 1: stop, you are there
+    SWEEP_ANGLE = 6  # rw, deg each way
+    METHOD = 7  # SweepMethod
+    COUNTER = 8  # +1 per completed sweep
+
+
+class SweepPhase(enum.IntEnum):
+    """Master 0x3027 sub1."""
+
+    IDLE = 0x00
+    PREPARING = 0x01  # brake lock, head lock
+    TURNING = 0x02  # to 0x3027 sub2
+    HOLDING = 0x03  # still: the pose is captured
+    DONE = 0x04
+    FAILED = 0x80
+
+
+class SweepMethod(enum.IntEnum):
+    """Master 0x3027 sub7: which estimator gives 0x3020/0x3021."""
+
+    DIRECT_AXIS = 1
+    CAMBER_CHANGE = 2
 
 
 class ProcedureSub(enum.IntEnum):
@@ -373,6 +458,21 @@ class ValidityFlag(enum.IntFlag):
     MEASURING = 0x80  # the master is in its measuring step: results are live
 
 
+class SteeringValidityFlag(enum.IntFlag):
+    """Master steering validity 0x3026."""
+
+    CASTER_FL = 0x001
+    CASTER_FR = 0x002
+    SAI_FL = 0x004
+    SAI_FR = 0x008
+    INCLUDED_ANGLE_FL = 0x010
+    INCLUDED_ANGLE_FR = 0x020
+    CROSS_CASTER = 0x040
+    CROSS_SAI = 0x080
+    TOE_OUT_ON_TURNS_LEFT = 0x100
+    TOE_OUT_ON_TURNS_RIGHT = 0x200
+
+
 class WheelStatusFlag(enum.IntFlag):
     """Master wheel status 0x3002 sub1..4."""
 
@@ -397,6 +497,7 @@ class ProcedureCommand(enum.IntEnum):
     MEASURE = 0x05  # all four
     FULL = 0x06  # calibrate where no calibration is stored, zero, mount, runout, measure
     FULL_WITH_CALIBRATION = 0x07  # calibrate all four, zero, mount, runout, measure
+    CASTER = 0x09  # the steering sweep of the front wheels (0x3027), results 0x3020..0x3026
     ABORT = 0x10
     RESET = 0x11
     RETRY = 0x12  # while a redo is offered (0x3001 sub1 = RETRY_OFFERED): redo that pose/step, keep what is done
@@ -421,6 +522,7 @@ class ProcedureStep(enum.IntEnum):
     MOUNT = 3
     RUNOUT = 4
     MEASURE = 5
+    CASTER = 7
 
 
 class PromptCode(enum.IntEnum):
@@ -432,6 +534,10 @@ class PromptCode(enum.IntEnum):
     PLACE_IN_FIXTURE = 3
     MOUNT = 4
     ROLL_WHEEL = 5  # by 0x3001 sub3 deg
+    STEER = 13  # turn the steering until the wheel of sub2 is at sub3 deg (+ = left); the same number as SimAction
+    LOCK_BRAKE = 14  # the brake pedal depressor
+    LOCK_HEADS = 15  # the sensor heads locked to their clamps for the sweep
+    UNLOCK_HEADS = 0x18  # the heads free again (pendulum)
     RETRY_OFFERED = 0x80  # not an action: a recoverable slip (text in sub6); RETRY (0x3000 sub1 = 0x12) redoes it
 
 
@@ -453,6 +559,7 @@ class MasterErrorCode(enum.IntEnum):
     NOT_STILL = 0x0108
     MEASUREMENT = 0x0109
     IMU_FAULT = 0x010A
+    NOT_CENTRED = 0x0110  # the steering sweep did not return to its centre pose
     NODE_LOST = 0x0201
     NODE_NOT_FOUND = 0x0202
     BUS_LOST = 0x0203  # the CAN bus went away (the master reconnects by itself)
