@@ -491,3 +491,15 @@ def test_a_text_stream_of_the_caller(log: tuple[Path, buslog.BusLogTruth], monke
     chunks = list(source.blocks(source.open_binary(), 1 << 22))
     assert b"".join(chunks).decode() == path.read_text()
     assert len(chunks) > 1  # read a block at a time, not all at once
+
+
+def test_the_steering_tpdo_decodes_with_its_not_available(tmp_path: Path) -> None:
+    """Master TPDO4 (0x490, issue 15): caster FL/FR, SAI FL/FR in 0.001 deg; -32768 is "not available"."""
+    path = tmp_path / "steering.log"
+    # 0x170C = 5900 -> 5.9 deg, 0x1798 = 6040 -> 6.04, 0x8000 not available, 0x32C8 = 13000 -> 13.0
+    path.write_text("(1.000000) vcan0 490#0C1798170080C832\n")
+    status, out, err = dump(source=str(path))
+    assert (status, err) == (0, "")
+    assert "TPDO4 Master" in out or "Master_Steering" in out, out
+    assert "CasterFL=5.900 deg" in out and "CasterFR=6.040 deg" in out and "SaiFR=13.000 deg" in out, out
+    assert "SaiFL=not available" in out, out

@@ -19,7 +19,11 @@ quantities (``toe_deg``, ``toe_thrust_deg``, ``camber_deg``) take the keys FL,
 FR, RL, RR or ``front``/``rear`` (both wheels of that axle); per-axle ones
 (``total_toe_deg``, ``cross_camber_deg``) take ``front``/``rear``; single
 values (``thrust_angle_deg``, ``steering_wheel_angle_deg``) take the limit
-directly. A limit is ``nominal_deg`` ± ``tolerance_deg``, or ``min_deg`` and/or
+directly. The steering sweep's quantities (``toecan.steeringresult``):
+``caster_deg``, ``sai_deg``, ``included_angle_deg`` take FL, FR or ``front``;
+``cross_caster_deg``, ``cross_sai_deg`` the limit directly;
+``toe_out_on_turns_deg`` (the outer wheel's angle while the inner one is at
+20°) the limit directly (both turns) or keyed ``left``/``right`` (turn). A limit is ``nominal_deg`` ± ``tolerance_deg``, or ``min_deg`` and/or
 ``max_deg`` (with an optional ``nominal_deg``), or a bare ``nominal_deg`` when
 the source gives no tolerance. Units are in the key names and are degrees
 only: convert millimetres with :func:`toecan.alignment.toe_deg_from_mm` at the
@@ -51,10 +55,21 @@ from toecan.alignment import (
     WHEEL_QUANTITIES,
     WHEELS,
     AlignmentResult,
+    Quantity,
     quantity_paths,
 )
 from toecan.errors import ToecanError
 from toecan.jsonfile import JsonFileError, parse_json
+from toecan.steeringresult import (
+    FRONT_WHEELS,
+    STEERING_LABELS,
+    STEERING_SCALAR_QUANTITIES,
+    STEERING_TURN_QUANTITIES,
+    STEERING_WHEEL_QUANTITIES,
+    TURNS,
+    SteeringResult,
+    steering_paths,
+)
 
 __all__ = ["SPEC_FORMAT", "STATUSES", "SpecError", "Limit", "SpecCheck", "VehicleSpec", "check_label"]
 
@@ -78,7 +93,9 @@ def check_label(name: str, key: str | None) -> str:
     """
     if name == "toe_thrust_deg" and key in AXLES["rear"]:
         return f"{QUANTITY_LABELS['toe_deg']} {key}"
-    base = QUANTITY_LABELS[name]
+    if name in STEERING_TURN_QUANTITIES and key is not None:
+        return f"{STEERING_LABELS[name]}, {key} turn"
+    base = STEERING_LABELS[name] if name in STEERING_LABELS else QUANTITY_LABELS[name]
     return base if key is None else f"{base} {key}"
 
 
@@ -205,8 +222,17 @@ class VehicleSpec:
                 if name in WHEEL_QUANTITIES and key in AXLES:
                     for w in AXLES[key]:
                         out[(name, w)] = limit
+                elif name in STEERING_WHEEL_QUANTITIES and key == "front":
+                    for w in FRONT_WHEELS:
+                        out[(name, w)] = limit
                 else:
                     out[(name, key)] = limit
+        # toe-out on turns given once: both turns
+        for name in STEERING_TURN_QUANTITIES:
+            if (name, None) in out:
+                limit = out.pop((name, None))
+                for t in TURNS:
+                    out[(name, t)] = limit
         return out
 
     def __repr__(self) -> str:
@@ -269,14 +295,29 @@ class VehicleSpec:
         if not isinstance(values, Mapping):
             raise fail("values", "required, an object of quantity → limit")
 
-        known = WHEEL_QUANTITIES + AXLE_QUANTITIES + SCALAR_QUANTITIES
+        known = (WHEEL_QUANTITIES + AXLE_QUANTITIES + SCALAR_QUANTITIES + STEERING_WHEEL_QUANTITIES
+                 + STEERING_SCALAR_QUANTITIES + STEERING_TURN_QUANTITIES)
         entries: dict[str, Limit | Mapping[str, Limit]] = {}
         for name, entry in values.items():
             where = f"values.{name}"
             if name not in known:
                 raise fail(where, f"unknown quantity; known: {', '.join(known)}")
-            if name in SCALAR_QUANTITIES:
+            if name in SCALAR_QUANTITIES or name in STEERING_SCALAR_QUANTITIES or (
+                    name in STEERING_TURN_QUANTITIES and isinstance(entry, Mapping) and not set(entry) & set(TURNS)):
                 entries[name] = _parse_limit(entry, where, fail)
+                continue
+            if name in STEERING_WHEEL_QUANTITIES or name in STEERING_TURN_QUANTITIES:
+                allowed_s = FRONT_WHEELS + ("front",) if name in STEERING_WHEEL_QUANTITIES else TURNS
+                if not isinstance(entry, Mapping) or not entry:
+                    raise fail(where, f"expected an object keyed by {', '.join(allowed_s)}")
+                steer: dict[str, Limit] = {}
+                for key, lim in entry.items():
+                    if key not in allowed_s:
+                        raise fail(f"{where}.{key}", f"unknown key; allowed: {', '.join(allowed_s)}")
+                    steer[key] = _parse_limit(lim, f"{where}.{key}", fail)
+                if "front" in steer and set(steer) & set(FRONT_WHEELS):
+                    raise fail(f"{where}.front", "given for the axle and for a wheel: say it once")
+                entries[name] = MappingProxyType(steer)
                 continue
             if not isinstance(entry, Mapping) or not entry:
                 keys = "FL, FR, RL, RR, front, rear" if name in WHEEL_QUANTITIES else "front, rear"
@@ -317,30 +358,33 @@ class VehicleSpec:
         """Every quantity of ``result`` (display order) against this spec."""
         if not isinstance(result, AlignmentResult):
             raise TypeError(f"check needs an AlignmentResult, got {type(result).__name__}")
-        checks: list[SpecCheck] = []
-        for name, key in quantity_paths():
-            q = result.quantity(name, key)
-            limit = self.limits.get((name, key))
-            if not q.valid:
-                status = "invalid"
-            elif limit is None:
-                status = "not specified"
-            elif limit.min_deg is None and limit.max_deg is None:
-                status = "no tolerance"
-            else:
-                lo = -math.inf if limit.min_deg is None else limit.min_deg - _SLACK_DEG
-                hi = math.inf if limit.max_deg is None else limit.max_deg + _SLACK_DEG
-                status = "in" if lo <= q.value_deg <= hi else "out"
-            checks.append(
-                SpecCheck(
-                    name, key, q.value_deg, q.sigma_deg,
-                    None if limit is None else limit.nominal_deg,
-                    None if limit is None else limit.min_deg,
-                    None if limit is None else limit.max_deg,
-                    status,
-                )
-            )
-        return checks
+        return [self._check_one(name, key, result.quantity(name, key)) for name, key in quantity_paths()]
+
+    def check_steering(self, result: SteeringResult) -> list[SpecCheck]:
+        """Every steering-sweep quantity of ``result`` (caster, SAI, … in display order) against this spec."""
+        if not isinstance(result, SteeringResult):
+            raise TypeError(f"check_steering needs a SteeringResult, got {type(result).__name__}")
+        return [self._check_one(name, key, result.quantity(name, key)) for name, key in steering_paths()]
+
+    def _check_one(self, name: str, key: str | None, q: Quantity) -> SpecCheck:
+        limit = self.limits.get((name, key))
+        if not q.valid:
+            status = "invalid"
+        elif limit is None:
+            status = "not specified"
+        elif limit.min_deg is None and limit.max_deg is None:
+            status = "no tolerance"
+        else:
+            lo = -math.inf if limit.min_deg is None else limit.min_deg - _SLACK_DEG
+            hi = math.inf if limit.max_deg is None else limit.max_deg + _SLACK_DEG
+            status = "in" if lo <= q.value_deg <= hi else "out"
+        return SpecCheck(
+            name, key, q.value_deg, q.sigma_deg,
+            None if limit is None else limit.nominal_deg,
+            None if limit is None else limit.min_deg,
+            None if limit is None else limit.max_deg,
+            status,
+        )
 
 
 def _parse_limit(entry: Any, where: str, fail: Any) -> Limit:

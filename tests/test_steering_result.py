@@ -1,0 +1,85 @@
+"""The steering sweep's results (toecan.steeringresult) and their check against a spec (issue 15)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+
+from toecan.alignment import Quantity
+from toecan.spec import SpecError, VehicleSpec
+from toecan.steeringresult import SteeringResult, steering_paths
+
+
+def q(value: float, sigma: float = 0.03, valid: bool = True) -> Quantity:
+    return Quantity(value, sigma, valid)
+
+
+def example(**kw: object) -> SteeringResult:
+    return SteeringResult.from_wheels(
+        {"FL": q(5.5, 0.03), "FR": q(6.9, 0.04)}, {"FL": q(13.1, 0.05), "FR": q(12.9, 0.05)},
+        {"FL": q(-0.5, 0.01), "FR": q(-0.4, 0.02)},
+        toe_out_on_turns={"left": q(18.4), "right": q(18.7)}, toot_inner_deg=20.0, sweep_deg=20.0, **kw)
+
+
+def test_included_angle_and_cross_values_by_hand() -> None:
+    r = example()
+    assert r.value("included_angle_deg", "FL") == pytest.approx(13.1 - 0.5)
+    assert r.quantity("included_angle_deg", "FR").sigma_deg == pytest.approx(math.hypot(0.05, 0.02))
+    assert r.value("cross_caster_deg") == pytest.approx(5.5 - 6.9)
+    assert r.quantity("cross_caster_deg").sigma_deg == pytest.approx(0.05)  # √(0.03² + 0.04²)
+    assert r.value("cross_sai_deg") == pytest.approx(0.2)
+
+
+def test_an_invalid_input_makes_what_depends_on_it_invalid_and_nan() -> None:
+    r = SteeringResult.from_wheels({"FL": q(5.5), "FR": q(math.nan, valid=False)}, {"FL": q(13.0), "FR": q(13.0)},
+                                   {"FL": q(-0.5), "FR": q(-0.5)})
+    assert r.quantity("caster_deg", "FL").valid and not r.quantity("caster_deg", "FR").valid
+    assert not r.quantity("cross_caster_deg").valid and math.isnan(r.value("cross_caster_deg"))
+    assert r.quantity("cross_sai_deg").valid
+    assert not any(r.quantity("toe_out_on_turns_deg", t).valid for t in ("left", "right"))  # not measured
+    assert not SteeringResult.missing().any_valid
+
+
+def test_json_has_values_sigma_and_valid_like_the_alignment_result_and_round_trips() -> None:
+    r = example(method="camber-change")
+    d = json.loads(json.dumps(r.to_dict()))
+    assert set(d["caster_deg"]) == {"FL", "FR"} and d["sigma"]["caster_deg"]["FR"] == 0.04
+    assert d["valid"]["included_angle_deg"] == {"FL": True, "FR": True}
+    back = SteeringResult.from_dict(d, r.meta())
+    assert [x for _, _, x in back.items()] == [x for _, _, x in r.items()]
+    assert (back.method, back.sweep_deg, back.toot_inner_deg) == ("camber-change", 20.0, 20.0)
+    d["valid"]["sai_deg"]["FL"] = "yes"
+    with pytest.raises(ValueError, match="valid.sai_deg.FL must be true or false"):
+        SteeringResult.from_dict(d)
+
+
+def test_the_demo_spec_judges_caster_cross_caster_sai_and_toe_out_on_turns() -> None:
+    checks = {c.path: c for c in VehicleSpec.load("demo").check_steering(example())}
+    assert [c for c in checks] == [n if k is None else f"{n}.{k}" for n, k in steering_paths()]
+    assert checks["caster_deg.FL"].status == "in"  # 5.9 ± 0.75
+    assert checks["caster_deg.FR"].status == "out"
+    assert (checks["caster_deg.FR"].min_deg, checks["caster_deg.FR"].max_deg) == (5.9 - 0.75, 5.9 + 0.75)
+    assert checks["cross_caster_deg"].status == "out"  # -1.4 beyond ± 0.75
+    assert checks["included_angle_deg.FL"].status == "not specified"
+    assert checks["toe_out_on_turns_deg.left"].status == "in" and checks["toe_out_on_turns_deg.left"].nominal_deg == 18.51
+    assert checks["caster_deg.FL"].label == "Caster FL"
+    assert checks["toe_out_on_turns_deg.right"].label == "Toe-out on turns (outer wheel), right turn"
+
+
+def test_steering_entries_in_a_spec_file_are_checked_like_the_others() -> None:
+    base = {"format": "toecan-spec/1", "name": "x", "source": "y"}
+    spec = VehicleSpec.from_dict({**base, "values": {"caster_deg": {"FL": {"nominal_deg": 6.0, "tolerance_deg": 0.5}},
+                                                     "toe_out_on_turns_deg": {"left": {"min_deg": 18.0}}}})
+    assert VehicleSpec.from_dict(spec.to_dict()) == spec
+    checks = {c.path: c.status for c in spec.check_steering(example())}
+    assert checks["caster_deg.FL"] == "in" and checks["caster_deg.FR"] == "not specified"
+    assert checks["toe_out_on_turns_deg.left"] == "in" and checks["toe_out_on_turns_deg.right"] == "not specified"
+    with pytest.raises(SpecError, match="values.caster_deg.RL: unknown key; allowed: FL, FR, front"):
+        VehicleSpec.from_dict({**base, "values": {"caster_deg": {"RL": {"nominal_deg": 6.0}}}})
+    with pytest.raises(SpecError, match="given for the axle and for a wheel"):
+        VehicleSpec.from_dict({**base, "values": {"sai_deg": {"front": {"nominal_deg": 13},
+                                                              "FL": {"nominal_deg": 13}}}})
+    with pytest.raises(TypeError, match="needs a SteeringResult"):
+        spec.check_steering(object())  # type: ignore[arg-type]
