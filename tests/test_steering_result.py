@@ -83,3 +83,44 @@ def test_steering_entries_in_a_spec_file_are_checked_like_the_others() -> None:
                                                               "FL": {"nominal_deg": 13}}}})
     with pytest.raises(TypeError, match="needs a SteeringResult"):
         spec.check_steering(object())  # type: ignore[arg-type]
+
+
+# ------------------------------------------------------------------ in the reports
+def _report(**kw: object) -> object:
+    from toecan.alignment import truth_result
+    from toecan.report import AlignmentReport
+
+    camber = {"FL": -0.5, "FR": -0.5, "RL": -1.0, "RR": -1.0}
+    toe = {"FL": 0.05, "FR": 0.05, "RL": 0.10, "RR": 0.10}
+    truth_steering = SteeringResult.from_wheels({"FL": q(5.5, 0), "FR": q(6.9, 0)}, {"FL": q(13.1, 0), "FR": q(12.9, 0)},
+                                                {"FL": q(-0.5, 0), "FR": q(-0.4, 0)})
+    return AlignmentReport(truth_result(toe, camber), spec=VehicleSpec.load("demo"), truth=truth_result(toe, camber),
+                           steering=example(), steering_truth=truth_steering, **kw)  # type: ignore[arg-type]
+
+
+def test_reports_carry_caster_sai_and_included_angle_beside_the_other_quantities() -> None:
+    import xml.etree.ElementTree as ET
+
+    from toecan.report import AlignmentReport
+
+    rep = _report()
+    data = json.loads(rep.to_json())  # type: ignore[attr-defined]
+    m = data["measured"]
+    assert m["caster_deg"] == {"FL": 5.5, "FR": 6.9} and m["sigma"]["caster_deg"]["FR"] == 0.04
+    assert m["valid"]["included_angle_deg"] == {"FL": True, "FR": True} and "toe_deg" in m["valid"]
+    assert m["included_angle_deg"]["FL"] == pytest.approx(12.6)
+    assert data["truth"]["caster_deg"] == {"FL": 5.5, "FR": 6.9}
+    assert data["steering"] == {"method": "direct-axis", "sweep_deg": 20.0, "toot_inner_deg": 20.0}
+    statuses = {c["quantity"]: c["status"] for c in data["checks"]["after"]}
+    assert statuses["caster_deg.FR"] == "out" and statuses["cross_caster_deg"] == "out"
+    assert data["verdict"]["after"]["status"] == "out"  # caster FR out of 5.9 ± 0.75
+    back = AlignmentReport.from_json(rep.to_json())  # type: ignore[attr-defined]
+    assert back.steering is not None and back.steering.value("caster_deg", "FR") == 6.9
+    assert back.to_dict()["checks"] == data["checks"]
+    text = rep.to_text(colour=False)  # type: ignore[attr-defined]
+    line = next(ln for ln in text.splitlines() if ln.startswith("Caster FR "))
+    assert "+6.90" in line and "OUT" in line and "+5.900°" in line  # value, status, truth
+    page = rep.to_html()  # type: ignore[attr-defined]
+    ids = {e.get("id"): e for e in ET.fromstring(page).iter() if e.get("id")}
+    assert ids["after-caster-FR"].get("data-status") == "out" and "caster +6.90" in (ids["after-caster-FR"].text or "")
+    assert ids["after-sai-FL"].get("data-status") == "in"

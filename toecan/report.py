@@ -5,6 +5,11 @@ JSON contract), optionally the result before adjustment, the vehicle truth
 (simulations) and the specification, and checks both results against it
 (:meth:`toecan.spec.VehicleSpec.check`). Without a specification every value
 is "not specified". Nothing here computes alignment: it only formats results.
+A steering sweep's results (``toecan.steeringresult.SteeringResult``: caster,
+SAI, included angle, cross caster/SAI, toe-out on turns) join them when given:
+in ``measured`` (and ``truth``/``before``) beside the other quantities, with
+their ``sigma`` and ``valid``, in the checks, the tables and the top view
+(caster and SAI beside each front wheel).
 
 The report leads with the verdict (in / out of tolerance / incomplete, before
 and after), the vehicle and the job (:class:`Job`: make, model, VIN or
@@ -48,6 +53,7 @@ from toecan.alignment import (
     toe_mm,
 )
 from toecan.spec import SpecCheck, VehicleSpec
+from toecan.steeringresult import STEERING_LABELS, SteeringResult
 
 __all__ = ["REPORT_FORMAT", "UNITS", "DRAW_FACTOR", "DRAW_CLAMP_DEG", "STATUS_COLOURS", "VALUE_DECIMALS_JSON",
            "Job", "AlignmentReport", "result_json"]
@@ -248,10 +254,17 @@ class AlignmentReport:
         truth: AlignmentResult | None = None,
         meta: Mapping[str, Any] | None = None,
         job: Job | Mapping[str, Any] | None = None,
+        steering: SteeringResult | None = None,
+        steering_before: SteeringResult | None = None,
+        steering_truth: SteeringResult | None = None,
     ) -> None:
         for name, value, required in (("after", after, True), ("before", before, False), ("truth", truth, False)):
             if (value is not None or required) and not isinstance(value, AlignmentResult):
                 raise TypeError(f"AlignmentReport {name} must be an AlignmentResult, got {type(value).__name__}")
+        for name, value in (("steering", steering), ("steering_before", steering_before),
+                            ("steering_truth", steering_truth)):
+            if value is not None and not isinstance(value, SteeringResult):
+                raise TypeError(f"AlignmentReport {name} must be a SteeringResult, got {type(value).__name__}")
         if spec is not None and not isinstance(spec, VehicleSpec):
             raise TypeError(f"AlignmentReport spec must be a VehicleSpec, got {type(spec).__name__}")
         meta = dict(meta or {})
@@ -272,9 +285,16 @@ class AlignmentReport:
         self.before = before
         self.truth = truth
         self.meta = meta
+        self.steering = steering
+        self.steering_before = steering_before if before is not None else None
+        self.steering_truth = steering_truth
         checker = spec if spec is not None else _NO_SPEC
         self.checks_after: list[SpecCheck] = checker.check(after)
+        if steering is not None:
+            self.checks_after += checker.check_steering(steering)
         self.checks_before: list[SpecCheck] | None = checker.check(before) if before is not None else None
+        if self.checks_before is not None and self.steering_before is not None:
+            self.checks_before += checker.check_steering(self.steering_before)
 
     # --- JSON ------------------------------------------------------------------------------------
 
@@ -289,22 +309,25 @@ class AlignmentReport:
                 out[c.status] = out.get(c.status, 0) + 1
             return out
 
-        return {
+        out = {
             "format": REPORT_FORMAT,
             "verdict": {"after": self.verdict("after"),
                         "before": self.verdict("before") if self.checks_before is not None else None},
             "job": self.job.to_dict(),
             "meta": self.meta,
             "spec": self.spec.to_dict() if self.spec is not None else None,
-            "measured": _rounded(self.after.to_dict()),
-            "truth": _rounded(self.truth.to_dict()) if self.truth is not None else None,
-            "before": _rounded(self.before.to_dict()) if self.before is not None else None,
+            "measured": _rounded(_merged(self.after, self.steering)),
+            "truth": _rounded(_merged(self.truth, self.steering_truth)) if self.truth is not None else None,
+            "before": _rounded(_merged(self.before, self.steering_before)) if self.before is not None else None,
             "checks": {
                 "after": [_rounded(c.to_dict()) for c in self.checks_after],
                 "before": None if self.checks_before is None else [_rounded(c.to_dict()) for c in self.checks_before],
             },
             "summary": {"after": summary(self.checks_after), "before": summary(self.checks_before)},
         }
+        if self.steering is not None:
+            out["steering"] = _rounded(self.steering.meta())
+        return out
 
     def verdict(self, which: str = "after") -> dict[str, Any]:
         """The overall verdict of one result: ``status`` (in, out, incomplete, not judged), ``text``, counts.
@@ -350,6 +373,15 @@ class AlignmentReport:
             except ValueError as exc:
                 raise ValueError(f"toecan report {key!r}: {exc}") from None
 
+        def steering(key: str) -> SteeringResult | None:
+            part = data.get(key)
+            if not isinstance(part, Mapping) or "caster_deg" not in part:
+                return None
+            try:
+                return SteeringResult.from_dict(part, data.get("steering"))
+            except ValueError as exc:
+                raise ValueError(f"toecan report {key!r}: {exc}") from None
+
         spec = data.get("spec")
         after = result("measured")
         assert after is not None
@@ -360,6 +392,9 @@ class AlignmentReport:
             truth=result("truth"),
             meta=data.get("meta") or {},
             job=data.get("job"),
+            steering=steering("measured"),
+            steering_before=steering("before"),
+            steering_truth=steering("truth"),
         )
 
     @classmethod
@@ -453,9 +488,16 @@ class AlignmentReport:
             skip.add(j if centre_specified and not thrust_specified else i)
         return [i for i in range(len(self.checks_after)) if i not in skip]
 
+    def _truth_value(self, c: SpecCheck) -> float:
+        if c.name in STEERING_LABELS:
+            return self.steering_truth.value(c.name, c.key) if self.steering_truth is not None else math.nan
+        assert self.truth is not None
+        return self.truth.quantity(c.name, c.key).value_deg
+
     def _rows(self, units: str, d_mm: float | None) -> list[dict[str, tuple[str, str | None]]]:
         """Table cells (text, status for colouring) per quantity shown."""
         rows = []
+        before = {c.path: c for c in self.checks_before} if self.checks_before is not None else {}
         for i in self._shown():
             c = self.checks_after[i]
             row: dict[str, tuple[str, str | None]] = {
@@ -467,12 +509,16 @@ class AlignmentReport:
                 "after_status": (_STATUS_TEXT[c.status], c.status),
             }
             if self.checks_before is not None:
-                b = self.checks_before[i]
-                row["before"] = (self._fmt(b.name, b.value_deg, units, d_mm, sigma_deg=b.sigma_deg), b.status)
-                row["before_status"] = (_STATUS_TEXT[b.status], b.status)
+                b = before.get(c.path)
+                if b is None:  # a steering value measured after but not before
+                    row["before"], row["before_status"] = ("", None), ("", None)
+                else:
+                    row["before"] = (self._fmt(b.name, b.value_deg, units, d_mm, sigma_deg=b.sigma_deg), b.status)
+                    row["before_status"] = (_STATUS_TEXT[b.status], b.status)
             if self.truth is not None:
-                row["truth"] = (self._fmt(c.name, self.truth.quantity(c.name, c.key).value_deg, units, d_mm,
-                                          sigma_deg=c.sigma_deg), None)
+                truth = self._truth_value(c)
+                row["truth"] = ("" if math.isnan(truth) and c.name in STEERING_LABELS else
+                                self._fmt(c.name, truth, units, d_mm, sigma_deg=c.sigma_deg), None)
             rows.append(row)
         return rows
 
@@ -694,6 +740,20 @@ class AlignmentReport:
         )
 
 
+def _merged(result: AlignmentResult | None, steering: SteeringResult | None) -> dict[str, Any]:
+    """A result's JSON with the steering sweep's quantities beside its own (sigma and valid merged)."""
+    assert result is not None
+    out = result.to_dict()
+    if steering is not None:
+        extra = steering.to_dict()
+        for part in ("sigma", "valid"):
+            out[part] = {**out[part], **extra.pop(part)}
+        sigma, valid = out.pop("sigma"), out.pop("valid")
+        out.update(extra)
+        out["sigma"], out["valid"] = sigma, valid
+    return out
+
+
 def _meta_html(value: Any) -> str:
     """``meta`` as HTML tables: a mapping of mappings as a grid, other mappings as key/value rows."""
     cols = _grid(value)
@@ -800,6 +860,13 @@ def _top_view(checks: Mapping[str, SpecCheck], which: str, units: str, d_mm: flo
             parts.append(text(tx, y - 22, toe_txt, toe_status, anchor, ident=f"toe-{w}"))
             cam_txt = fmt('camber_deg', cam.value_deg, units, d_mm, sigma_deg=cam.sigma_deg)
             parts.append(text(tx, y - 6, f"camber {cam_txt}", cam.status, anchor, size=12, ident=f"camber-text-{w}"))
+        caster = checks.get(f"caster_deg.{w}")
+        if caster is not None:  # the steering sweep's caster and SAI below the front wheel's values
+            sai = checks[f"sai_deg.{w}"]
+            c_txt = fmt("caster_deg", caster.value_deg, units, d_mm, sigma_deg=caster.sigma_deg)
+            s_txt = fmt("sai_deg", sai.value_deg, units, d_mm, sigma_deg=sai.sigma_deg)
+            parts.append(text(tx, y + 26, f"caster {c_txt}", caster.status, anchor, size=12, ident=f"caster-{w}"))
+            parts.append(text(tx, y + 42, f"SAI {s_txt}", sai.status, anchor, size=12, ident=f"sai-{w}"))
 
     # Per axle: total toe and cross camber in the middle.
     for a, y in y_axle.items():
