@@ -125,7 +125,7 @@ MASTER_CONTRACT = [
     *[(0x3027, i, REAL32, "ro", False, 0, None, "deg") for i in (2, 3, 4)],
     (0x3027, 5, UNSIGNED8, "ro", False, 0, None, None),
     (0x3027, 6, UNSIGNED8, "rw", False, 10, None, "deg"),
-    (0x3027, 7, UNSIGNED8, "ro", False, 1, None, None),
+    (0x3027, 7, UNSIGNED8, "ro", False, 2, None, None),
     (0x3027, 8, UNSIGNED8, "ro", False, 0, None, None),
 ]
 MASTER_TPDO1 = [(0x2000, i, 16) for i in (1, 2, 3, 4)]

@@ -43,13 +43,13 @@ def test_an_invalid_input_makes_what_depends_on_it_invalid_and_nan() -> None:
 
 
 def test_json_has_values_sigma_and_valid_like_the_alignment_result_and_round_trips() -> None:
-    r = example(method="camber-change")
+    r = example(method="direct")
     d = json.loads(json.dumps(r.to_dict()))
     assert set(d["caster_deg"]) == {"FL", "FR"} and d["sigma"]["caster_deg"]["FR"] == 0.04
     assert d["valid"]["included_angle_deg"] == {"FL": True, "FR": True}
     back = SteeringResult.from_dict(d, r.meta())
     assert [x for _, _, x in back.items()] == [x for _, _, x in r.items()]
-    assert (back.method, back.sweep_deg, back.toot_inner_deg) == ("camber-change", 20.0, 20.0)
+    assert (back.method, back.sweep_deg, back.toot_inner_deg) == ("direct", 20.0, 20.0)
     d["valid"]["sai_deg"]["FL"] = "yes"
     with pytest.raises(ValueError, match="valid.sai_deg.FL must be true or false"):
         SteeringResult.from_dict(d)
@@ -110,7 +110,7 @@ def test_reports_carry_caster_sai_and_included_angle_beside_the_other_quantities
     assert m["valid"]["included_angle_deg"] == {"FL": True, "FR": True} and "toe_deg" in m["valid"]
     assert m["included_angle_deg"]["FL"] == pytest.approx(12.6)
     assert data["truth"]["caster_deg"] == {"FL": 5.5, "FR": 6.9}
-    assert data["steering"] == {"method": "direct-axis", "sweep_deg": 20.0, "toot_inner_deg": 20.0}
+    assert data["steering"] == {"method": "camber_change", "sweep_deg": 20.0, "toot_inner_deg": 20.0}
     statuses = {c["quantity"]: c["status"] for c in data["checks"]["after"]}
     assert statuses["caster_deg.FR"] == "out" and statuses["cross_caster_deg"] == "out"
     assert data["verdict"]["after"]["status"] == "out"  # caster FR out of 5.9 ± 0.75

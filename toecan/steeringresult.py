@@ -102,13 +102,13 @@ class SteeringResult:
 
     ``quantities`` maps each name to a ``Quantity`` (scalars) or to
     ``{key: Quantity}``. ``method`` names the estimator of caster and SAI
-    (``"direct-axis"`` or ``"camber-change"``); ``sweep_deg`` the sweep's
+    (``"direct"`` or ``"camber_change"``, ``toecan.steering``); ``sweep_deg`` the sweep's
     angle each way; ``toot_inner_deg`` the inner wheel's angle of the
     toe-out-on-turns values (NaN when not measured).
     """
 
     quantities: Mapping[str, Any] = field(repr=False)
-    method: str = "direct-axis"
+    method: str = "camber_change"
     sweep_deg: float = 10.0
     toot_inner_deg: float = math.nan
 
@@ -131,7 +131,7 @@ class SteeringResult:
         *,
         toe_out_on_turns: Mapping[str, Quantity] | None = None,
         toot_inner_deg: float = math.nan,
-        method: str = "direct-axis",
+        method: str = "camber_change",
         sweep_deg: float = 10.0,
     ) -> SteeringResult:
         """Per front wheel caster, SAI and camber (centre pose) → every result with its 1σ and validity.
@@ -243,6 +243,6 @@ class SteeringResult:
             raise ValueError(f"steering result: missing or malformed {exc}") from None
         m = dict(meta or {})
         inner = m.get("toot_inner_deg")
-        return cls(MappingProxyType(q), method=str(m.get("method", "direct-axis")),
+        return cls(MappingProxyType(q), method=str(m.get("method", "camber_change")),
                    sweep_deg=float(m.get("sweep_deg", 10.0)),
                    toot_inner_deg=math.nan if inner is None else float(inner))

@@ -274,6 +274,17 @@ class WheelEstimator:
             self._ref_derived = d
         return d[4], d[5], d[6]
 
+    def instant_heading_deg(self, rows: Rot9) -> float:
+        """The heading of one orientation (eq. 1 rows) against the reference, deg; NaN without a reference.
+
+        No averaging and no drift correction: a live steer angle while the wheel moves (the caster sweep's
+        "stop, you are there"), never a reading.
+        """
+        if self.R_ref is None or self.up_G0 is None or self._ref_window is None:
+            return math.nan
+        plane, _, _ = self._reference_derived()
+        return float(plane.heading_deg(rows))
+
     def _raw_reading(self, drift_correction: bool | None = None, use_prior: bool = True) -> WheelReading:
         correct = self.drift_correction if drift_correction is None else bool(drift_correction)
         if self.R_ref is None or self.t_ref_s is None or self._ref_window is None or self.up_G0 is None:

@@ -40,13 +40,15 @@ Threads:
   it); different nodes proceed in parallel.
 """
 
-from .config import CalibrationPlan, MasterConfig
+from .caster import CasterResult, SweepPose, SweepState
+from .config import CalibrationPlan, CasterPlan, MasterConfig
 from .core import AlignmentMaster, MasterStats, NodeInfo
 from .device import MasterDevice
 from .errors import (
     CaptureNotStillError,
     ConfigError,
     ImuFaultError,
+    NotCentredError,
     MasterError,
     MeasurementError,
     NodeLostError,
@@ -78,6 +80,10 @@ __all__ = [
     "PromptTimeoutError",
     "MasterConfig",
     "CalibrationPlan",
+    "CasterPlan",
+    "CasterResult",
+    "SweepPose",
+    "SweepState",
     "MasterStats",
     "NodeInfo",
     "EventKind",
@@ -117,4 +123,5 @@ __all__ = [
     "StepOrderError",
     "MeasurementError",
     "ImuFaultError",
+    "NotCentredError",
 ]

@@ -18,7 +18,7 @@ from toecan.protocol import DEFAULT_NODE_IDS, NUM_POSES, WHEELS
 
 from .errors import ConfigError
 
-__all__ = ["CalibrationPlan", "MasterConfig"]
+__all__ = ["CalibrationPlan", "CasterPlan", "MasterConfig"]
 
 
 def _positive(name: str, value: float, allow_zero: bool = False) -> float:
@@ -85,6 +85,57 @@ class CalibrationPlan:
 
 
 @dataclass(frozen=True)
+class CasterPlan:
+    """How the caster sweep is run (``toecan.master.caster``); angles in degrees.
+
+    ``sweep_deg``: the steering turn each way, measured live at the wheel on
+    the turning side (10: caster and SAI; 20: also toe-out on turns, at
+    ``toot_deg``); ``lock_heads``: the heads are locked to their clamps for the
+    sweep, so the sensor follows the knuckle's whole rotation (the product
+    prescribes it: a pendulum head hides the rotation about the spindle);
+    ``method``: the estimator of caster and SAI ("direct": the steering axis
+    from the gyro's relative rotations between the poses; "camber_change",
+    the one toecan ships: the poses from gravity's roll and pitch and the
+    gyro's heading, SAE 850219; ``toecan.steering``).
+    Limits: "stop, you are there" within ``stop_window_deg`` of the target; a
+    turn more than ``max_short_deg`` short of ``sweep_deg`` is too small; the
+    sweep's end pose more than ``centre_limit_deg`` from its start is not back
+    at centre; a rear sensor whose heading or camber changed by more than
+    ``rear_limit_deg`` (or 4σ of the change, if larger) moved: the vehicle
+    rolled. ``feedback_s``: how often the live steer angle is looked at.
+    """
+
+    sweep_deg: float = 10.0
+    lock_heads: bool = True
+    method: Literal["direct", "camber_change"] = "camber_change"
+    stop_window_deg: float = 0.3
+    max_short_deg: float = 1.5
+    centre_limit_deg: float = 0.5
+    rear_limit_deg: float = 0.05
+    toot_deg: float = 20.0
+    feedback_s: float = 0.1
+
+    def __post_init__(self) -> None:
+        sweep = _positive("sweep_deg", self.sweep_deg)
+        if not 5.0 <= sweep <= 25.0:
+            raise ConfigError(f"sweep_deg must be 5..25° (0x3027 sub6), got {self.sweep_deg!r}")
+        if self.method not in ("direct", "camber_change"):
+            raise ConfigError(f"method must be 'direct' or 'camber_change', got {self.method!r}")
+        if not isinstance(self.lock_heads, bool):
+            raise ConfigError(f"lock_heads must be true or false, got {self.lock_heads!r}")
+        for name in ("stop_window_deg", "max_short_deg", "centre_limit_deg", "rear_limit_deg", "toot_deg",
+                     "feedback_s"):
+            _positive(name, getattr(self, name))
+        if self.max_short_deg >= sweep:
+            raise ConfigError(f"max_short_deg ({self.max_short_deg:g}°) must be below sweep_deg ({sweep:g}°)")
+
+    @property
+    def measures_toe_out_on_turns(self) -> bool:
+        """The sweep reaches the toe-out-on-turns angle (within ``max_short_deg``)."""
+        return self.sweep_deg >= self.toot_deg
+
+
+@dataclass(frozen=True)
 class MasterConfig:
     """Everything the master can be told; see each field's comment.
 
@@ -111,7 +162,7 @@ class MasterConfig:
       with the gyro's roll where that is better; the gyro's alone where there is no reference);
       ``reading_interval_s`` how often a live reading is published.
     Procedure:
-      ``calibration`` plan; limits ``max_residual_deg`` (sensor moved),
+      ``calibration`` plan; ``caster`` the caster sweep's plan; limits ``max_residual_deg`` (sensor moved),
       ``min_turn_deg`` (turn too small), ``max_platform_tilt_deg`` (platform
       out of level); ``fixture_dwell_s`` how long the sensors stay still in
       the fixture after the reference (drift estimation); ``step_timeout_s``
@@ -159,6 +210,7 @@ class MasterConfig:
     euler_noise_deg: float | None = None
     reading_interval_s: float = 0.1
     calibration: CalibrationPlan = field(default_factory=CalibrationPlan)
+    caster: CasterPlan = field(default_factory=CasterPlan)
     max_residual_deg: float = DEFAULT_MAX_RESIDUAL_DEG
     min_turn_deg: float = MIN_TURN_DEG
     max_platform_tilt_deg: float = 1.0
@@ -220,6 +272,8 @@ class MasterConfig:
             raise ConfigError(f"camber_source must be 'gyro', 'accel' or 'gravity', got {self.camber_source!r}")
         if not isinstance(self.calibration, CalibrationPlan):
             raise ConfigError(f"calibration must be a CalibrationPlan, got {type(self.calibration).__name__}")
+        if not isinstance(self.caster, CasterPlan):
+            raise ConfigError(f"caster must be a CasterPlan, got {type(self.caster).__name__}")
         if self.window_samples < 2:
             raise ConfigError(
                 f"window_s {self.window_s:g} s at {self.sample_rate_hz:g} Hz holds fewer than 2 samples"

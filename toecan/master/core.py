@@ -21,7 +21,8 @@ from toecan.emcy import guard_emcy_consumer
 from toecan.heartbeat import guard_heartbeat_consumer
 from toecan.protocol import EMCY_CODE_TEXT, NmtCommand
 
-from .config import CalibrationPlan, MasterConfig
+from .caster import CasterResult
+from .config import CalibrationPlan, CasterPlan, MasterConfig
 from .context import ProcedureContext
 from .errors import ConfigError, NodeNotFoundError
 from .events import EventKind, MasterEvent
@@ -425,6 +426,10 @@ class AlignmentMaster:
         """Step 5: the alignment, once all four wheels read valid."""
         return self._procedure.measure(timeout_s)
 
+    def caster(self, plan: CasterPlan | None = None) -> CasterResult:
+        """Step 6: the caster sweep of the front wheels (caster, SAI, included angle, toe-out on turns at 20°)."""
+        return self._procedure.caster(plan)
+
     def abort(self, reason: str = "aborted") -> bool:
         """Stop the running procedure step from any thread: it raises ``ProcedureAborted`` within about
         0.25 s while it waits for the sensors (see ``Procedure.abort``). False when no step is running."""
@@ -434,8 +439,10 @@ class AlignmentMaster:
         """Wheels whose sensor holds no valid stored calibration."""
         return tuple(w for w in WHEELS if self._engine.tracks[w].frame is None)
 
-    def run_procedure(self, calibrate: bool | None = None, runout: bool = True) -> ProcedureResult:
-        """All steps in order. ``calibrate=None`` calibrates only sensors without a stored calibration."""
+    def run_procedure(self, calibrate: bool | None = None, runout: bool = True,
+                      caster: bool | CasterPlan = False) -> ProcedureResult:
+        """All steps in order. ``calibrate=None`` calibrates only sensors without a stored calibration;
+        ``caster`` (True or a plan) adds the caster sweep after the measurement."""
         timings: dict[str, float] = {}
         cals: dict[str, CalibrationResult] = {}
         t = time.monotonic()
@@ -455,8 +462,13 @@ class AlignmentMaster:
         t = time.monotonic()
         reading = self._procedure.measure_reading()
         timings["measure"] = time.monotonic() - t
+        sweep = None
+        if caster is not False:
+            t = time.monotonic()
+            sweep = self.caster(caster if isinstance(caster, CasterPlan) else None)
+            timings["caster"] = time.monotonic() - t
         return ProcedureResult(MappingProxyType(cals), zero, MappingProxyType(ro), reading.result, reading,
-                               MappingProxyType(timings))
+                               MappingProxyType(timings), caster=sweep)
 
     # -- live readings and events ---------------------------------------------------------
 

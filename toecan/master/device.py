@@ -69,6 +69,7 @@ device never calls into the prompt source while holding it.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import queue
@@ -87,6 +88,7 @@ from canopen.objectdictionary import datatypes
 from canopen.sdo import SdoAbortedError
 
 from toecan.alignment import WHEELS, AlignmentResult
+from toecan.steeringresult import SteeringResult
 from toecan.commparams import check_sync_cob_id, check_tpdo_cob_id, count_sync
 from toecan.emcy import EmcyProducer
 from toecan.heartbeat import HeartbeatProducer
@@ -116,11 +118,19 @@ from toecan.protocol import (
     UncertaintySub,
     ValidityFlag,
     WheelStatusFlag,
+    CrossSub,
+    SteeringSub,
+    SteeringUncertaintySub,
+    SteeringValidityFlag,
+    SweepSub,
+    ToeOutOnTurnsSub,
     master_od,
     tpdo_mapping,
 )
 from toecan.sdoserver import SdoServer, decode_number, od_entry
 
+from .caster import METHOD_CODES
+from .config import CasterPlan
 from .errors import BusLostError, ConfigError, MasterError, ProcedureAborted
 from .events import EventKind, MasterEvent
 from .readings import LiveReading
@@ -130,6 +140,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "encode_results",
+    "encode_steering",
     "ResultSet",
     "CommandFailure",
     "CommandRefused",
@@ -148,7 +159,7 @@ _STRUCT_CODE = {
     datatypes.INTEGER32: "i", datatypes.UNSIGNED32: "I", datatypes.REAL32: "f",
 }
 _U32_MAX = 0xFFFFFFFF
-_TPDOS = (0, 1, 2)  # TPDO1..3 as offsets from 0x1800 / 0x1A00
+_TPDOS = (0, 1, 2, 3)  # TPDO1..4 as offsets from 0x1800 / 0x1A00
 # 0x3006:09..0C: refused samples per wheel; 0x3006:0D.. per reason, by the kind the ingest/readings name it
 _INVALID_SUB_WHEEL = {BusStatisticsSub.INVALID_FL + i: w for i, w in enumerate(WHEELS)}
 _REFUSED_KINDS: dict[int, frozenset[str]] = {
@@ -159,8 +170,12 @@ _REFUSED_KINDS: dict[int, frozenset[str]] = {
     BusStatisticsSub.BAD_STATUS: frozenset({"bad status"}),
     BusStatisticsSub.JUMPS: frozenset({"impossible jump", "jump held"}),
 }
+_STEERING_OBJECTS = frozenset((MasterObject.CASTER, MasterObject.SAI, MasterObject.INCLUDED_ANGLE, MasterObject.CROSS,
+                               MasterObject.TOE_OUT_ON_TURNS, MasterObject.STEERING_UNCERTAINTY,
+                               MasterObject.STEERING_VALIDITY))
 _RESULT_OBJECTS = frozenset((MasterObject.TOE, MasterObject.CAMBER, MasterObject.TOTALS, MasterObject.VALIDITY,
-                             MasterObject.RESULT_COUNTER, MasterObject.UNCERTAINTY, MasterObject.FRONT_TOE_THRUST))
+                             MasterObject.RESULT_COUNTER, MasterObject.UNCERTAINTY, MasterObject.FRONT_TOE_THRUST)
+                            ) | _STEERING_OBJECTS
 _STEP_CODES = {s.name.lower(): s for s in ProcedureStep if s is not ProcedureStep.NONE}
 _ASCII = str.maketrans({"°": " deg", "—": "-", "–": "-", "±": "+/-", "…": "...", "σ": "sigma", "×": "x", "·": "*",
                         "√": "sqrt", "≥": ">=", "≤": "<=", "’": "'", "“": '"', "”": '"'})
@@ -189,6 +204,7 @@ ERROR_CODES: Mapping[str, MasterErrorCode] = MappingProxyType({
     "not-still": MasterErrorCode.NOT_STILL,
     "measurement": MasterErrorCode.MEASUREMENT,
     "imu-fault": MasterErrorCode.IMU_FAULT,
+    "not-centred": MasterErrorCode.NOT_CENTRED,
     "node-lost": MasterErrorCode.NODE_LOST,
     "node-not-found": MasterErrorCode.NODE_NOT_FOUND,
     "sdo": MasterErrorCode.SDO,
@@ -247,6 +263,45 @@ def encode_results(result: AlignmentResult, measuring: bool = False) -> dict[tup
     if measuring:
         validity |= ValidityFlag.MEASURING
     out[(MasterObject.VALIDITY, 0)] = validity
+    return out
+
+
+def encode_steering(result: SteeringResult | None) -> dict[tuple[int, int], int]:
+    """The raw values of 0x3020–0x3026 for a caster sweep's results (None: every value not available).
+
+    An invalid value is −32768 and its validity bit (0x3026) clear, as are the 1σ of a missing value.
+    """
+    r = result if result is not None else SteeringResult.missing()
+    out: dict[tuple[int, int], int] = {}
+    validity = 0
+
+    def put(index: int, sub: int, usub: int, flag: SteeringValidityFlag, name: str, key: str | None) -> None:
+        nonlocal validity
+        q = r.quantity(name, key)
+        raw = _deg_raw(q.value_deg, q.valid)
+        out[(index, sub)] = raw
+        out[(MasterObject.STEERING_UNCERTAINTY, usub)] = _deg_raw(q.sigma_deg, raw != NOT_AVAILABLE)
+        if raw != NOT_AVAILABLE:
+            validity |= flag
+
+    for w, sub in (("FL", SteeringSub.FL), ("FR", SteeringSub.FR)):
+        put(MasterObject.CASTER, sub, SteeringUncertaintySub[f"CASTER_{w}"], SteeringValidityFlag[f"CASTER_{w}"],
+            "caster_deg", w)
+        put(MasterObject.SAI, sub, SteeringUncertaintySub[f"SAI_{w}"], SteeringValidityFlag[f"SAI_{w}"], "sai_deg", w)
+        put(MasterObject.INCLUDED_ANGLE, sub, SteeringUncertaintySub[f"INCLUDED_ANGLE_{w}"],
+            SteeringValidityFlag[f"INCLUDED_ANGLE_{w}"], "included_angle_deg", w)
+    put(MasterObject.CROSS, CrossSub.CASTER, SteeringUncertaintySub.CROSS_CASTER, SteeringValidityFlag.CROSS_CASTER,
+        "cross_caster_deg", None)
+    put(MasterObject.CROSS, CrossSub.SAI, SteeringUncertaintySub.CROSS_SAI, SteeringValidityFlag.CROSS_SAI,
+        "cross_sai_deg", None)
+    put(MasterObject.TOE_OUT_ON_TURNS, ToeOutOnTurnsSub.LEFT_TURN, SteeringUncertaintySub.TOE_OUT_ON_TURNS_LEFT,
+        SteeringValidityFlag.TOE_OUT_ON_TURNS_LEFT, "toe_out_on_turns_deg", "left")
+    put(MasterObject.TOE_OUT_ON_TURNS, ToeOutOnTurnsSub.RIGHT_TURN, SteeringUncertaintySub.TOE_OUT_ON_TURNS_RIGHT,
+        SteeringValidityFlag.TOE_OUT_ON_TURNS_RIGHT, "toe_out_on_turns_deg", "right")
+    out[(MasterObject.TOE_OUT_ON_TURNS, ToeOutOnTurnsSub.INNER)] = _deg_raw(
+        r.toot_inner_deg, bool(validity & (SteeringValidityFlag.TOE_OUT_ON_TURNS_LEFT
+                                           | SteeringValidityFlag.TOE_OUT_ON_TURNS_RIGHT)))
+    out[(MasterObject.STEERING_VALIDITY, 0)] = int(validity)
     return out
 
 
@@ -428,8 +483,9 @@ class MasterDevice:
         self._heartbeat = HeartbeatProducer(f"master device (node 0x{self.node_id:02X})")
         self._params: dict[tuple[int, int], int | float] = {}
         self._tpdo_structs = [self._tpdo_struct(n) for n in _TPDOS]
-        self._sync_counts = [0, 0, 0]
+        self._sync_counts = [0] * len(_TPDOS)
         self._encoded: tuple[dict[tuple[int, int], int], LiveReading] | None = None
+        self._steering: dict[tuple[int, int], int] = encode_steering(None)  # the last caster sweep's, 0x3020-0x3026
         self._empty = _empty_results()
         self._set = ResultSet(0, MappingProxyType({**self._empty, (MasterObject.RESULT_COUNTER, 0): 0}),
                               None, time.time(), False)
@@ -649,7 +705,7 @@ class MasterDevice:
     def _reset_communication_params(self) -> None:
         for key in [k for k in self._params if k[0] < 0x2000]:
             del self._params[key]
-        self._sync_counts = [0, 0, 0]
+        self._sync_counts = [0] * len(_TPDOS)
 
     def _tpdo_struct(self, n: int) -> tuple[struct.Struct, tuple[tuple[int, int], ...]]:
         mapping = tpdo_mapping(self.od, n + 1)
@@ -674,6 +730,7 @@ class MasterDevice:
                 self._params.pop((MasterObject.PROMPT, PromptSub.TIMEOUT), None)
                 self._wheel_selector = 0
                 self._encoded = None  # results: not available until the next live reading
+                self._steering = encode_steering(None)  # and the caster sweep's until the next sweep
                 self._sets.clear()
                 self._set = ResultSet(0, MappingProxyType({**self._empty, (MasterObject.RESULT_COUNTER, 0): 0}),
                                       None, time.time(), False)
@@ -702,7 +759,7 @@ class MasterDevice:
         """The NMT state changed (under the lock): canopen's view, heartbeat, TPDO counters, SDO transfers, SYNC."""
         self.node.nmt._state = int(new)  # keep canopen's view (node.nmt.state) in step, as the sensor node does
         if new == NmtState.OPERATIONAL:
-            self._sync_counts = [0, 0, 0]  # every n-th SYNC counted from entering OPERATIONAL
+            self._sync_counts = [0] * len(_TPDOS)  # every n-th SYNC counted from entering OPERATIONAL
         self._heartbeat.update(int(new))
         if new not in SDO_STATES:
             self.node.sdo.reset()  # a transfer open when the device stopped or reset is gone
@@ -741,11 +798,13 @@ class MasterDevice:
             s = self._set
             if index == MasterObject.RESULT_COUNTER:
                 return s.counter
-            if index == MasterObject.VALIDITY:
+            if index in (MasterObject.VALIDITY, MasterObject.STEERING_VALIDITY):
                 return s.raw[(index, 0)]
             return s.raw[(index, sub)] if sub else None
         if index == MasterObject.PROCEDURE:
             return self._read_procedure(sub)
+        if index == MasterObject.SWEEP and sub and sub != SweepSub.SWEEP_ANGLE:
+            return self._read_sweep(sub)
         if index == MasterObject.PROMPT:
             if sub in (PromptSub.TIMEOUT, 0):
                 return None
@@ -787,6 +846,10 @@ class MasterDevice:
             elif sub == ProcedureSub.WHEEL:
                 self._wheel_selector = int(value)
             return
+        if index == MasterObject.SWEEP and sub == SweepSub.SWEEP_ANGLE:
+            with self._lock:
+                self._params[(index, sub)] = int(value)  # the EDS limits (5..25) were checked
+            return
         if index == MasterObject.PROMPT:
             if sub == PromptSub.ACKNOWLEDGE:
                 prompts = self._prompts
@@ -815,7 +878,7 @@ class MasterDevice:
                 self._params[(index, 0)] = int(value)
                 self._start_heartbeat()
             return
-        if StdObject.TPDO1_COMM <= index <= StdObject.TPDO3_COMM:
+        if StdObject.TPDO1_COMM <= index <= StdObject.TPDO4_COMM:
             n = index - StdObject.TPDO1_COMM
             with self._lock:
                 if sub == 1:
@@ -840,6 +903,27 @@ class MasterDevice:
         return used
 
     # ================================================================ procedure control
+    def _read_sweep(self, sub: int) -> int | float:
+        """0x3027: the caster sweep as it runs (``toecan.master.caster.SweepState``)."""
+        st = self.master.procedure.sweep_state
+        if sub == SweepSub.PHASE:
+            return int(st.phase)
+        if sub == SweepSub.TARGET:
+            return float(st.target_deg)
+        if sub in (SweepSub.STEER_FL, SweepSub.STEER_FR):
+            return float(st.steer_deg["FL" if sub == SweepSub.STEER_FL else "FR"])
+        if sub == SweepSub.AT_TARGET:
+            return int(st.at_target)
+        if sub == SweepSub.METHOD:
+            return METHOD_CODES[self.caster_plan().method]
+        return int(st.counter)
+
+    def caster_plan(self) -> CasterPlan:
+        """The plan a CASTER command runs: the master's, with the sweep angle of 0x3027 sub6."""
+        plan = self.master.config.caster
+        angle = int(self._param(MasterObject.SWEEP, SweepSub.SWEEP_ANGLE))
+        return plan if angle == plan.sweep_deg else dataclasses.replace(plan, sweep_deg=float(angle))
+
     def _read_procedure(self, sub: int) -> int | str | None:
         err = self._error
         if sub == ProcedureSub.COMMAND:
@@ -905,7 +989,8 @@ class MasterDevice:
                     raise CommandRefused("the device is not started", SdoAbortCode.DEVICE_STATE)
                 sel = self._wheel_selector
                 wheels = None if sel == 0 or cmd in (ProcedureCommand.MEASURE, ProcedureCommand.FULL,
-                                                     ProcedureCommand.FULL_WITH_CALIBRATION) else (WHEELS[sel - 1],)
+                                                     ProcedureCommand.FULL_WITH_CALIBRATION,
+                                                     ProcedureCommand.CASTER) else (WHEELS[sel - 1],)
                 self._abort.clear()
                 self._forced_error = None
                 self._command = cmd
@@ -935,6 +1020,7 @@ class MasterDevice:
             ProcedureCommand.MOUNT: ("mount", lambda: m.mount(wheels)),
             ProcedureCommand.RUNOUT: ("runout", lambda: m.runout(wheels)),
             ProcedureCommand.MEASURE: ("measure", lambda: m.measure()),
+            ProcedureCommand.CASTER: ("caster", lambda: m.caster(self.caster_plan())),
         }
         if cmd in single:
             return [single[cmd]]
@@ -1001,6 +1087,8 @@ class MasterDevice:
             if ev.kind is EventKind.STEP_STARTED and step in _STEP_CODES:
                 self._step = _STEP_CODES[step]
                 self._prompts_in_step = 0
+                if step == "caster":  # the last sweep's results are not this vehicle's any more
+                    self._steering = encode_steering(None)
                 if step != "measure":
                     self._measuring = False
                 if not self._running:
@@ -1009,6 +1097,11 @@ class MasterDevice:
             elif ev.kind in (EventKind.STEP_DONE, EventKind.STEP_FAILED):
                 if ev.kind is EventKind.STEP_DONE and step == "measure":
                     self._measuring = True
+                last = self.master.procedure.last_caster
+                if ev.kind is EventKind.STEP_DONE and step == "caster" and last is not None:
+                    self._steering = encode_steering(last.steering)
+                    if not self._transmitting():
+                        self._latch(synced=False)
                 if not self._running:
                     self._foreign_step = None
                 self._progress_text = ev.message
@@ -1036,6 +1129,7 @@ class MasterDevice:
         expected = {
             ProcedureStep.CALIBRATE: 1 + len(self.master.config.calibration.turns_deg),
             ProcedureStep.ZERO: 1, ProcedureStep.MOUNT: 1, ProcedureStep.RUNOUT: 1,
+            ProcedureStep.CASTER: 6,  # brake, heads, left, right, centre, heads
         }.get(self._step, 0)
         frac = min(self._prompts_in_step / (expected + 1), 0.95)
         self._progress = max(self._progress, min(99, int(100 * (i + frac) / n)))
@@ -1055,7 +1149,7 @@ class MasterDevice:
     def _latch(self, synced: bool) -> ResultSet:
         raw, reading = self._encoded if self._encoded is not None else (self._empty, None)
         counter = (self._set.counter + 1) & 0xFF
-        values = dict(raw)
+        values = {**raw, **self._steering}
         if self._measuring:  # the master's state now, not when the reading was encoded
             values[(MasterObject.VALIDITY, 0)] |= ValidityFlag.MEASURING
         values[(MasterObject.RESULT_COUNTER, 0)] = counter

@@ -28,6 +28,7 @@ __all__ = [
     "StepOrderError",
     "MeasurementError",
     "ImuFaultError",
+    "NotCentredError",
 ]
 
 
@@ -179,3 +180,9 @@ class ImuFaultError(ProcedureError):
     """A sensor's status says IMU fault (bit 3) during a step: nothing it sends can be used until it clears."""
 
     code = "imu-fault"
+
+
+class NotCentredError(ProcedureError):
+    """The steering sweep did not come back to its centre pose (the front wheels' heading differs)."""
+
+    code = "not-centred"

@@ -45,6 +45,11 @@ class Action(str, enum.Enum):
     PLACE_IN_FIXTURE = "place-in-fixture"  # put it in the zeroing fixture (x parallel to the runway)
     MOUNT = "mount"  # clamp it on its wheel, pendulum head hanging free
     ROLL_WHEEL = "roll-wheel"  # roll the vehicle so the wheels turn by angle_deg (runout)
+    # the caster sweep (toecan.master.caster)
+    LOCK_BRAKE = "lock-brake"  # the brake pedal depressor: the wheels must not roll while they steer
+    LOCK_HEADS = "lock-heads"  # lock the sensor heads to their clamps (the head follows the knuckle)
+    STEER = "steer"  # turn the steering until the wheel of ``wheels`` is at angle_deg (+ = left), live-guided
+    UNLOCK_HEADS = "unlock-heads"  # the heads free again (pendulum)
 
 
 _TEXT = {
@@ -53,6 +58,10 @@ _TEXT = {
     Action.PLACE_IN_FIXTURE: "Put sensor(s) {w} in the zeroing fixture and let go",
     Action.MOUNT: "Clamp sensor(s) {w} on their wheels, pendulum heads hanging free",
     Action.ROLL_WHEEL: "Roll the vehicle so that the wheels turn by {a:.0f}°, then let it rest",
+    Action.LOCK_BRAKE: "Lock the brakes with the pedal depressor",
+    Action.LOCK_HEADS: "Lock sensor head(s) {w} to their clamps",
+    Action.STEER: "Turn the steering until {w} is at {a:.0f}° to the {d} (stop when told), and let go",
+    Action.UNLOCK_HEADS: "Unlock sensor head(s) {w} (pendulum free again)",
 }
 
 
@@ -73,6 +82,11 @@ class Instruction:
 
     @property
     def text(self) -> str:
+        if self.action is Action.STEER:
+            if self.angle_deg == 0:
+                return "Turn the steering back to straight ahead (stop when told), and let go"
+            return _TEXT[self.action].format(w=", ".join(self.wheels), a=abs(self.angle_deg),
+                                             d="left" if self.angle_deg > 0 else "right")
         direction = "counter-clockwise" if self.angle_deg > 0 else "clockwise"
         return _TEXT[self.action].format(w=", ".join(self.wheels), a=self.angle_deg, d=direction)
 
@@ -125,6 +139,11 @@ class TerminalOperator:
 
     def inform(self, message: str) -> None:
         self.output.write(f"    {message}\n")
+        self.output.flush()
+
+    def steer_feedback(self, text: str, at_target: bool) -> None:
+        """The caster sweep's live steer angle while the technician turns; "STOP" once at the target."""
+        self.output.write(f"    {'STOP: ' if at_target else ''}{text}\n")
         self.output.flush()
 
     def offer_retry(self, error: ProcedureError, what: str) -> bool:

@@ -36,6 +36,9 @@ Steps and what they need:
    180°, a reading: mean = value, half-difference = runout; from then on the
    readings are compensated at the wheels' new position.
 5. ``measure()`` — the first reading with all four wheels valid.
+6. ``caster(plan)`` — the caster sweep of the front wheels (brake lock, head
+   lock, live-guided turns, caster, SAI, included angle, toe-out on turns):
+   ``toecan.master.caster``.
 """
 
 from __future__ import annotations
@@ -80,7 +83,8 @@ from toecan.protocol import (
     pose_index,
 )
 
-from .config import CalibrationPlan
+from .caster import CasterResult, SweepState, run_sweep
+from .config import CalibrationPlan, CasterPlan
 from .context import ProcedureContext
 from .errors import (
     CaptureNotStillError,
@@ -204,6 +208,7 @@ class ProcedureResult:
     result: AlignmentResult
     reading: LiveReading
     timings_s: Mapping[str, float] = field(default_factory=dict)
+    caster: CasterResult | None = None  # the caster sweep, when it was asked for
 
 
 def _turn_between(e0: Iterable[float], e1: Iterable[float]) -> float:
@@ -263,6 +268,8 @@ class Procedure:
         self.last_zero: ZeroResult | None = None
         self.last_runout: dict[str, RunoutResult] = {}
         self.step: str | None = None
+        self.last_caster: CasterResult | None = None  # the last caster sweep's results (toecan.master.caster)
+        self.sweep_state = SweepState()  # the caster sweep as it runs (master object 0x3027)
         self._abort = threading.Event()  # set by abort() while a step runs; cleared when the next one begins
         self._abort_reason = ""
         self._step_lock = threading.Lock()
@@ -898,3 +905,8 @@ class Procedure:
         self._done("measure", t0)
         return r
 
+    # -- 6. caster ---------------------------------------------------------------------
+
+    def caster(self, plan: CasterPlan | None = None) -> CasterResult:
+        """The caster sweep of the front wheels (``toecan.master.caster``); all four mounted first."""
+        return self._run("caster", lambda: run_sweep(self, plan or self.ctx.config.caster))

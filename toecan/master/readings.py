@@ -398,6 +398,14 @@ class WheelTrack:
             self.estimator.window.full
         )
 
+    def heading_now_deg(self) -> float:
+        """The heading of the latest accepted sample (deg; NaN before a reference): the caster sweep's live
+        steer angle (``WheelEstimator.instant_heading_deg``), valid while the wheel moves."""
+        est = self.estimator
+        if est is None or self._prev is None or not self.referenced:
+            return math.nan
+        return est.instant_heading_deg(self._prev[1])
+
     def fresh(self, now_mono: float) -> bool:
         return self.last_arrival is not None and now_mono - self.last_arrival <= self.config.stale_s
 
