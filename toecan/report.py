@@ -261,10 +261,10 @@ class AlignmentReport:
         for name, value, required in (("after", after, True), ("before", before, False), ("truth", truth, False)):
             if (value is not None or required) and not isinstance(value, AlignmentResult):
                 raise TypeError(f"AlignmentReport {name} must be an AlignmentResult, got {type(value).__name__}")
-        for name, value in (("steering", steering), ("steering_before", steering_before),
-                            ("steering_truth", steering_truth)):
-            if value is not None and not isinstance(value, SteeringResult):
-                raise TypeError(f"AlignmentReport {name} must be a SteeringResult, got {type(value).__name__}")
+        for label, sweep in (("steering", steering), ("steering_before", steering_before),
+                             ("steering_truth", steering_truth)):
+            if sweep is not None and not isinstance(sweep, SteeringResult):
+                raise TypeError(f"AlignmentReport {label} must be a SteeringResult, got {type(sweep).__name__}")
         if spec is not None and not isinstance(spec, VehicleSpec):
             raise TypeError(f"AlignmentReport spec must be a VehicleSpec, got {type(spec).__name__}")
         meta = dict(meta or {})

@@ -41,13 +41,14 @@ import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
 from toecan.alignment import WHEELS, Quantity
 from toecan.calibration import quantisation_bias_deg
 from toecan.protocol import ACCEL_G_PER_LSB, EULER_DEG_PER_LSB, SweepPhase
+from toecan.steering import SteeringError, runway_G0, steering_axis, toe_out_on_turns
 from toecan.steeringresult import FRONT_WHEELS, SteeringResult
 
 from .config import CasterPlan
@@ -72,7 +73,7 @@ REAR_WHEELS = ("RL", "RR")
 #: The plan's method → 0x3027 sub7.
 METHOD_CODES: Mapping[str, int] = MappingProxyType({"direct": 1, "camber_change": 2})
 #: Inner wheel and sign of each turn: a left turn swings FL out to +sweep, a right turn FR to −sweep.
-_TURNS = (("left", "FL", +1.0), ("right", "FR", -1.0))
+_TURNS: tuple[tuple[Literal["left", "right"], str, float], ...] = (("left", "FL", +1.0), ("right", "FR", -1.0))
 
 
 @dataclass(frozen=True)
@@ -319,8 +320,6 @@ def _guide(proc: Procedure, plan: CasterPlan, wheels: tuple[str, ...], target: f
 def _estimate(proc: Procedure, plan: CasterPlan, poses: Mapping[str, list[SweepPose]],
               centre: Mapping[str, SweepPose]) -> tuple[SteeringResult, dict[str, Any]]:
     """Caster and SAI per front wheel (``toecan.steering``), then the derived results."""
-    from toecan.steering import SteeringError, runway_G0, steering_axis, toe_out_on_turns
-
     eng = proc.ctx.engine
     cfg = proc.ctx.config
     latest = eng.latest
