@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from toecan.calibration import sensor_frame
+from toecan.calibration import sensor_frame, sensor_frame_from_side_faces
 from toecan.geometry import T_phi, T_psi, T_theta, matrix_to_euler, rotation_about
 from toecan.steering import (
     METHODS,
@@ -28,6 +28,7 @@ from toecan.steering import (
     toe_out_on_turns,
 )
 
+I3 = np.eye(3)  # the zeroing pose: G0 is the gyro in the level fixture
 #: a gyro misaligned in its housing by ~1.2°: the housing frame S in G
 FRAME = sensor_frame(rotation_about([0.3, -0.5, 1.0], 1.2)[:, 2])
 
@@ -78,7 +79,7 @@ def test_january_formula_hand_values():
 @pytest.mark.parametrize("wheel", ["FL", "FR"])
 def test_exact_sweep_recovers_caster_and_sai(method, wheel):
     e, up = sweep(wheel, 5.9, 12.7, [0.0, 10.0, -10.0, 0.0])
-    ax = steering_axis(wheel, e, up, FRAME, FRAME.i, method=method)
+    ax = steering_axis(wheel, e, up, FRAME, I3, method=method)
     assert ax.caster_deg == pytest.approx(5.9, abs=1e-9)
     assert ax.sai_deg == pytest.approx(12.7, abs=1e-9)
     assert ax.method == method and ax.wheel == wheel and ax.n_poses == 4
@@ -94,21 +95,21 @@ def test_caster_is_referenced_to_the_thrust_line(method):
     """With a 0.4° thrust angle the axis is built in the thrust-line frame; the runway frame would mix
     SAI into caster by 0.4°·tan SAI ≈ 0.09°."""
     e, up = sweep("FL", 6.5, 13.5, [0.0, 20.0, -20.0], thrust=0.4, toe=0.0, camber=1.0)
-    right = steering_axis("FL", e, up, FRAME, FRAME.i, method=method, thrust_deg=0.4)
+    right = steering_axis("FL", e, up, FRAME, I3, method=method, thrust_deg=0.4)
     assert (right.caster_deg, right.sai_deg) == pytest.approx((6.5, 13.5), abs=1e-9)
-    wrong = steering_axis("FL", e, up, FRAME, FRAME.i, method=method, thrust_deg=0.0)
+    wrong = steering_axis("FL", e, up, FRAME, I3, method=method, thrust_deg=0.0)
     assert abs(wrong.caster_deg - 6.5) > 0.05
 
 
 def test_the_wrappers_name_their_method():
     e, up = sweep("FR", 4.0, 9.0, [0.0, -12.0, 12.0])
-    assert direct_axis("FR", e, up, FRAME, FRAME.i).method == "direct"
-    assert camber_change_axis("FR", e, up, FRAME, FRAME.i).method == "camber_change"
+    assert direct_axis("FR", e, up, FRAME, I3).method == "direct"
+    assert camber_change_axis("FR", e, up, FRAME, I3).method == "camber_change"
 
 
 def test_january_approximation_errs_where_the_fit_does_not():
     e, up = sweep("FL", 5.9, 12.7, [0.0, 10.0, -10.0], camber=-0.5)
-    ax = steering_axis("FL", e, up, FRAME, FRAME.i)
+    ax = steering_axis("FL", e, up, FRAME, I3)
     up_S = up @ FRAME.R_GS
     camber = np.degrees(np.arctan2(-up_S[:, 1], up_S[:, 2]))  # left wheel: top outward positive
     rise = np.degrees(np.arcsin(up_S[:, 0]))  # the locked head's x-axis above horizontal
@@ -133,16 +134,16 @@ def test_runway_and_thrust_frame():
 def test_free_pendulum_head_is_refused(method):
     e, up = sweep("FL", 5.9, 12.7, [0.0, 10.0, -10.0, 0.0], locked=False)
     with pytest.raises(SteeringError, match="not locked"):
-        steering_axis("FL", e, up, FRAME, FRAME.i, method=method)
+        steering_axis("FL", e, up, FRAME, I3, method=method)
     # what it would read: SAI ≈ 0 (the free head hides the rotation about the clamp)
-    hidden = steering_axis("FL", e, up, FRAME, FRAME.i, method=method, min_sai_deg=None, max_residual_deg=None)
+    hidden = steering_axis("FL", e, up, FRAME, I3, method=method, min_sai_deg=None, max_residual_deg=None)
     assert abs(hidden.sai_deg) < 0.5
 
 
 def test_turn_too_small():
     e, up = sweep("FL", 5.9, 12.7, [0.0, 10.0, -3.0])
     with pytest.raises(SteeringError, match="turn too small"):
-        steering_axis("FL", e, up, FRAME, FRAME.i)
+        steering_axis("FL", e, up, FRAME, I3)
 
 
 def test_a_moved_pose_is_refused():
@@ -151,27 +152,27 @@ def test_a_moved_pose_is_refused():
     up[3] = rotation_about(FRAME.j, 0.3) @ up[3]
     for method in METHODS:
         with pytest.raises(SteeringError, match="pose 3 is"):
-            steering_axis("FL", e, up, FRAME, FRAME.i, method=method)
+            steering_axis("FL", e, up, FRAME, I3, method=method)
 
 
 def test_bad_input():
     e, up = sweep("FL", 5.9, 12.7, [0.0, 10.0, -10.0])
     with pytest.raises(SteeringError, match="front wheels"):
-        steering_axis("RL", e, up, FRAME, FRAME.i)
+        steering_axis("RL", e, up, FRAME, I3)
     with pytest.raises(SteeringError, match="N ≥ 3"):
-        steering_axis("FL", e[:2], up[:2], FRAME, FRAME.i)
+        steering_axis("FL", e[:2], up[:2], FRAME, I3)
     with pytest.raises(SteeringError, match="one vertical per pose"):
-        steering_axis("FL", e, up[:2], FRAME, FRAME.i)
+        steering_axis("FL", e, up[:2], FRAME, I3)
     bad = e.copy()
     bad[1, 0] = np.nan
     with pytest.raises(SteeringError, match="not finite"):
-        steering_axis("FL", bad, up, FRAME, FRAME.i)
+        steering_axis("FL", bad, up, FRAME, I3)
     with pytest.raises(SteeringError, match="method"):
-        steering_axis("FL", e, up, FRAME, FRAME.i, method="laser")  # type: ignore[arg-type]
+        steering_axis("FL", e, up, FRAME, I3, method="laser")  # type: ignore[arg-type]
     with pytest.raises(SteeringError, match="gyro_scale_ppm"):
-        steering_axis("FL", e, up, FRAME, FRAME.i, gyro_scale_ppm=-1.0)
+        steering_axis("FL", e, up, FRAME, I3, gyro_scale_ppm=-1.0)
     with pytest.raises(SteeringError, match="euler_sem_deg"):
-        steering_axis("FL", e, up, FRAME, FRAME.i, euler_sem_deg=[0.1, 0.1])
+        steering_axis("FL", e, up, FRAME, I3, euler_sem_deg=[0.1, 0.1])
 
 
 @pytest.mark.parametrize("method", METHODS)
@@ -184,7 +185,7 @@ def test_sigma_is_honest_for_pose_noise(method):
     for _ in range(trials):
         e = e0 + rng.normal(0.0, s_e, e0.shape)
         up = up0 + rng.normal(0.0, s_a, up0.shape)
-        ax = steering_axis("FR", e, up, FRAME, FRAME.i, method=method, euler_sem_deg=s_e, accel_sem_g=s_a)
+        ax = steering_axis("FR", e, up, FRAME, I3, method=method, euler_sem_deg=s_e, accel_sem_g=s_a)
         inside.append(abs(ax.caster_deg - 5.9) <= 1.96 * ax.caster_sigma_deg)
         inside.append(abs(ax.sai_deg - 12.7) <= 1.96 * ax.sai_sigma_deg)
     assert 0.90 <= np.mean(inside) <= 0.99
@@ -196,26 +197,26 @@ def test_sigma_of_a_gyro_bias_matches_the_error_it_makes():
     from toecan.geometry import euler_to_matrix
     times = np.array([0.0, 6.0, 12.0, 18.0])
     e, up = sweep("FL", 5.9, 12.7, [0.0, 10.0, -10.0, 0.0])
-    base = direct_axis("FL", e, up, FRAME, FRAME.i)
-    stated = direct_axis("FL", e, up, FRAME, FRAME.i, pose_times_s=times, gyro_bias_sigma_deg_per_h=10.0)
+    base = direct_axis("FL", e, up, FRAME, I3)
+    stated = direct_axis("FL", e, up, FRAME, I3, pose_times_s=times, gyro_bias_sigma_deg_per_h=10.0)
     sq = np.zeros(2)
     for axis in range(3):
         drift = np.eye(3)[axis]  # 10°/h about one gyro axis
         e_b = np.array([matrix_to_euler(euler_to_matrix(*e[m]) @ rotation_about(drift, 10.0 * t / 3600.0))
                         for m, t in enumerate(times)])
-        got = direct_axis("FL", e_b, up, FRAME, FRAME.i, max_residual_deg=None)
+        got = direct_axis("FL", e_b, up, FRAME, I3, max_residual_deg=None)
         sq += np.array([got.caster_deg - base.caster_deg, got.sai_deg - base.sai_deg]) ** 2
     assert stated.caster_sigma_deg == pytest.approx(math.sqrt(sq[0]), rel=0.05)
     assert stated.sai_sigma_deg == pytest.approx(math.sqrt(sq[1]), rel=0.05)
-    cc = camber_change_axis("FL", e, up, FRAME, FRAME.i, pose_times_s=times, gyro_bias_sigma_deg_per_h=10.0)
+    cc = camber_change_axis("FL", e, up, FRAME, I3, pose_times_s=times, gyro_bias_sigma_deg_per_h=10.0)
     assert cc.caster_sigma_deg < stated.caster_sigma_deg / 10
 
 
 def test_included_angle_and_cross_values():
     e, up = sweep("FL", 6.0, 13.0, [0.0, 10.0, -10.0])
-    fl = steering_axis("FL", e, up, FRAME, FRAME.i, euler_sem_deg=0.001, accel_sem_g=1e-5)
+    fl = steering_axis("FL", e, up, FRAME, I3, euler_sem_deg=0.001, accel_sem_g=1e-5)
     e, up = sweep("FR", 5.5, 12.0, [0.0, -10.0, 10.0])
-    fr = steering_axis("FR", e, up, FRAME, FRAME.i, euler_sem_deg=0.001, accel_sem_g=1e-5)
+    fr = steering_axis("FR", e, up, FRAME, I3, euler_sem_deg=0.001, accel_sem_g=1e-5)
     value, sigma = included_angle(fl, -0.5, 0.01)
     assert value == pytest.approx(12.5) and sigma == pytest.approx(math.hypot(fl.sai_sigma_deg, 0.01))
     cc, cc_s = cross_caster(fl, fr)
@@ -241,3 +242,25 @@ def test_toe_out_on_turns():
         toe_out_on_turns("left", 12.0, 11.5, inner_sigma_deg=0.0, outer_sigma_deg=0.0)
     with pytest.raises(SteeringError, match="inner wheel must turn further"):
         toe_out_on_turns("left", 20.0, 21.0, inner_sigma_deg=0.0, outer_sigma_deg=0.0)
+
+
+def test_the_housing_x_axis_about_k_mixes_sai_into_caster():
+    """Estimated with the paper's frame turned 0.5° about k (a gyro yaw misalignment), caster is off by
+    ≈ 0.5°·tan SAI; the stated frame_yaw_sigma_deg covers exactly that."""
+    e, up = sweep("FL", 5.9, 12.7, [0.0, 10.0, -10.0, 0.0])
+    turn = rotation_about(FRAME.k, 0.5)
+    off = sensor_frame_from_side_faces(FRAME.k, turn @ FRAME.j, -(turn @ FRAME.j))
+    for method in METHODS:
+        ax = steering_axis("FL", e, up, off, I3, method=method, frame_yaw_sigma_deg=0.5)
+        expected = math.degrees(math.radians(0.5) * math.tan(math.radians(12.7)))
+        assert abs(ax.caster_deg - 5.9) == pytest.approx(expected, rel=0.1)
+        assert ax.caster_sigma_deg == pytest.approx(abs(ax.caster_deg - 5.9), rel=0.1)
+
+
+def test_frame_from_side_faces_is_free_of_the_accelerometer_bias():
+    bias = np.array([0.003, -0.002, 0.004])
+    f = sensor_frame_from_side_faces(FRAME.k, FRAME.j + bias, -FRAME.j + bias)
+    assert np.allclose(f.j, FRAME.j) and np.allclose(f.i, FRAME.i) and np.allclose(f.k, FRAME.k)
+    from toecan.calibration import CalibrationError
+    with pytest.raises(CalibrationError, match="side faces"):
+        sensor_frame_from_side_faces(FRAME.k, FRAME.k, -FRAME.k)

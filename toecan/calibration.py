@@ -45,6 +45,7 @@ __all__ = [
     "check_plausible",
     "SensorFrame",
     "sensor_frame",
+    "sensor_frame_from_side_faces",
     "heading_deg",
     "camber_deg",
     "GravityReference",
@@ -595,6 +596,32 @@ def sensor_frame(k: ArrayLike) -> SensorFrame:
         raise CalibrationError("k lies along the gyro x-axis: the housing x-axis is undefined")
     i /= ni
     return SensorFrame(k=kv, i=i, j=np.cross(kv, i))
+
+
+def sensor_frame_from_side_faces(k: ArrayLike, accel_y_up_g: ArrayLike, accel_y_down_g: ArrayLike) -> SensorFrame:
+    """S from its z-axis k and its y-axis measured by gravity on the housing's two side faces (issue 15).
+
+    ``accel_y_up_g``/``accel_y_down_g``: the mean accelerometer vectors (G) with the housing resting on
+    its side faces, +y pointing up and down. A still accelerometer reads ``±j·1 g + b``, so
+    ``(a_up − a_down)/2`` is j free of the bias b. j is made perpendicular to k, ``i_S = j × k``.
+    Unlike ``sensor_frame`` (the gyro x projected on the platform), this is the housing's own x-axis:
+    what caster needs (``toecan.steering``), where a yaw misalignment of the gyro would enter.
+    """
+    kv = _vectors(k, "k")
+    up = _vectors(accel_y_up_g, "accel_y_up_g")
+    down = _vectors(accel_y_down_g, "accel_y_down_g")
+    if kv.shape != (3,) or up.shape != (3,) or down.shape != (3,):
+        raise CalibrationError("k and the two side faces' accelerometer means must be 3-vectors")
+    kv = kv / np.linalg.norm(kv)
+    j = (up - down) / 2.0
+    j = j - (j @ kv) * kv
+    nj = float(np.linalg.norm(j))
+    if nj < 0.5:
+        raise CalibrationError(
+            f"the side faces' gravity difference is {nj:.3f} g across k (about 1 g expected): the housing did not "
+            "rest on its two side faces")
+    j /= nj
+    return SensorFrame(k=kv, i=np.cross(j, kv), j=j)
 
 
 def heading_deg(

@@ -2,9 +2,9 @@
 
 API (what the master's caster step consumes)::
 
-    steering_axis(wheel, eulers_deg, up_G, frame, runway_G0, *, method=SHIPPED_METHOD, thrust_deg=0.0,
+    steering_axis(wheel, eulers_deg, up_G, frame, R_ref, *, method=SHIPPED_METHOD, thrust_deg=0.0,
                   euler_sem_deg=0.0, accel_sem_g=0.0, vertical_sigma_deg=0.0, heading_sigma_deg=0.0,
-                  pose_times_s=None, gyro_bias_sigma_deg_per_h=0.0, gyro_scale_ppm=0.0,
+                  frame_yaw_sigma_deg=0.0, pose_times_s=None, gyro_bias_sigma_deg_per_h=0.0, gyro_scale_ppm=0.0,
                   gyro_cross_axis_ppm=0.0, accel_scale_ppm=0.0, accel_cross_axis_ppm=0.0,
                   max_residual_deg=DEFAULT_MAX_RESIDUAL_DEG, min_swing_deg=MIN_SWING_DEG,
                   min_sai_deg=MIN_PLAUSIBLE_SAI_DEG) -> SteeringAxis
@@ -29,8 +29,17 @@ brakes are held by the pedal depressor, the wheels are swung to ±10° or ±20°
 straight ahead, the others turned; ``eulers_deg`` (N, 3) their mean Euler sets (G → G0, eq. 1),
 ``up_G`` (N, 3) the upward vertical in G at each (the mean accelerometer vector minus the gravity
 reference's bias, ``calibration.GravityReference.bias_g``), ``frame`` the housing frame S in G
-(``calibration.sensor_frame``), ``runway_G0`` the runway direction in G0 (``runway_G0(frame, R_ref)``
-with R_ref the zeroing pose) and the measured thrust angle.
+(``calibration.sensor_frame_from_side_faces``, see below), ``R_ref`` the eq. (1) matrix of the zeroing
+pose (the fixture holds the housing x-axis along the runway) and the measured thrust angle.
+
+The housing x-axis. Toe is a heading *change* of one body vector from the fixture to the wheel, so any
+body vector near the housing x serves (the paper's ``sensor_frame``: the gyro x projected on the
+platform). Caster needs the runway's direction in G0 itself, ``R_ref·i_S``: an error ε of ``i_S``
+about k (the gyro's yaw misalignment in the housing, which Theorem 1 does not see; 0.5–1.5° per the
+grades) turns the thrust-line frame by ε and mixes ``ε·tan SAI`` (≈ 0.2·ε) into caster and
+``ε·tan caster`` into SAI. The housing's y-axis measured by gravity on its two side faces
+(``calibration.sensor_frame_from_side_faces``, bias-free by the difference) removes it; otherwise
+state the misalignment as ``frame_yaw_sigma_deg``.
 
 Conventions (README "Caster and SAI"):
 
@@ -80,7 +89,7 @@ The free head's camber, and with it January's caster, would still be right.
 Uncertainty: the pose noise (``euler_sem_deg`` per axis of each mean Euler set, ``accel_sem_g`` per
 axis of each mean accelerometer vector, floors such as quantisation included by the caller) through
 the fit's normal matrix; the vertical (direct: its noise over N poses and ``vertical_sigma_deg``), the
-thrust-line direction (``heading_sigma_deg``), a constant gyro bias over the sweep
+thrust-line direction (``heading_sigma_deg``), the housing x-axis about k (``frame_yaw_sigma_deg``), a constant gyro bias over the sweep
 (``gyro_bias_sigma_deg_per_h`` with ``pose_times_s``), and the gyro's and accelerometer's
 scale-factor/cross-axis matrices (ppm, 1σ per entry), each propagated by re-solving with the source
 perturbed (first order, independent sources).
@@ -500,7 +509,7 @@ def steering_axis(
     eulers_deg: ArrayLike,
     up_G: ArrayLike,
     frame: SensorFrame,
-    runway: ArrayLike,
+    R_ref: ArrayLike,
     *,
     method: Method = SHIPPED_METHOD,
     thrust_deg: float = 0.0,
@@ -508,6 +517,7 @@ def steering_axis(
     accel_sem_g: ArrayLike = 0.0,
     vertical_sigma_deg: float = 0.0,
     heading_sigma_deg: float = 0.0,
+    frame_yaw_sigma_deg: float = 0.0,
     pose_times_s: ArrayLike | None = None,
     gyro_bias_sigma_deg_per_h: float = 0.0,
     gyro_scale_ppm: float = 0.0,
@@ -522,8 +532,8 @@ def steering_axis(
 
     ``eulers_deg`` (N ≥ 3, 3): mean Euler sets, pose 0 straight ahead; ``up_G`` (N, 3): the upward
     vertical in G at each pose (bias-corrected mean accelerometer vector, any length); ``frame``: the
-    housing frame in G; ``runway``: the runway's forward direction in G0 (``runway_G0``);
-    ``thrust_deg``: the measured thrust angle. Noise and systematic figures: module docstring ("Uncertainty").
+    housing frame in G; ``R_ref``: the zeroing pose (eq. 1 matrix; the runway is ``R_ref·i_S``);
+    ``thrust_deg``: the measured thrust angle; ``frame_yaw_sigma_deg``: 1σ of ``i_S`` about k. Noise and systematic figures: module docstring ("Uncertainty").
     ``euler_sem_deg``/``accel_sem_g`` are scalars or one per pose.
 
     Raises SteeringError for bad input, a swing under ``min_swing_deg`` to either side ("turn too
@@ -547,15 +557,14 @@ def steering_axis(
         raise SteeringError("a pose's Euler set or vertical is not finite")
     if np.any(np.linalg.norm(up, axis=1) < 1e-6):
         raise SteeringError("a pose's vertical up_G is a zero vector")
-    r = np.asarray(runway, dtype=float)
-    if r.shape != (3,) or not np.all(np.isfinite(r)):
-        raise SteeringError("runway must be a finite 3-vector (runway_G0)")
+    r = runway_G0(frame, R_ref)
     if not isinstance(thrust_deg, (int, float, np.floating)) or not math.isfinite(thrust_deg):
         raise SteeringError(f"thrust_deg must be a finite number, got {thrust_deg!r}")
     sem_e = np.radians(_as_per_pose(euler_sem_deg, n, "euler_sem_deg"))
     sem_a = _as_per_pose(accel_sem_g, n, "accel_sem_g")
     figures = {name: _check_number(name, v) for name, v in (
         ("vertical_sigma_deg", vertical_sigma_deg), ("heading_sigma_deg", heading_sigma_deg),
+        ("frame_yaw_sigma_deg", frame_yaw_sigma_deg),
         ("gyro_bias_sigma_deg_per_h", gyro_bias_sigma_deg_per_h), ("gyro_scale_ppm", gyro_scale_ppm),
         ("gyro_cross_axis_ppm", gyro_cross_axis_ppm), ("accel_scale_ppm", accel_scale_ppm),
         ("accel_cross_axis_ppm", accel_cross_axis_ppm), ("min_swing_deg", min_swing_deg))}
@@ -566,8 +575,9 @@ def steering_axis(
             raise SteeringError(f"pose_times_s must be one finite time per pose ({n})")
     E = euler_to_matrix(e[:, 0], e[:, 1], e[:, 2])
 
-    def assemble(E_: Array = E, up_: Array = up, tilt: Array | None = None) -> Array:
-        return _assemble(method, E_, up_, frame, r, float(thrust_deg), sem_e, sem_a, tilt)[0]
+    def assemble(E_: Array = E, up_: Array = up, tilt: Array | None = None, frame_: SensorFrame = frame) -> Array:
+        return _assemble(method, E_, up_, frame_, runway_G0(frame_, R_ref), float(thrust_deg), sem_e, sem_a,
+                         tilt)[0]
 
     sol = _solve(wheel, *_assemble(method, E, up, frame, r, float(thrust_deg), sem_e, sem_a))
     left, right = float(np.max(sol.steer_deg)), float(-np.min(sol.steer_deg))
@@ -606,6 +616,12 @@ def steering_axis(
             w = np.zeros(3)
             w[axis] = eps
             add(assemble(tilt=w), sig / eps)
+    # the housing x-axis about k (the fixture's runway direction in the body; README "Caster and SAI")
+    y_sig = math.radians(figures["frame_yaw_sigma_deg"])
+    if y_sig > 0.0:
+        turn = rotation_about(frame.k, math.degrees(eps))
+        turned = SensorFrame(k=frame.k, i=turn @ frame.i, j=turn @ frame.j)
+        add(assemble(frame_=turned), y_sig / eps)
     # a constant gyro bias over the sweep: E_i → E_i·Exp(b·(t_i − t_0))
     b_sig = math.radians(figures["gyro_bias_sigma_deg_per_h"]) / 3600.0
     if b_sig > 0.0 and times is not None:
