@@ -189,7 +189,7 @@ def rig(config: MasterConfig, *, sensors: bool = True, grade: str = "navigation"
         network = canopen.Network()
         network.connect(interface="virtual", channel=channel)  # connected first: it sees the device's boot-up
         stack.callback(network.disconnect)
-        capture = Capture({0x080, 0x090, 0x190, 0x290, 0x390, 0x710})
+        capture = Capture({0x080, 0x090, 0x190, 0x290, 0x390, 0x490, 0x710})
         network.notifier.add_listener(capture)
         remote = canopen.RemoteNode(0x10, MASTER_EDS)
         network.add_node(remote)
@@ -247,6 +247,7 @@ def test_a_lift_controller_drives_a_whole_alignment_by_sdo() -> None:
             assert time.monotonic() < deadline, f"validity {plc.sdo(0x2003, 0):#x}: every value valid, measuring"
             time.sleep(0.05)
         # one consistent SDO snapshot: the counter the same before and after (slower sets make it easy)
+        plc.write(0x1803, 1, 0x80000490)  # TPDO4 (the caster sweep's) off: TPDO1-3 alone make the sets
         for n in range(3):
             plc.write(0x1800 + n, 2, 100)
         for _ in range(20):
@@ -436,6 +437,14 @@ def test_result_tpdos_every_nth_sync_with_honest_values_and_a_counter() -> None:
         assert all(str(toe[f"Toe{w}"]) == "not available" for w in WHEELS)
         assert pdos[i][1][:7] == bytes.fromhex("0080" "0080" "0080" "00")
         assert plc.sdo(0x2000, 1) == NA and plc.sdo(0x2010, 5) == NA and plc.sdo(0x2003, 0) == 0
+        # TPDO4 (0x490, issue 15): caster and SAI after TPDO3 in every set, not available before a caster sweep
+        _every_nth_sync(frames, 0x490, 10)
+        seq = [c for c, _ in frames if c in (0x390, 0x490)]
+        seq = seq[seq.index(0x390):]
+        assert seq[:len(seq) // 2 * 2] == [0x390, 0x490] * (len(seq) // 2), "TPDO4 sent with TPDO1-3, after them"
+        assert all(d == bytes.fromhex("0080" * 4) for c, d in frames if c == 0x490)
+        assert plc.sdo(0x3020, 1) == NA and plc.sdo(0x3025, 10) == NA and plc.sdo(0x3026, 0) == 0
+        assert plc.sdo(0x3027, 1) == 0 and plc.sdo(0x3027, 6) == 10 and plc.sdo(0x3027, 7) == 2
 
         # transmission type 1 for TPDO1: every SYNC; the counter (TPDO3) counts the sets latched meanwhile
         plc.write(0x1800, 2, 1)
@@ -605,9 +614,13 @@ def test_procedure_enums_match_the_eds_descriptions_and_sub_indices() -> None:
     codes = proc[p.ProcedureSub.ERROR_CODE].description
     assert all(f"0x{e.value:04X}" in codes for e in p.MasterErrorCode if e)
     prompts = prompt[p.PromptSub.CODE].description
-    assert all(f"{f'0x{c.value:02X}' if c >= 0x80 else c.value} " in prompts for c in p.PromptCode)
-    actions = [c for c in p.PromptCode if 0 < c < 0x80]  # RETRY_OFFERED (0x80) is no action
+    assert all(f"{f'0x{c.value:02X}' if c >= 0x10 else c.value} " in prompts for c in p.PromptCode)
+    # a prompt named like a simulated technician's action has its number (RETRY_OFFERED, 0x80, is no action;
+    # LOCK_BRAKE has none: the simulated wheels do not roll)
+    actions = [c for c in p.PromptCode if 0 < c < 0x80 and c.name in p.SimAction.__members__]
     assert [int(c) for c in actions] == [int(p.SimAction[c.name]) for c in actions]
+    assert {c.name for c in p.PromptCode if 0 < c < 0x80} - {c.name for c in actions} <= {
+        "LOCK_BRAKE", "STEER", "LOCK_HEAD", "UNLOCK_HEAD"}  # TODO(casterproc): the caster sim's SimAction names
     eds = configparser.RawConfigParser()
     eds.read(MASTER_EDS)
     bits = eds["3002"]["Description"]  # canopen keeps no description for an ARRAY

@@ -4,8 +4,11 @@
 a known vehicle on python-can's in-process ``virtual`` bus, an
 ``AlignmentMaster`` on a second bus object of the same channel, and lets a
 ``SimOperator`` play the technician through the whole procedure: calibrate
-all four sensors, zero them in the fixture, mount, runout, measure. It
-returns the report (``measured`` against ``truth``) and the errors.
+all four sensors, zero them in the fixture, mount, runout, measure, and the
+caster sweep of the front wheels (brake lock, head lock, ±10° live-guided
+turns: caster, SAI, included angle; ``caster=False`` leaves it out). It
+returns the report (``measured`` against ``truth``, the steering results
+beside the others) and the errors.
 
 Chosen for speed (about 45 s of wall time): ``MasterConfig.quick()`` with
 200-sample calibration captures (2 s: camber from gravity averages the
@@ -36,16 +39,21 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from toecan.alignment import AXLES, WHEELS, AlignmentResult, truth_result
+from toecan.alignment import AXLES, WHEELS, AlignmentResult, Quantity, truth_result
 from toecan.report import AlignmentReport
 from toecan.spec import VehicleSpec
+from toecan.steeringresult import FRONT_WHEELS, SteeringResult
 
-__all__ = ["DEMO_GRADE", "demo_grade", "DemoResult", "run_demo", "errors_deg", "format_errors", "format_live_row", "LIVE_HEADER"]
+__all__ = ["DEMO_GRADE", "demo_grade", "DemoResult", "run_demo", "errors_deg", "format_errors", "format_live_row", "LIVE_HEADER",
+           "CASTER_TARGET_DEG", "steering_truth", "steering_errors_deg"]
 
 #: The best IMU grade of ``toecan.sim.GRADES``: the demo's default.
 DEMO_GRADE = "navigation"
 
 _channels = itertools.count(1)
+
+#: The issue's caster and SAI targets per IMU grade (|measured − truth|, degrees); grades not listed: none.
+CASTER_TARGET_DEG: Mapping[str, float] = {"navigation": 0.05, "industrial": 0.10}
 
 
 #: The master's bus counters a report carries under ``meta.bus`` (``toecan demo`` and ``toecan master`` alike).
@@ -80,6 +88,37 @@ def errors_deg(measured: AlignmentResult, truth: AlignmentResult) -> dict[str, A
     }
 
 
+def steering_truth(vehicle: Any, sweep_deg: float = 10.0, toot_deg: float = 20.0) -> SteeringResult:
+    """The simulated vehicle's caster, SAI, included angle (SAI + camber) and toe-out on turns, σ 0.
+
+    Toe-out on turns is the outer wheel at ``toot_deg − toe_out_on_turns_deg`` (the sim's Ackermann
+    relation is fitted to that pair), given only when the sweep reaches ``toot_deg``.
+    """
+    def q(x: float) -> Quantity:
+        return Quantity(float(x), 0.0, True)
+
+    caster = {w: q(vehicle.caster_deg[w]) for w in FRONT_WHEELS}
+    sai = {w: q(vehicle.sai_deg[w]) for w in FRONT_WHEELS}
+    camber = {w: q(vehicle.camber_deg[w]) for w in FRONT_WHEELS}
+    toot: dict[str, Quantity] = {}
+    if sweep_deg >= toot_deg:
+        gap = float(getattr(vehicle, "toe_out_on_turns_deg", 0.0) or 0.0)
+        toot = {"left": q(toot_deg - gap), "right": q(toot_deg - gap)}
+    return SteeringResult.from_wheels(caster, sai, camber, toe_out_on_turns=toot,
+                                      toot_inner_deg=toot_deg if toot else math.nan, sweep_deg=sweep_deg)
+
+
+def steering_errors_deg(measured: SteeringResult, truth: SteeringResult) -> dict[str, Any]:
+    """measured − truth (degrees) of caster, SAI and included angle per front wheel; None if invalid."""
+    out: dict[str, Any] = {}
+    for name in ("caster_deg", "sai_deg", "included_angle_deg"):
+        out[name] = {}
+        for w in FRONT_WHEELS:
+            m, t = measured.quantity(name, w), truth.quantity(name, w)
+            out[name][w] = m.value_deg - t.value_deg if m.valid and t.valid else None
+    return out
+
+
 def _max_abs(values: Any) -> float:
     if isinstance(values, Mapping):
         vs = [_max_abs(v) for v in values.values()]
@@ -101,6 +140,21 @@ class DemoResult:
     timings_s: Mapping[str, float]
     stats: Mapping[str, Any]
     calibrations: Mapping[str, Any]
+    steering: SteeringResult | None = None
+    steering_truth: SteeringResult | None = None
+    caster_sweep: Mapping[str, Any] | None = None
+
+    @property
+    def max_caster_error_deg(self) -> float:
+        """Largest |error| of caster and SAI (degrees; inf if any is invalid, NaN without a sweep)."""
+        if "caster_deg" not in self.errors:
+            return math.nan
+        return max(_max_abs(self.errors["caster_deg"]), _max_abs(self.errors["sai_deg"]))
+
+    @property
+    def caster_target_deg(self) -> float | None:
+        """The issue's target for caster and SAI at this grade (None: no target for it)."""
+        return CASTER_TARGET_DEG.get(self.grade)
 
     @property
     def max_toe_error_deg(self) -> float:
@@ -130,6 +184,12 @@ class DemoResult:
             "bus": dict(self.stats),
             "calibrations": {w: _rounded_calibration(c) for w, c in self.calibrations.items()},
         }
+        if self.steering is not None:
+            target = self.caster_target_deg
+            d["demo"]["max_caster_error_deg"] = _json_error(self.max_caster_error_deg)
+            d["demo"]["caster_target_deg"] = target
+            d["demo"]["caster_within_target"] = None if target is None else self.max_caster_error_deg <= target
+            d["demo"]["caster_sweep"] = dict(self.caster_sweep or {})
         return d
 
 
@@ -192,6 +252,9 @@ def format_errors(errors: Mapping[str, Any]) -> str:
     lines.append("  camber      " + "  ".join(f"{w} {f(errors['camber_deg'][w])}" for w in WHEELS))
     lines.append("  total toe   " + "  ".join(f"{a} {f(errors['total_toe_deg'][a])}" for a in AXLES))
     lines.append(f"  thrust      {f(errors['thrust_angle_deg'])}")
+    for name, label in (("caster_deg", "caster     "), ("sai_deg", "SAI        "), ("included_angle_deg", "incl. angle")):
+        if name in errors:
+            lines.append(f"  {label} " + "  ".join(f"{w} {f(errors[name][w])}" for w in FRONT_WHEELS))
     return "\n".join(lines)
 
 
@@ -210,6 +273,7 @@ def run_demo(
     motion_s: Mapping[str, float] | None = None,
     job: Any = None,
     status: Callable[[str, float | None], None] | None = None,
+    caster: bool = False,
 ) -> DemoResult:
     """Run the whole demo and return its result (see the module docstring).
 
@@ -224,7 +288,8 @@ def run_demo(
     motions (keys turn, transfer, mount, roll). ``job``: the report's vehicle
     and job (``toecan.report.Job`` or its dict). ``status(text, fraction)``
     receives the current step and its progress (``fraction`` 0..1 where the
-    length is known, else None) for a progress display.
+    length is known, else None) for a progress display. ``caster``: run the
+    caster sweep after the measurement (the master's ``CasterPlan``).
 
     Reproducible: the simulated truth, the sensor units and their noise are
     a function of ``seed``, ``grade`` and the vehicle alone (``toecan.sim``);
@@ -300,7 +365,7 @@ def run_demo(
                                               mount_s=motions["mount"], roll_s=motions["roll"], retries=2)
                 master.on_event(on_event)
                 master.start()
-                proc = master.run_procedure(calibrate=True)
+                proc = master.run_procedure(calibrate=True, caster=caster)
                 if live_s > 0:
                     say(f"{clock()} live readings for {live_s:g} s (degrees):")
                     say(LIVE_HEADER)
@@ -346,9 +411,15 @@ def run_demo(
         "sync_mode": stats["sync_mode"],
         "bus": {k: stats[k] for k in BUS_COUNTERS},
     }
-    report = AlignmentReport(after=proc.result, spec=vspec, truth=truth, meta=meta, job=job)
+    sweep = proc.caster
+    s_truth = steering_truth(veh, sweep.plan.sweep_deg, sweep.plan.toot_deg) if sweep is not None else None
+    report = AlignmentReport(after=proc.result, spec=vspec, truth=truth, meta=meta, job=job,
+                             steering=sweep.steering if sweep is not None else None, steering_truth=s_truth)
     errs = errors_deg(proc.result, truth)
+    if sweep is not None and s_truth is not None:
+        errs.update(steering_errors_deg(sweep.steering, s_truth))
     keep = {k: stats[k] for k in ("frames", "sample_sets", "lost_frames", "malformed_frames", "unknown_frames",
                                   "sync_mode")}
     return DemoResult(report, proc.result, truth, errs, chosen, seed, time.monotonic() - t_start,
-                      dict(proc.timings_s), keep, cals)
+                      dict(proc.timings_s), keep, cals, steering=sweep.steering if sweep is not None else None,
+                      steering_truth=s_truth, caster_sweep=sweep.to_dict() if sweep is not None else None)

@@ -26,7 +26,8 @@ from toecan.alignment import AlignmentResult
 from toecan.master.errors import MasterError, NotCalibratedError
 
 if TYPE_CHECKING:
-    from toecan.master import AlignmentMaster, LiveReading, MasterConfig, MasterEvent, Operator, ProcedureResult
+    from toecan.master import (AlignmentMaster, CasterPlan, LiveReading, MasterConfig, MasterEvent, Operator,
+                               ProcedureResult)
     from toecan.report import AlignmentReport, Job
     from toecan.spec import VehicleSpec
 
@@ -122,6 +123,7 @@ def run_master(
     spec: VehicleSpec | None = None,
     before: AlignmentResult | None = None,
     job: Job | None = None,
+    caster: bool | CasterPlan = False,
 ) -> MasterRun:
     """Run the alignment master on a bus to the end and return its report.
 
@@ -137,6 +139,8 @@ def run_master(
     ``live_stops_on`` is raised (Ctrl-C: the run then ends normally, with the
     report); ``on_live_start()`` is called first. ``read_truth`` (default: with
     the sim operator) reads the simulated sensors' truth into the report.
+    ``caster`` (True or a ``CasterPlan``): the caster sweep after the
+    measurement; its results join the report.
 
     Raises ``BusOpenError`` when the bus cannot be opened, ``ProcedureAborted``
     or another ``MasterError`` when the procedure fails; the bus is closed in
@@ -169,7 +173,7 @@ def run_master(
         device.start()  # node 0x10: result PDOs and procedure objects for a lift controller
         if calibrate is False and master.needs_calibration():
             raise CalibrationMissing(tuple(master.needs_calibration()))
-        proc = master.run_procedure(calibrate=calibrate, runout=runout)
+        proc = master.run_procedure(calibrate=calibrate, runout=runout, caster=caster)
         result = proc.result
         if live:
             _live(master, live_s, live_interval_s, on_live_start, on_live, live_stops_on)
@@ -198,7 +202,10 @@ def run_master(
         }
         if truth is not None:
             meta["truth_source"] = "simulated sensors' 0x5F01 (toe, camber)"
-        report = AlignmentReport(after=result, spec=spec, before=before, truth=truth, meta=meta, job=job)
+        if proc.caster is not None:
+            meta["caster_sweep"] = proc.caster.to_dict()
+        report = AlignmentReport(after=result, spec=spec, before=before, truth=truth, meta=meta, job=job,
+                                 steering=proc.caster.steering if proc.caster is not None else None)
         return MasterRun(report, proc, truth, stats, counter)
     finally:
         device.stop()

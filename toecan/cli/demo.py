@@ -71,6 +71,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("--json", action="store_true", help="print only the report as one JSON object")
     p.add_argument("--html", type=Path, help="also write the report as an HTML page to this file (checked first)")
     p.add_argument("--live", type=float, default=3.0, help="seconds of live readings to show (default 3)")
+    p.add_argument("--no-caster", action="store_true",
+                   help="leave out the caster sweep (caster, SAI, included angle of the front wheels)")
     p.add_argument("--units", choices=("deg", "dm", "mm"), default="deg",
                    help="units of the text and HTML report (mm needs --rim-diameter-mm)")
     p.add_argument("--rim-diameter-mm", type=float, metavar="D",
@@ -139,7 +141,7 @@ def run(args: argparse.Namespace) -> int:
         with stop_on_signals():
             result = run_demo(seed=args.seed, grade=args.grade, vehicle=vehicle, spec=spec,
                               progress=None if quiet else say, live_s=0.0 if quiet else args.live,
-                              status=show if status.enabled else None, job=job)
+                              status=show if status.enabled else None, job=job, caster=not args.no_caster)
     except (KeyboardInterrupt, Interrupted):
         status.clear()
         return interrupted("demo", out)
@@ -177,7 +179,18 @@ def text_summary(result: Any, units: str = "deg", colour: bool | None = None,
         format_errors(result.errors) + "\n",
         f"  largest |error|: toe {result.max_toe_error_deg:.4f}°, camber {result.max_camber_error_deg:.4f}° "
         f"— all within ±0.02°: {verdict}\n",
+        _caster_line(result),
         f"  procedure {result.elapsed_s:.1f} s on the virtual bus; frames {result.stats['frames']}, "
         f"lost {result.stats['lost_frames']}, malformed {result.stats['malformed_frames']}, "
         f"unknown {result.stats['unknown_frames']}\n",
     ])
+
+
+def _caster_line(result: Any) -> str:
+    """Caster and SAI against the truth and the grade's target (empty without a sweep)."""
+    if getattr(result, "steering", None) is None:
+        return ""
+    target = result.caster_target_deg
+    judged = "" if target is None else \
+        f" — within ±{target:g}°: {'yes' if result.max_caster_error_deg <= target else 'NO'}"
+    return f"  caster sweep: largest |error| of caster and SAI {result.max_caster_error_deg:.4f}°{judged}\n"

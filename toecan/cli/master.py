@@ -37,6 +37,7 @@ that set's counter (0x2004, ResultCounter in the DBC).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -119,6 +120,9 @@ def register(subparsers: Any) -> None:
     p.add_argument("--calibrate", choices=("auto", "always", "never"), default="auto",
                    help="z-axis calibration: auto = only sensors without a stored one (default)")
     p.add_argument("--no-runout", action="store_true", help="skip the runout compensation step")
+    p.add_argument("--caster", nargs="?", type=float, const=10.0, default=None, metavar="DEG",
+                   help="after the measurement, the caster sweep of the front wheels, DEG each way (default 10; "
+                        "20 also measures toe-out on turns): caster, SAI, included angle in the report")
     p.add_argument("--node-ids", help="node ids of FL,FR,RL,RR, comma separated, 1..127 but not 16 "
                                       "(the master's own; default 1,2,3,4)")
     p.add_argument("--sync-hz", type=float, default=100.0, help="SYNC rate in Hz, 0 = SYNC comes from another device "
@@ -154,6 +158,10 @@ def _check(args: argparse.Namespace) -> tuple[dict[str, int] | None, Any]:
     check_number(args.boot_timeout, "--boot-timeout", minimum=0, strict_minimum=True, unit=" seconds")
     check_interface(args.interface)
     check_output_file(args.html, "--html")
+    if args.caster is not None:
+        check_number(args.caster, "--caster", minimum=5, unit="°")
+        if not 5 <= args.caster <= 25:
+            raise UsageError(f"--caster must be 5..25° each way, got {args.caster:g}")
     _check_service(args)
     spec = None
     if args.spec:
@@ -168,7 +176,8 @@ def _check_service(args: argparse.Namespace) -> None:
     service = args.operator == "lift-controller"
     if service:
         for flag, given in (("--json", args.json), ("--live", args.live), ("--html", args.html is not None),
-                            ("--before", getattr(args, "before", None) is not None)):
+                            ("--before", getattr(args, "before", None) is not None),
+                            ("--caster", getattr(args, "caster", None) is not None)):
             if given:
                 raise UsageError(f"{flag} does not apply to --operator lift-controller (the lift controller "
                                  "reads the results from node 0x10)")
@@ -274,7 +283,8 @@ def run(args: argparse.Namespace) -> int:
                 calibrate={"auto": None, "always": True, "never": False}[args.calibrate],
                 runout=not args.no_runout, on_event=on_event,
                 live=args.live, live_s=args.duration, on_live_start=on_live_start, on_live=on_live,
-                live_stops_on=(KeyboardInterrupt, Interrupted), spec=spec, before=before, job=job)
+                live_stops_on=(KeyboardInterrupt, Interrupted), spec=spec, before=before, job=job,
+                caster=False if args.caster is None else dataclasses.replace(config.caster, sweep_deg=args.caster))
     except BusOpenError as exc:
         return _fail(str(exc), EXIT_FAILURE)
     except CalibrationMissing as exc:

@@ -48,7 +48,7 @@ import numpy as np
 from toecan.alignment import WHEELS, Quantity
 from toecan.calibration import quantisation_bias_deg
 from toecan.protocol import ACCEL_G_PER_LSB, EULER_DEG_PER_LSB, SweepPhase
-from toecan.steering import SteeringError, runway_G0, steering_axis, toe_out_on_turns
+from toecan.steering import SteeringError, steering_axis, toe_out_on_turns
 from toecan.steeringresult import FRONT_WHEELS, SteeringResult
 
 from .config import CasterPlan
@@ -341,10 +341,11 @@ def _estimate(proc: Procedure, plan: CasterPlan, poses: Mapping[str, list[SweepP
                                  hint="calibrate and zero the sensor first")
         try:
             axis = steering_axis(
-                w, [p.euler_deg for p in ps], [p.accel_g for p in ps], frame, runway_G0(frame, R_ref),
+                w, [p.euler_deg for p in ps], [p.accel_g for p in ps], frame, R_ref,
                 method=plan.method, thrust_deg=thrust, euler_sem_deg=[p.euler_sem_deg for p in ps],
                 accel_sem_g=[p.accel_sem_g for p in ps], vertical_sigma_deg=centre[w].camber_sigma_deg,
-                heading_sigma_deg=thrust_sigma, pose_times_s=[p.t_s for p in ps],
+                heading_sigma_deg=thrust_sigma, frame_yaw_sigma_deg=plan.frame_yaw_sigma_deg,
+                pose_times_s=[p.t_s for p in ps],
                 gyro_bias_sigma_deg_per_h=cfg.bias_prior_deg_per_h or 0.0, gyro_scale_ppm=cfg.gyro_scale_ppm or 0.0,
                 gyro_cross_axis_ppm=cfg.gyro_cross_axis_ppm or 0.0)
         except SteeringError as exc:

@@ -103,6 +103,10 @@ class CasterPlan:
     at centre; a rear sensor whose heading or camber changed by more than
     ``rear_limit_deg`` (or 4σ of the change, if larger) moved: the vehicle
     rolled. ``feedback_s``: how often the live steer angle is looked at.
+    ``frame_yaw_sigma_deg``: 1σ of the housing x-axis about k as the z-axis
+    calibration leaves it (``sensor_frame`` takes the gyro's x: its yaw
+    misalignment in the housing, which turns the thrust-line frame and mixes
+    ε·tan SAI into caster; ``toecan.steering``), for an honest σ.
     """
 
     sweep_deg: float = 10.0
@@ -114,6 +118,7 @@ class CasterPlan:
     rear_limit_deg: float = 0.05
     toot_deg: float = 20.0
     feedback_s: float = 0.1
+    frame_yaw_sigma_deg: float = 0.0
 
     def __post_init__(self) -> None:
         sweep = _positive("sweep_deg", self.sweep_deg)
@@ -126,6 +131,7 @@ class CasterPlan:
         for name in ("stop_window_deg", "max_short_deg", "centre_limit_deg", "rear_limit_deg", "toot_deg",
                      "feedback_s"):
             _positive(name, getattr(self, name))
+        _positive("frame_yaw_sigma_deg", self.frame_yaw_sigma_deg, allow_zero=True)
         if self.max_short_deg >= sweep:
             raise ConfigError(f"max_short_deg ({self.max_short_deg:g}°) must be below sweep_deg ({sweep:g}°)")
 

@@ -59,8 +59,8 @@ PROMPT_CODES: dict[Action, PromptCode] = {
     Action.ROLL_WHEEL: PromptCode.ROLL_WHEEL,
     Action.STEER: PromptCode.STEER,
     Action.LOCK_BRAKE: PromptCode.LOCK_BRAKE,
-    Action.LOCK_HEADS: PromptCode.LOCK_HEADS,
-    Action.UNLOCK_HEADS: PromptCode.UNLOCK_HEADS,
+    Action.LOCK_HEADS: PromptCode.LOCK_HEAD,
+    Action.UNLOCK_HEADS: PromptCode.UNLOCK_HEAD,
 }
 #: The prompt text of a redo offer: the slip, then what RETRY does.
 RETRY_TEXT = "{error} -- RETRY (0x3000 sub1 = 0x12) redoes {what}, ABORT (0x10) ends"

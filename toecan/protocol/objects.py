@@ -526,7 +526,7 @@ class ProcedureStep(enum.IntEnum):
 
 
 class PromptCode(enum.IntEnum):
-    """Master 0x3001 sub1: what the technician is asked to do (1-5: the same numbers as SimAction 1-5)."""
+    """Master 0x3001 sub1: what the technician is asked to do (a prompt named like a SimAction has its number)."""
 
     NONE = 0
     PLACE_ON_PLATFORM = 1
@@ -534,10 +534,10 @@ class PromptCode(enum.IntEnum):
     PLACE_IN_FIXTURE = 3
     MOUNT = 4
     ROLL_WHEEL = 5  # by 0x3001 sub3 deg
-    STEER = 13  # turn the steering until the wheel of sub2 is at sub3 deg (+ = left); the same number as SimAction
-    LOCK_BRAKE = 14  # the brake pedal depressor
-    LOCK_HEADS = 15  # the sensor heads locked to their clamps for the sweep
-    UNLOCK_HEADS = 0x18  # the heads free again (pendulum)
+    STEER = 13  # turn the steering until the wheel of sub2 is at sub3 deg (+ = left)
+    LOCK_HEAD = 14  # the sensor heads locked to their clamps for the caster sweep
+    UNLOCK_HEAD = 15  # the heads free again (pendulum)
+    LOCK_BRAKE = 0x18  # the brake pedal depressor (no simulated action: the simulated wheels do not roll)
     RETRY_OFFERED = 0x80  # not an action: a recoverable slip (text in sub6); RETRY (0x3000 sub1 = 0x12) redoes it
 
 
