@@ -341,6 +341,8 @@ def test_object_index_constants_exist_with_their_subs() -> None:
         (sim, p.SimObject.WHEEL_TRUTH, p.WheelTruthSub, None, "rw"),
         (sim, p.SimObject.TRUE_MISALIGNMENT, p.TrueMisalignmentSub, REAL32, "ro"),
         (sim, p.SimObject.PLATFORM, p.PlatformSub, REAL32, "rw"),
+        (sim, p.SimObject.STEERING, p.SteeringSub, None, "rw"),
+        (sim, p.SimObject.STEERING_TRUTH, p.SteeringTruthSub, None, "ro"),
     ]
     for od, index, enum_, dtype, access in subs:
         record = od[index]

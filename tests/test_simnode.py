@@ -93,6 +93,29 @@ def test_world_state_survives_a_crash_and_the_gyro_restarts(sim_sensors, canopen
     assert node.sdo[0x5F00][6].raw == 1  # on the platform
 
 
+def test_steering_sweep_actions_move_both_front_wheels(sim_sensors, canopen_network) -> None:
+    """Action 13 steers the wheel named in 0x5F06 sub5; the other front wheel follows (Ackermann);
+    14/15 lock and unlock the head; 0x5F07 reads the truth; the 0x5F06 defaults come from the vehicle."""
+    sim_sensors("FL,FR,RL", seed=5)
+    fl, fr, rl = remote(canopen_network, 1), remote(canopen_network, 2), remote(canopen_network, 3)
+    assert [fl.sdo[0x5F06][s].raw for s in (1, 2, 3)] == pytest.approx([5.9, 12.8, 1.49], abs=1e-6)  # demo
+    assert fl.sdo[0x5F06][5].raw == 1 and rl.sdo[0x5F06][1].raw == 0.0
+    assert act(fl, 13, 10.0) == 0x80  # not on a wheel yet
+    for node in (fl, fr, rl):
+        assert act(node, 4) == 0
+    assert act(fl, 14) == 0 and fl.sdo[0x5F07][3].raw == 1 and fr.sdo[0x5F07][3].raw == 0
+    for node in (fl, fr):
+        assert act(node, 13, 20.0) == 0  # "turn until the left wheel is at 20° out"
+    assert fl.sdo[0x5F07][1].raw == pytest.approx(20.0, abs=1e-5)
+    assert fr.sdo[0x5F07][1].raw == pytest.approx(18.51, abs=1e-4)  # the outer wheel, toe-out on turns 1.49°
+    assert fl.sdo[0x5F07][2].raw > 20.0  # the knuckle turns further about the tilted axis
+    assert act(rl, 13, 10.0) == 0x80  # a rear wheel does not steer
+    assert act(fl, 13, 60.0) == 0x81  # beyond the simulator's ±45°
+    fr.sdo[0x5F06][5].raw = 2
+    assert act(fr, 13, -10.0) == 0 and fr.sdo[0x5F07][1].raw == pytest.approx(-10.0, abs=1e-5)
+    assert act(fl, 15) == 0 and fl.sdo[0x5F07][3].raw == 0
+
+
 def test_technician_actions_placements_and_their_errors(sim_sensors, canopen_network) -> None:
     sims = sim_sensors("RL", seed=2)
     node = remote(canopen_network, 3)
@@ -116,7 +139,7 @@ def test_technician_actions_placements_and_their_errors(sim_sensors, canopen_net
     assert act(node, 6, -1.0) == 0x81  # a bump of negative size
     assert act(node, 6, 0.05, duration_s=0.1) == 0  # a proper one
     with pytest.raises(canopen.SdoAbortedError) as info:
-        node.sdo[0x5F00][1].raw = 10
+        node.sdo[0x5F00][1].raw = 99
     assert info.value.code == 0x06090030
     with pytest.raises(canopen.SdoAbortedError) as info:
         node.sdo[0x5F00][3].raw = 61.0

@@ -7,7 +7,8 @@
   technician: 0x5F00 action (write the parameters sub2/sub3/sub5, then the code
   in sub1, poll sub4 until idle; sub6 says where the sensor is), 0x5F01 the
   wheel truth used by MOUNT, 0x5F02 the true misalignment (read-only, for
-  tests), 0x5F03 the platform tilt used by PLACE. An action the simulator
+  tests), 0x5F03 the platform tilt used by PLACE, 0x5F06 the front wheel's steering axis (MOUNT) and
+  the wheel STEER names, 0x5F07 how far the wheel is steered (read-only). An action the simulator
   refuses where the sensor is ends in state 0x80, a value it rejects in 0x81;
   every action is logged (logger ``toecan.simnode``).
 - ``SimulatedSensors``: one to four of them on one python-can bus (the CLI
@@ -48,10 +49,12 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable, Mapping, Sequence
 
 import numpy as np
+from canopen.sdo import SdoAbortedError
 
 from toecan.node import WheelSensorNode
 from toecan.jsonfile import read_json_file
 from toecan.nvm import atomic_write_text, remove_stale_temporaries
+
 from toecan.protocol import (
     DEFAULT_NODE_IDS,
     NmtState,
@@ -62,6 +65,8 @@ from toecan.protocol import (
     SimActionState,
     SimActionSub,
     SimObject,
+    SteeringSub,
+    SteeringTruthSub,
     TrueMisalignmentSub,
     WheelTruthSub,
 )
@@ -260,8 +265,17 @@ class SimulatedSensorNode(WheelSensorNode):
             (WheelTruthSub.VEHICLE_YAW, truth["vehicle_yaw_deg"]),
         ):
             self._store_value(SimObject.WHEEL_TRUTH, sub, value)
+        if "caster_deg" in truth:  # a front wheel: its steering axis (0x5F06 defaults stay 0 on rear wheels)
+            for steering_sub, value in (
+                (SteeringSub.CASTER, truth["caster_deg"]),
+                (SteeringSub.SAI, truth["sai_deg"]),
+                (SteeringSub.TOE_OUT_ON_TURNS, truth["toe_out_on_turns_deg"]),
+                (SteeringSub.SCRUB_OFFSET, truth["scrub_offset_m"] * 1000.0),
+            ):
+                self._store_value(SimObject.STEERING, steering_sub, value)
         self.add_object_hooks(SimObject.ACTION, read=self._read_action, write=self._write_action)
         self.add_object_hooks(SimObject.TRUE_MISALIGNMENT, read=self._read_truth)
+        self.add_object_hooks(SimObject.STEERING_TRUTH, read=self._read_steering_truth)
         self.save_world()
 
     # ------------------------------------------------- SYNC off the Notifier thread
@@ -413,6 +427,16 @@ class SimulatedSensorNode(WheelSensorNode):
             return float(np.degrees(math.acos(max(-1.0, min(1.0, float(R[2, 2]))))))
         return None
 
+    def _read_steering_truth(self, sub: int) -> float | int | None:
+        truth = self.sensor.wheel_truth
+        if sub == SteeringTruthSub.STEER_ANGLE:
+            return 0.0 if truth is None else truth.steer_deg
+        if sub == SteeringTruthSub.KNUCKLE_ANGLE:
+            return 0.0 if truth is None else truth.knuckle_deg
+        if sub == SteeringTruthSub.HEAD_LOCKED:
+            return int(truth is not None and truth.head_locked)
+        return None
+
     def _p(self, index: int, sub: int) -> float:
         return float(self._param(index, sub))
 
@@ -420,7 +444,10 @@ class SimulatedSensorNode(WheelSensorNode):
         if sub != SimActionSub.ACTION:
             return
         assert isinstance(value, int)
-        action = SimAction(value)
+        try:
+            action = SimAction(value)
+        except ValueError:  # a code inside the EDS range that no action has (yet)
+            raise SdoAbortedError(0x06090030) from None
         angle = self._p(SimObject.ACTION, SimActionSub.ANGLE)
         duration = self._p(SimObject.ACTION, SimActionSub.DURATION)
         wobble = self._p(SimObject.ACTION, SimActionSub.WOBBLE)
@@ -447,14 +474,30 @@ class SimulatedSensorNode(WheelSensorNode):
             camber = self._p(SimObject.WHEEL_TRUTH, WheelTruthSub.CAMBER)
             runout = self._p(SimObject.WHEEL_TRUTH, WheelTruthSub.RUNOUT)
             yaw = self._p(SimObject.WHEEL_TRUTH, WheelTruthSub.VEHICLE_YAW)
+            steering = {
+                "caster_deg": self._p(SimObject.STEERING, SteeringSub.CASTER),
+                "sai_deg": self._p(SimObject.STEERING, SteeringSub.SAI),
+                "toe_out_on_turns_deg": self._p(SimObject.STEERING, SteeringSub.TOE_OUT_ON_TURNS),
+                "scrub_offset_m": self._p(SimObject.STEERING, SteeringSub.SCRUB_OFFSET) / 1000.0,
+            }
             what = f"mount on wheel {wheel}: toe {toe:+.3f}°, camber {camber:+.3f}°, runout {runout:.3f}°, {duration:.2f} s"
-            do = lambda s: s.mount(wheel, toe, camber, runout, yaw, duration_s=duration)  # noqa: E731
+            do = lambda s: s.mount(wheel, toe, camber, runout, yaw, duration_s=duration, **steering)  # noqa: E731
         elif action == SimAction.ROLL_WHEEL:
             what = f"roll the wheel {angle:+.1f}° over {duration:.2f} s"
             do = lambda s: s.roll_wheel(angle, duration)  # noqa: E731
         elif action == SimAction.BUMP:
             what = f"bump, {angle:.3f}° over {duration:.2f} s"
             do = lambda s: s.bump(angle, duration)  # noqa: E731
+        elif action == SimAction.STEER:
+            named = ("FL", "FR")[int(self._param(SimObject.STEERING, SteeringSub.STEERED_WHEEL)) - 1]
+            what = f"steer until {named} is at {angle:+.3f}° over {duration:.2f} s"
+            do = lambda s: s.steer(named, angle, duration)  # noqa: E731
+        elif action == SimAction.LOCK_HEAD:
+            what = f"lock the head, {duration:.2f} s"
+            do = lambda s: s.lock_head(duration)  # noqa: E731
+        elif action == SimAction.UNLOCK_HEAD:
+            what = f"unlock the head, {duration:.2f} s"
+            do = lambda s: s.unlock_head(duration)  # noqa: E731
         elif action == SimAction.INJECT_FAULT:
             what = "inject an IMU fault"
             do = lambda s: s.set_fault(True)  # noqa: E731

@@ -46,6 +46,8 @@ __all__ = [
     "WheelTruthSub",
     "TrueMisalignmentSub",
     "PlatformSub",
+    "SteeringSub",
+    "SteeringTruthSub",
     "pose_index",
     "StatusFlag",
     "ValidityFlag",
@@ -128,6 +130,8 @@ class SimObject(enum.IntEnum):
     WHEEL_TRUTH = 0x5F01
     TRUE_MISALIGNMENT = 0x5F02
     PLATFORM = 0x5F03
+    STEERING = 0x5F06  # SteeringSub: the front wheel's steering axis, the steered wheel of STEER
+    STEERING_TRUTH = 0x5F07  # SteeringTruthSub: how far this wheel is steered (read-only, tests)
 
 
 class EulerSub(enum.IntEnum):
@@ -342,6 +346,24 @@ class PlatformSub(enum.IntEnum):
     TILT_AZIMUTH = 2  # deg, direction the normal tilts towards
 
 
+class SteeringSub(enum.IntEnum):
+    """Sub-indices of 0x5F06 (steering geometry used by MOUNT, the steered wheel of STEER)."""
+
+    CASTER = 1  # deg, top rearward positive
+    SAI = 2  # deg, top inboard positive
+    TOE_OUT_ON_TURNS = 3  # deg at an inner 20°
+    SCRUB_OFFSET = 4  # mm
+    STEERED_WHEEL = 5  # 1 FL, 2 FR
+
+
+class SteeringTruthSub(enum.IntEnum):
+    """Sub-indices of 0x5F07 (the true steering of this wheel, read-only)."""
+
+    STEER_ANGLE = 1  # deg, left positive
+    KNUCKLE_ANGLE = 2  # deg
+    HEAD_LOCKED = 3  # 0/1
+
+
 def pose_index(pose: int) -> int:
     """Object index of captured pose ``pose`` (0..7)."""
     if isinstance(pose, bool) or not isinstance(pose, int) or not 0 <= pose < NUM_POSES:
@@ -499,6 +521,9 @@ class SimAction(enum.IntEnum):
     INJECT_FAULT = 7
     CLEAR_FAULT = 8
     POWER_CYCLE = 9
+    STEER = 13  # the wheel of 0x5F06 sub5 to Angle from straight ahead (+ = left), over Motion duration
+    LOCK_HEAD = 14  # lock the pendulum head to its clamp (for the caster sweep)
+    UNLOCK_HEAD = 15
 
 
 class SimActionState(enum.IntEnum):

@@ -22,6 +22,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from toecan.geometry import T_phi, T_psi, T_theta, axis_angle, rotation_about
 from toecan.protocol.objects import WHEELS  # the one list of wheels (the v1 contract's order)
+from toecan.sim.knuckle import knuckle_angle_deg, rotate_about_steering_axis, steering_axis_W
 
 __all__ = [
     "WHEELS",
@@ -152,6 +153,13 @@ class WheelPlace:
     adds ``r·cos(α+φ0)`` to the heading and ``r·sin(α+φ0)`` to the camber, so
     two readings 180° apart average to the truth. ``offset_rotvec_deg`` is a
     permanent knock of the head (housing frame, applied last).
+
+    Steering (front wheels, ``toecan.sim.knuckle``): the knuckle turns about the steering axis of
+    ``caster_deg``/``sai_deg`` (against the vehicle body, yawed by ``vehicle_yaw_deg``) so that the
+    wheel's heading changes by ``steer_deg`` (left positive); the clamp and head turn with it. The
+    head is free about the clamp axis (``head_lock_deg`` None: the pendulum re-levels its x-axis) or
+    locked at that pendulum angle. ``toe_out_on_turns_deg`` (at an inner 20°) sets the Ackermann
+    relation to the other front wheel, ``scrub_offset_m`` where the head travels (the jolt).
     """
 
     wheel: str
@@ -162,6 +170,12 @@ class WheelPlace:
     vehicle_yaw_deg: float = 0.0
     alpha_deg: float = 0.0
     offset_rotvec_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    caster_deg: float = 0.0
+    sai_deg: float = 0.0
+    toe_out_on_turns_deg: float = 0.0
+    scrub_offset_m: float = 0.0
+    steer_deg: float = 0.0
+    head_lock_deg: float | None = None
 
     kind = "wheel"
 
@@ -190,13 +204,41 @@ class WheelPlace:
         """Camber the (un-knocked) head shows at wheel angle α: camber plus runout."""
         return self.camber_deg + self.camber_error_deg(alpha_deg)
 
-    def poses(self, alpha_deg: ArrayLike) -> Array:
-        """R_WS = Rz(h(α)) · Rx(roll(α)) · Exp(offset) for an array of wheel angles."""
+    @property
+    def steers(self) -> bool:
+        """A front wheel: it turns about a steering axis."""
+        return self.wheel in ("FL", "FR")
+
+    @property
+    def axis_W(self) -> Array:
+        """The steering axis in W (``knuckle.steering_axis_W``)."""
+        return steering_axis_W(self.wheel, self.caster_deg, self.sai_deg, self.vehicle_yaw_deg)
+
+    def wheel_pose(self) -> Array:
+        """The wheel's own frame straight ahead (no runout): Rz(∓toe + yaw) · Rx(∓camber)."""
+        return T_psi(self.side * self.toe_deg + self.vehicle_yaw_deg) @ T_phi(self.side * self.camber_deg)
+
+    def knuckle_deg(self, steer_deg: ArrayLike | None = None) -> Array:
+        """The knuckle's turn about the steering axis for a steer angle (default: the current one)."""
+        s = np.asarray(self.steer_deg if steer_deg is None else steer_deg, dtype=float)
+        if not self.steers:
+            return np.zeros_like(s)
+        return knuckle_angle_deg(self.axis_W, self.wheel_pose(), s)
+
+    def poses(self, alpha_deg: ArrayLike, steer_deg: ArrayLike | None = None) -> Array:
+        """R_WS = Rot(a, δ(steer)) · Rz(h(α)) · Rx(roll(α)) [· Ry(β)] · Exp(offset) for arrays of α (and steer).
+
+        Without steering and with a free head this is ``Rz(h(α)) · Rx(roll(α)) · Exp(offset)``.
+        """
         a = np.asarray(alpha_deg, dtype=float)
         h = self.housing_heading_deg(a)
         roll = self.side * self.housing_camber_deg(a)
         off = rotvec_to_matrix(np.deg2rad(np.asarray(self.offset_rotvec_deg, dtype=float)))
-        return T_psi(h) @ T_phi(roll) @ off
+        R = T_psi(h) @ T_phi(roll)
+        s = np.asarray(self.steer_deg if steer_deg is None else steer_deg, dtype=float)
+        if self.steers and (np.any(s != 0.0) or self.head_lock_deg is not None):
+            R = rotate_about_steering_axis(R, self.axis_W, self.knuckle_deg(s), self.head_lock_deg)
+        return R @ off
 
     def pose(self) -> Array:
         """R_WS at rest."""
@@ -244,9 +286,12 @@ def place_from_dict(d: dict) -> Place:
             if len(off) != 3:
                 raise ValueError("offset_rotvec_deg must have 3 components")
             body["offset_rotvec_deg"] = tuple(_finite("offset_rotvec_deg", float(x)) for x in off)
-            for k in ("toe_deg", "camber_deg", "runout_deg", "runout_phase_deg", "vehicle_yaw_deg", "alpha_deg"):
+            for k in ("toe_deg", "camber_deg", "runout_deg", "runout_phase_deg", "vehicle_yaw_deg", "alpha_deg",
+                      "caster_deg", "sai_deg", "toe_out_on_turns_deg", "scrub_offset_m", "steer_deg"):
                 if k in body:
                     body[k] = _finite(k, body[k])
+            if body.get("head_lock_deg") is not None:
+                body["head_lock_deg"] = _finite("head_lock_deg", body["head_lock_deg"])
             return WheelPlace(**body)
     except TypeError as exc:
         raise ValueError(f"malformed {kind} place {d!r}: {exc}") from None

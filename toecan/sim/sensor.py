@@ -282,13 +282,35 @@ class SimulatedSensor:
         *,
         runout_phase_deg: float | None = None,
         duration_s: float = 3.0,
+        caster_deg: float = 0.0,
+        sai_deg: float = 0.0,
+        toe_out_on_turns_deg: float = 0.0,
+        scrub_offset_m: float = 0.0,
     ) -> None:
         """Clamp the sensor on a wheel: heading ∓toe (+vehicle yaw), roll ∓camber (upper sign: left wheels).
 
         ``runout_phase_deg`` (φ0) is drawn from the seed when not given; the
-        wheel angle α starts at 0.
+        wheel angle α starts at 0. A front wheel steers about the axis of ``caster_deg``/``sai_deg``
+        (against the vehicle body), the other front wheel following by ``toe_out_on_turns_deg``.
         """
-        self._world.mount(wheel, toe_deg, camber_deg, runout_deg, vehicle_yaw_deg, runout_phase_deg, duration_s)
+        self._world.mount(wheel, toe_deg, camber_deg, runout_deg, vehicle_yaw_deg, runout_phase_deg, duration_s,
+                          caster_deg=caster_deg, sai_deg=sai_deg, toe_out_on_turns_deg=toe_out_on_turns_deg,
+                          scrub_offset_m=scrub_offset_m)
+
+    @_locked
+    def steer(self, named_wheel: str, steer_deg: float, duration_s: float = 3.0) -> None:
+        """Steer until ``named_wheel`` is at ``steer_deg`` (left +); this front wheel follows (``World.steer``)."""
+        self._world.steer(named_wheel, steer_deg, duration_s)
+
+    @_locked
+    def lock_head(self, duration_s: float = 1.0) -> None:
+        """Lock the pendulum head to its clamp where it hangs (``World.lock_head``)."""
+        self._world.lock_head(duration_s)
+
+    @_locked
+    def unlock_head(self, duration_s: float = 1.0) -> None:
+        """Free the pendulum head: it swings level (``World.unlock_head``)."""
+        self._world.unlock_head(duration_s)
 
     @_locked
     def roll_wheel(self, angle_deg: float = 180.0, duration_s: float = 3.0) -> None:

@@ -7,11 +7,17 @@ A vehicle file is JSON::
      "runout_deg": {"FL": 0.15, ...},          optional, default 0
      "vehicle_yaw_deg": 0.0,                   optional: vehicle not square on the runway
      "imu_grade": "industrial",                optional: a name in toecan.sim.GRADES
+     "caster_deg": {"FL": 5.9, "FR": 5.7},     optional, default 5.0: the front steering axes
+     "sai_deg": {"FL": 12.8, "FR": 12.6},      optional, default 12.0
+     "toe_out_on_turns_deg": 1.49,             optional, default 1.5: at an inner 20°
+     "scrub_offset_mm": {"FL": 10, "FR": 10},  optional, default 10
      "name": "...", "description": "..."}      optional
 
 Angles in degrees, README conventions (toe-in positive, camber positive =
-top outward). Plausibility limits follow what an open-source aligner rejects as implausible:
-|toe| ≤ 10°, |camber| ≤ 15°; runout 0…5°, vehicle yaw ±45°.
+top outward; caster positive when the axis's top leans rearward, SAI when it leans inboard, both
+against the vehicle body). Plausibility limits follow what an open-source aligner rejects as implausible:
+|toe| ≤ 10°, |camber| ≤ 15°; runout 0…5°, vehicle yaw ±45°; caster −5…15°, SAI 0…25°, toe-out on
+turns 0…10°, scrub offset −100…150 mm.
 """
 
 from __future__ import annotations
@@ -33,9 +39,17 @@ if TYPE_CHECKING:
 
 __all__ = ["Vehicle", "VehicleFileError"]
 
-_KEYS = {"name", "description", "toe_deg", "camber_deg", "runout_deg", "vehicle_yaw_deg", "imu_grade"}
+_KEYS = {"name", "description", "toe_deg", "camber_deg", "runout_deg", "vehicle_yaw_deg", "imu_grade",
+         "caster_deg", "sai_deg", "toe_out_on_turns_deg", "scrub_offset_mm"}
 _MAX_FILE_BYTES = 1 << 20
-_LIMITS = {"toe_deg": (-10.0, 10.0), "camber_deg": (-15.0, 15.0), "runout_deg": (0.0, 5.0)}
+_LIMITS = {"toe_deg": (-10.0, 10.0), "camber_deg": (-15.0, 15.0), "runout_deg": (0.0, 5.0),
+           "caster_deg": (-5.0, 15.0), "sai_deg": (0.0, 25.0), "scrub_offset_mm": (-100.0, 150.0)}
+FRONT_WHEELS = ("FL", "FR")
+#: A generic passenger car's steering, for vehicle files that do not give one.
+DEFAULT_CASTER_DEG = 5.0
+DEFAULT_SAI_DEG = 12.0
+DEFAULT_TOE_OUT_ON_TURNS_DEG = 1.5
+DEFAULT_SCRUB_OFFSET_MM = 10.0
 
 
 class VehicleFileError(ToecanError, ValueError):
@@ -52,18 +66,18 @@ def _finite(v: Any) -> bool:
         return False
 
 
-def _wheel_map(key: str, value: Any, where: str) -> dict[str, float]:
+def _wheel_map(key: str, value: Any, where: str, wheels: tuple[str, ...] = WHEELS) -> dict[str, float]:
     if not isinstance(value, Mapping):
-        raise VehicleFileError(f"{where}: {key} must be an object keyed {', '.join(WHEELS)}, got {type(value).__name__}")
-    missing = [w for w in WHEELS if w not in value]
-    extra = [w for w in value if w not in WHEELS]
+        raise VehicleFileError(f"{where}: {key} must be an object keyed {', '.join(wheels)}, got {type(value).__name__}")
+    missing = [w for w in wheels if w not in value]
+    extra = [w for w in value if w not in wheels]
     if missing:
         raise VehicleFileError(f"{where}: {key} lacks wheel(s) {', '.join(missing)}")
     if extra:
-        raise VehicleFileError(f"{where}: {key} has unknown wheel(s) {', '.join(map(str, extra))}; wheels are {', '.join(WHEELS)}")
+        raise VehicleFileError(f"{where}: {key} has unknown wheel(s) {', '.join(map(str, extra))}; wheels are {', '.join(wheels)}")
     lo, hi = _LIMITS[key]
     out: dict[str, float] = {}
-    for w in WHEELS:
+    for w in wheels:
         v = value[w]
         if not _finite(v):
             raise VehicleFileError(f"{where}: {key}.{w} must be a finite number of degrees, got {v!r:.40}")
@@ -75,7 +89,7 @@ def _wheel_map(key: str, value: Any, where: str) -> dict[str, float]:
 
 @dataclass(frozen=True)
 class Vehicle:
-    """Per-wheel toe, camber and runout truth (degrees), keyed FL, FR, RL, RR."""
+    """Per-wheel toe, camber and runout truth (degrees), keyed FL, FR, RL, RR; the front steering axes."""
 
     toe_deg: Mapping[str, float]
     camber_deg: Mapping[str, float]
@@ -84,12 +98,23 @@ class Vehicle:
     imu_grade: str | None = None
     name: str = "vehicle"
     description: str = ""
+    caster_deg: Mapping[str, float] = field(default_factory=lambda: {w: DEFAULT_CASTER_DEG for w in FRONT_WHEELS})
+    sai_deg: Mapping[str, float] = field(default_factory=lambda: {w: DEFAULT_SAI_DEG for w in FRONT_WHEELS})
+    toe_out_on_turns_deg: float = DEFAULT_TOE_OUT_ON_TURNS_DEG
+    scrub_offset_mm: Mapping[str, float] = field(
+        default_factory=lambda: {w: DEFAULT_SCRUB_OFFSET_MM for w in FRONT_WHEELS})
 
     def __post_init__(self) -> None:
         where = f"vehicle {self.name!r}"
         object.__setattr__(self, "toe_deg", _wheel_map("toe_deg", self.toe_deg, where))
         object.__setattr__(self, "camber_deg", _wheel_map("camber_deg", self.camber_deg, where))
         object.__setattr__(self, "runout_deg", _wheel_map("runout_deg", self.runout_deg, where))
+        for key in ("caster_deg", "sai_deg", "scrub_offset_mm"):
+            object.__setattr__(self, key, _wheel_map(key, getattr(self, key), where, FRONT_WHEELS))
+        t = self.toe_out_on_turns_deg
+        if not _finite(t) or not 0.0 <= t <= 10.0:
+            raise VehicleFileError(f"{where}: toe_out_on_turns_deg must be a finite number in [0, 10]°, got {t!r:.40}")
+        object.__setattr__(self, "toe_out_on_turns_deg", float(t))
         y = self.vehicle_yaw_deg
         if not _finite(y) or abs(y) > 45:
             raise VehicleFileError(f"{where}: vehicle_yaw_deg must be a finite number within ±45°, got {y!r:.40}")
@@ -138,6 +163,14 @@ class Vehicle:
             imu_grade=data.get("imu_grade"),
             name=str(name),
             description=str(data.get("description", "")),
+            caster_deg=_wheel_map("caster_deg", data.get("caster_deg", {w: DEFAULT_CASTER_DEG for w in FRONT_WHEELS}),
+                                  where, FRONT_WHEELS),
+            sai_deg=_wheel_map("sai_deg", data.get("sai_deg", {w: DEFAULT_SAI_DEG for w in FRONT_WHEELS}), where,
+                               FRONT_WHEELS),
+            toe_out_on_turns_deg=data.get("toe_out_on_turns_deg", DEFAULT_TOE_OUT_ON_TURNS_DEG),
+            scrub_offset_mm=_wheel_map("scrub_offset_mm",
+                                       data.get("scrub_offset_mm", {w: DEFAULT_SCRUB_OFFSET_MM for w in FRONT_WHEELS}),
+                                       where, FRONT_WHEELS),
         )
 
     @classmethod
@@ -154,6 +187,10 @@ class Vehicle:
             "camber_deg": dict(self.camber_deg),
             "runout_deg": dict(self.runout_deg),
             "vehicle_yaw_deg": self.vehicle_yaw_deg,
+            "caster_deg": dict(self.caster_deg),
+            "sai_deg": dict(self.sai_deg),
+            "toe_out_on_turns_deg": self.toe_out_on_turns_deg,
+            "scrub_offset_mm": dict(self.scrub_offset_mm),
         }
         if self.description:
             d["description"] = self.description
@@ -162,16 +199,21 @@ class Vehicle:
         return d
 
     def mount_kwargs(self, wheel: str) -> dict[str, Any]:
-        """Keyword arguments of ``SimulatedSensor.mount`` for this vehicle's ``wheel``."""
+        """Keyword arguments of ``SimulatedSensor.mount`` for this vehicle's ``wheel`` (front: its steering too)."""
         if wheel not in WHEELS:
             raise ValueError(f"unknown wheel {wheel!r}; wheels are {', '.join(WHEELS)}")
-        return {
+        kw: dict[str, Any] = {
             "wheel": wheel,
             "toe_deg": self.toe_deg[wheel],
             "camber_deg": self.camber_deg[wheel],
             "runout_deg": self.runout_deg[wheel],
             "vehicle_yaw_deg": self.vehicle_yaw_deg,
         }
+        if wheel in FRONT_WHEELS:
+            kw.update(caster_deg=self.caster_deg[wheel], sai_deg=self.sai_deg[wheel],
+                      toe_out_on_turns_deg=self.toe_out_on_turns_deg,
+                      scrub_offset_m=self.scrub_offset_mm[wheel] / 1000.0)
+        return kw
 
     def mount(self, sensor: "SimulatedSensor", wheel: str, *, duration_s: float = 3.0) -> None:
         """Clamp ``sensor`` on this vehicle's ``wheel``."""

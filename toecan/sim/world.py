@@ -25,6 +25,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from toecan.errors import ToecanError
+from toecan.geometry import T_phi, T_psi, rotation_about
+from toecan.sim.knuckle import front_steer_deg, head_offset_W, pendulum_angle_deg
 from toecan.sim.motion import (
     WHEEL_RADIUS_M,
     WHEELS,
@@ -55,7 +57,11 @@ class SimStateError(ToecanError, RuntimeError):
 
 @dataclass(frozen=True)
 class WheelTruth:
-    """What a sensor mounted on a wheel truly sees (degrees); heading/camber include runout at the current α."""
+    """What a sensor mounted on a wheel truly sees (degrees); heading/camber include runout at the current α.
+
+    Heading and camber are those straight ahead; ``steer_deg`` (left positive) and ``knuckle_deg`` say how
+    far the wheel is steered, ``caster_deg``/``sai_deg`` its steering axis (against the vehicle body).
+    """
 
     wheel: str
     toe_deg: float
@@ -66,6 +72,11 @@ class WheelTruth:
     alpha_deg: float
     housing_heading_deg: float
     housing_camber_deg: float
+    caster_deg: float = 0.0
+    sai_deg: float = 0.0
+    steer_deg: float = 0.0
+    knuckle_deg: float = 0.0
+    head_locked: bool = False
 
 
 def check_number(name: str, value: object, *, lo: float | None = None, hi: float | None = None) -> float:
@@ -142,6 +153,11 @@ class World:
             p.alpha_deg,
             float(p.housing_heading_deg(p.alpha_deg)),
             float(p.housing_camber_deg(p.alpha_deg)),
+            p.caster_deg,
+            p.sai_deg,
+            p.steer_deg,
+            float(p.knuckle_deg()),
+            p.head_lock_deg is not None,
         )
 
     def placement_at(self, t_s: float) -> str:
@@ -292,11 +308,17 @@ class World:
         vehicle_yaw_deg: float,
         runout_phase_deg: float | None,
         duration_s: float,
+        *,
+        caster_deg: float = 0.0,
+        sai_deg: float = 0.0,
+        toe_out_on_turns_deg: float = 0.0,
+        scrub_offset_m: float = 0.0,
     ) -> None:
         """Clamp the sensor on a wheel: heading ∓toe (+vehicle yaw), roll ∓camber (upper sign: left wheels).
 
         ``runout_phase_deg`` (φ0) is drawn from the seed when not given; the
-        wheel angle α starts at 0.
+        wheel angle α starts at 0, the wheel straight ahead, the head free. A front wheel steers about
+        the axis of ``caster_deg``/``sai_deg`` (``WheelPlace``).
         """
         if wheel not in WHEELS:
             raise ValueError(f"unknown wheel {wheel!r}; wheels are {', '.join(WHEELS)}")
@@ -304,9 +326,14 @@ class World:
         camber = check_number("camber_deg", camber_deg, lo=-15, hi=15)
         runout = check_number("runout_deg", runout_deg, lo=0, hi=5)
         yaw = check_number("vehicle_yaw_deg", vehicle_yaw_deg, lo=-45, hi=45)
+        caster = check_number("caster_deg", caster_deg, lo=-15, hi=20)
+        sai = check_number("sai_deg", sai_deg, lo=-10, hi=30)
+        toot = check_number("toe_out_on_turns_deg", toe_out_on_turns_deg, lo=0, hi=10)
+        scrub = check_number("scrub_offset_m", scrub_offset_m, lo=-0.2, hi=0.2)
         drawn = self._rng.uniform(0.0, 360.0)
         phase = drawn if runout_phase_deg is None else check_number("runout_phase_deg", runout_phase_deg)
-        new = WheelPlace(wheel, toe, camber, runout, phase, yaw)
+        new = WheelPlace(wheel, toe, camber, runout, phase, yaw, caster_deg=caster, sai_deg=sai,
+                         toe_out_on_turns_deg=toot, scrub_offset_m=scrub)
         self._transfer(
             "mount", new, duration_s, f"{wheel}: toe {toe:+.3f}°, camber {camber:+.3f}°, runout {runout:.3f}° @ {phase:.1f}°"
         )
@@ -326,6 +353,61 @@ class World:
 
         travel = p.forward_W * WHEEL_RADIUS_M * math.radians(angle)
         self._schedule("roll_wheel", dur, path, new, travel, f"{angle:+.1f}° over {dur:.2f} s")
+
+    def steer(self, named_wheel: str, steer_deg: float, duration_s: float) -> None:
+        """Turn the steering wheel until ``named_wheel`` is steered ``steer_deg`` from straight ahead (left +).
+
+        This sensor's front wheel follows by the Ackermann relation (``knuckle.front_steer_deg``): the
+        same command sent to both front sensors moves them as the linkage does. The knuckle turns about
+        the steering axis (the brakes held: the wheel does not roll), the head with it, free or locked.
+        """
+        if named_wheel not in ("FL", "FR"):
+            raise ValueError(f"the named wheel of a steering command is FL or FR, got {named_wheel!r}")
+        target = check_number("steer_deg", steer_deg, lo=-45, hi=45)
+        dur = check_number("duration_s", duration_s, lo=0)
+        p = self.place
+        if not isinstance(p, WheelPlace) or not p.steers:
+            raise SimStateError(f"{self.name}: steer() needs the sensor on a front wheel, it is {self.where()}")
+        new_steer = front_steer_deg(p.wheel, named_wheel, target, p.toe_out_on_turns_deg)
+        new = replace(p, steer_deg=new_steer)
+        s0, a0 = p.steer_deg, p.alpha_deg
+
+        def path(u: Array) -> Array:
+            return p.poses(np.full(np.shape(u), a0), s0 + smooth_step(u) * (new_steer - s0))
+
+        axis = p.axis_W
+        offset = head_offset_W(p.wheel, p.wheel_pose(), p.sai_deg, p.scrub_offset_m)
+        d0, d1 = float(p.knuckle_deg()), float(new.knuckle_deg())
+        travel = (rotation_about(axis, d1) - rotation_about(axis, d0)) @ offset
+        self._schedule("steer", dur, path, new, travel,
+                       f"{named_wheel} to {target:+.3f}°: this wheel {s0:+.3f}° → {new_steer:+.3f}° over {dur:.2f} s")
+
+    def lock_head(self, duration_s: float) -> None:
+        """Lock the head to its clamp at the angle it hangs at (the technician's hand: not still meanwhile)."""
+        dur = check_number("duration_s", duration_s, lo=0)
+        p = self.place
+        if not isinstance(p, WheelPlace):
+            raise SimStateError(f"{self.name}: lock_head() needs the sensor on a wheel, it is {self.where()}")
+        if p.head_lock_deg is not None:
+            new = p
+        else:
+            # the free head hangs at the pendulum angle of the knuckle's pose: lock it there
+            R_hang = T_psi(p.housing_heading_deg(p.alpha_deg)) @ T_phi(p.side * p.housing_camber_deg(p.alpha_deg))
+            R_knuckle = rotation_about(p.axis_W, float(p.knuckle_deg())) @ R_hang if p.steers else R_hang
+            new = replace(p, head_lock_deg=float(pendulum_angle_deg(R_knuckle)))
+        R0 = p.pose()
+        self._schedule("lock_head", dur, lambda u: np.broadcast_to(R0, np.shape(u) + (3, 3)).copy(), new,
+                       np.zeros(3), f"head locked over {dur:.2f} s")
+
+    def unlock_head(self, duration_s: float) -> None:
+        """Free the head: the pendulum swings level about the clamp axis over ``duration_s``."""
+        dur = check_number("duration_s", duration_s, lo=0)
+        p = self.place
+        if not isinstance(p, WheelPlace):
+            raise SimStateError(f"{self.name}: unlock_head() needs the sensor on a wheel, it is {self.where()}")
+        new = replace(p, head_lock_deg=None)
+        self._schedule("unlock_head", dur, interpolating_path(p.pose(), new.pose()), new, np.zeros(3),
+                       f"head unlocked over {dur:.2f} s")
 
     def bump(self, magnitude_deg: float, duration_s: float) -> None:
         """A knock: a short jolt (about 1° peak, not still) that leaves a permanent offset of ``magnitude_deg``.
