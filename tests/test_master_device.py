@@ -619,8 +619,7 @@ def test_procedure_enums_match_the_eds_descriptions_and_sub_indices() -> None:
     # LOCK_BRAKE has none: the simulated wheels do not roll)
     actions = [c for c in p.PromptCode if 0 < c < 0x80 and c.name in p.SimAction.__members__]
     assert [int(c) for c in actions] == [int(p.SimAction[c.name]) for c in actions]
-    assert {c.name for c in p.PromptCode if 0 < c < 0x80} - {c.name for c in actions} <= {
-        "LOCK_BRAKE", "STEER", "LOCK_HEAD", "UNLOCK_HEAD"}  # TODO(casterproc): the caster sim's SimAction names
+    assert {c.name for c in p.PromptCode if 0 < c < 0x80} - {c.name for c in actions} == {"LOCK_BRAKE"}
     eds = configparser.RawConfigParser()
     eds.read(MASTER_EDS)
     bits = eds["3002"]["Description"]  # canopen keeps no description for an ARRAY

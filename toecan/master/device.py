@@ -119,7 +119,7 @@ from toecan.protocol import (
     ValidityFlag,
     WheelStatusFlag,
     CrossSub,
-    SteeringSub,
+    FrontWheelSub,
     SteeringUncertaintySub,
     SteeringValidityFlag,
     SweepSub,
@@ -284,7 +284,7 @@ def encode_steering(result: SteeringResult | None) -> dict[tuple[int, int], int]
         if raw != NOT_AVAILABLE:
             validity |= flag
 
-    for w, sub in (("FL", SteeringSub.FL), ("FR", SteeringSub.FR)):
+    for w, sub in (("FL", FrontWheelSub.FL), ("FR", FrontWheelSub.FR)):
         put(MasterObject.CASTER, sub, SteeringUncertaintySub[f"CASTER_{w}"], SteeringValidityFlag[f"CASTER_{w}"],
             "caster_deg", w)
         put(MasterObject.SAI, sub, SteeringUncertaintySub[f"SAI_{w}"], SteeringValidityFlag[f"SAI_{w}"], "sai_deg", w)

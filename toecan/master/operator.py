@@ -30,7 +30,7 @@ import time
 from dataclasses import dataclass
 from typing import IO, Protocol, runtime_checkable
 
-from toecan.protocol import SimAction, SimActionState, SimActionSub, SimObject
+from toecan.protocol import MASTER_WHEEL_SUB, SimAction, SimActionState, SimActionSub, SimObject, SteeringSub
 
 from .errors import OperatorError, ProcedureAborted, ProcedureError
 
@@ -160,7 +160,12 @@ _SIM_ACTION = {
     Action.PLACE_IN_FIXTURE: SimAction.PLACE_IN_FIXTURE,
     Action.MOUNT: SimAction.MOUNT,
     Action.ROLL_WHEEL: SimAction.ROLL_WHEEL,
+    Action.STEER: SimAction.STEER,
+    Action.LOCK_HEADS: SimAction.LOCK_HEAD,
+    Action.UNLOCK_HEADS: SimAction.UNLOCK_HEAD,
 }
+#: What the simulated technician needs not do: the simulated wheels do not roll (the brakes are "locked").
+_SIM_NOTHING = frozenset({Action.LOCK_BRAKE})
 
 
 class SimOperator:
@@ -176,6 +181,15 @@ class SimOperator:
     slip it accepts in all (default 0: the slip ends the step, as tests of
     each error expect; the demo and ``toecan master --operator sim`` allow
     2); ``retried`` lists the ``what`` of each accepted one.
+
+    The caster sweep: a steering turn (``Action.STEER``: "until FL is at
+    +10°") goes to both front sensors with the named wheel in 0x5F06 sub5
+    (the simulator's Ackermann linkage steers the other); ``steer_s`` its
+    duration; ``steer_short_deg`` stops each turn that much short of its
+    target, ``centre_miss_deg`` the return that far from straight ahead
+    (tests make the technician slip with them). Locking the brakes needs
+    nothing (simulated wheels do not roll); the heads lock and unlock in
+    ``head_s``.
     """
 
     def __init__(
@@ -191,6 +205,10 @@ class SimOperator:
         timeout_margin_s: float = 10.0,
         log: IO[str] | None = None,
         retries: int = 0,
+        steer_s: float = 1.0,
+        head_s: float = 0.5,
+        steer_short_deg: float = 0.0,
+        centre_miss_deg: float = 0.0,
     ) -> None:
         self.sdo = sdo
         self.turn_s = turn_s
@@ -206,6 +224,10 @@ class SimOperator:
             raise ValueError(f"retries must be a non-negative integer, got {retries!r}")
         self.retries = retries
         self.retried: list[str] = []
+        self.steer_s = steer_s
+        self.head_s = head_s
+        self.steer_short_deg = steer_short_deg
+        self.centre_miss_deg = centre_miss_deg
 
     def _duration(self, action: Action) -> float:
         return {
@@ -214,20 +236,37 @@ class SimOperator:
             Action.PLACE_IN_FIXTURE: self.transfer_s,
             Action.MOUNT: self.mount_s,
             Action.ROLL_WHEEL: self.roll_s,
+            Action.STEER: self.steer_s,
+            Action.LOCK_HEADS: self.head_s,
+            Action.UNLOCK_HEADS: self.head_s,
         }[action]
 
     def perform(self, instruction: Instruction) -> None:
+        if instruction.action in _SIM_NOTHING:
+            self._done(instruction)
+            return
         duration = self._duration(instruction.action)
         code = _SIM_ACTION[instruction.action]
         wobble = self.wobble_deg if instruction.action is Action.TURN else 0.0
-        for wheel in instruction.wheels:
-            self.sdo.sdo_write(wheel, SimObject.ACTION, SimActionSub.ANGLE, "f", float(instruction.angle_deg))
+        wheels, angle = tuple(instruction.wheels), float(instruction.angle_deg)
+        if instruction.action is Action.STEER:  # one steering wheel: both front sensors move, the named one leads
+            named = wheels[0]
+            if angle:
+                angle -= self.steer_short_deg if angle > 0 else -self.steer_short_deg
+            else:
+                angle = self.centre_miss_deg
+            wheels = ("FL", "FR")
+            for wheel in wheels:
+                self.sdo.sdo_write(wheel, SimObject.STEERING, SteeringSub.STEERED_WHEEL, "B",
+                                   MASTER_WHEEL_SUB[named])
+        for wheel in wheels:
+            self.sdo.sdo_write(wheel, SimObject.ACTION, SimActionSub.ANGLE, "f", angle)
             self.sdo.sdo_write(wheel, SimObject.ACTION, SimActionSub.DURATION, "f", float(duration))
             self.sdo.sdo_write(wheel, SimObject.ACTION, SimActionSub.WOBBLE, "f", float(wobble))
-        for wheel in instruction.wheels:
+        for wheel in wheels:
             self.sdo.sdo_write(wheel, SimObject.ACTION, SimActionSub.ACTION, "B", int(code))
         deadline = time.monotonic() + duration + self.timeout_margin_s
-        pending = list(instruction.wheels)
+        pending = list(wheels)
         while pending:
             for wheel in list(pending):
                 state = int(self.sdo.sdo_read(wheel, SimObject.ACTION, SimActionSub.STATE, "B"))
@@ -249,6 +288,9 @@ class SimOperator:
                     wheel=pending[0],
                 )
             time.sleep(self.poll_s)
+        self._done(instruction)
+
+    def _done(self, instruction: Instruction) -> None:
         self.performed.append(instruction)
         if self.log is not None:
             self.log.write(f"    [sim technician] {instruction.text}: done\n")

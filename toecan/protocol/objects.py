@@ -36,7 +36,7 @@ __all__ = [
     "MasterTotalsSub",
     "MASTER_WHEEL_SUB",
     "UncertaintySub",
-    "SteeringSub",
+    "FrontWheelSub",
     "CrossSub",
     "ToeOutOnTurnsSub",
     "SteeringUncertaintySub",
@@ -130,9 +130,9 @@ class MasterObject(enum.IntEnum):
     BUS_STATISTICS = 0x3006
     SERVICE = 0x3007  # ServiceSub: bus state, reconnections, lift controller, NMT requests
     # the steering sweep's results (issue 15); TPDO4 0x490 carries CASTER and SAI
-    CASTER = 0x3020  # SteeringSub
-    SAI = 0x3021  # SteeringSub
-    INCLUDED_ANGLE = 0x3022  # SteeringSub
+    CASTER = 0x3020  # FrontWheelSub
+    SAI = 0x3021  # FrontWheelSub
+    INCLUDED_ANGLE = 0x3022  # FrontWheelSub
     CROSS = 0x3023  # CrossSub
     TOE_OUT_ON_TURNS = 0x3024  # ToeOutOnTurnsSub
     STEERING_UNCERTAINTY = 0x3025  # SteeringUncertaintySub
@@ -245,7 +245,7 @@ class UncertaintySub(enum.IntEnum):
     THRUST_ANGLE = 11
 
 
-class SteeringSub(enum.IntEnum):
+class FrontWheelSub(enum.IntEnum):
     """Sub-indices of the master's 0x3020 (caster), 0x3021 (SAI), 0x3022 (included angle): the front wheels."""
 
     FL = 1
