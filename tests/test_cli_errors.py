@@ -323,7 +323,8 @@ def test_demo_json_shows_step_and_progress_on_a_terminals_stderr_and_only_json_o
     import select
 
     master_fd, slave_fd = pty.openpty()
-    proc = toecan("demo", "--json", stdout=subprocess.PIPE, stderr=slave_fd, env={"TMPDIR": str(tmp_path)})
+    proc = toecan("demo", "--json", "--no-caster", stdout=subprocess.PIPE, stderr=slave_fd,
+                  env={"TMPDIR": str(tmp_path)})
     os.close(slave_fd)
     seen = b""
     try:

@@ -56,6 +56,33 @@ def test_the_demo_measures_the_vehicle_within_0_02_deg_and_reports_json_and_text
     assert "toecan alignment report" in summary and "measured − truth (degrees):" in summary
     assert "all within ±0.02°: yes" in summary
 
+    # the caster sweep (issue 15), in the same run: caster, SAI, included angle per front wheel in `measured`
+    # with sigma and valid like the other quantities, against the truth within the grade's target
+    for name in ("caster_deg", "sai_deg", "included_angle_deg"):
+        for part in ("measured", "truth"):
+            assert set(d[part][name]) == {"FL", "FR"} and set(d[part]["valid"][name]) == {"FL", "FR"}
+        for w in ("FL", "FR"):
+            assert m["valid"][name][w] is True and 0 < m["sigma"][name][w] < 0.2
+            assert m[name][w] == pytest.approx(t[name][w], abs=0.05), (name, w)  # navigation: 0.05°
+            assert d["errors"][name][w] == pytest.approx(m[name][w] - t[name][w], abs=1e-4)
+    assert t["caster_deg"] == pytest.approx(dict(veh.caster_deg)) and t["sai_deg"] == pytest.approx(dict(veh.sai_deg))
+    assert t["included_angle_deg"]["FL"] == pytest.approx(veh.sai_deg["FL"] + veh.camber_deg["FL"])
+    assert m["cross_caster_deg"] == pytest.approx(m["caster_deg"]["FL"] - m["caster_deg"]["FR"], abs=1e-4)
+    assert m["valid"]["toe_out_on_turns_deg"] == {"left": False, "right": False}  # a 10° sweep does not reach 20°
+    assert d["demo"]["caster_target_deg"] == 0.05 and d["demo"]["caster_within_target"] is True
+    assert d["steering"]["method"] == "camber_change" and d["steering"]["sweep_deg"] == 10.0
+    statuses = {c["quantity"]: c["status"] for c in d["checks"]["after"]}
+    assert statuses["caster_deg.FL"] == "in" and statuses["cross_caster_deg"] == "in"  # demo spec: 5.9 ± 0.75
+    assert d["verdict"]["after"]["status"] == "in"
+    sweep = d["demo"]["caster_sweep"]
+    assert sweep["wheels"]["FL"]["steer_deg"][1] == pytest.approx(10.0, abs=0.5)  # the left turn, FL inner
+    assert sweep["wheels"]["FR"]["steer_deg"][2] == pytest.approx(-10.0, abs=0.5)
+    assert "step: caster" in text and "caster done" in text
+    assert "technician: Lock the brakes with the pedal depressor" in text
+    assert "technician: Turn the steering until FL is at 10° to the left" in text
+    assert "caster sweep: largest |error| of caster and SAI" in summary and "within ±0.05°: yes" in summary
+    assert "Caster FL " in summary and "SAI FR " in summary
+
 
 def test_errors_are_measured_minus_truth_and_none_where_invalid() -> None:
     truth = truth_result({"FL": 0.05, "FR": 0.07, "RL": 0.12, "RR": 0.08},

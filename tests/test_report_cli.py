@@ -112,7 +112,7 @@ def test_demo_report_has_meta_bus_the_job_rounded_floats_and_a_readable_calibrat
     config = MasterConfig.quick(arw_deg_per_rt_h=g.arw_deg_per_rt_h, bias_prior_deg_per_h=g.turn_on_bias_deg_per_h,
                                 sync_hz=25, heartbeat_ms=500)
     lines: list[str] = []
-    result = run_demo(seed=1, job=JOB, live_s=0.0, progress=lines.append, config=config)
+    result = run_demo(seed=1, job=JOB, live_s=0.0, progress=lines.append, config=config, caster=False)
     d = json.loads(json.dumps(result.to_dict(), allow_nan=False))  # what `toecan demo --json` prints
     assert set(d["meta"]["bus"]) == set(BUS_COUNTERS) and d["meta"]["bus"]["lost_frames"] == 0
     assert d["meta"]["sync_mode"] == "observed"

@@ -124,3 +124,11 @@ def test_reports_carry_caster_sai_and_included_angle_beside_the_other_quantities
     ids = {e.get("id"): e for e in ET.fromstring(page).iter() if e.get("id")}
     assert ids["after-caster-FR"].get("data-status") == "out" and "caster +6.90" in (ids["after-caster-FR"].text or "")
     assert ids["after-sai-FL"].get("data-status") == "in"
+
+
+def test_toe_out_on_turns_is_not_judged_when_the_sweep_did_not_measure_it() -> None:
+    ten = SteeringResult.from_wheels({"FL": q(5.9), "FR": q(5.9)}, {"FL": q(13.0), "FR": q(13.0)},
+                                     {"FL": q(-0.5), "FR": q(-0.5)}, sweep_deg=10.0)
+    paths = [c.path for c in VehicleSpec.load("demo").check_steering(ten)]
+    assert "caster_deg.FL" in paths and not any(p.startswith("toe_out_on_turns_deg") for p in paths)
+    assert "toe_out_on_turns_deg.left" in [c.path for c in VehicleSpec.load("demo").check_steering(example())]

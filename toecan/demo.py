@@ -10,7 +10,7 @@ turns: caster, SAI, included angle; ``caster=False`` leaves it out). It
 returns the report (``measured`` against ``truth``, the steering results
 beside the others) and the errors.
 
-Chosen for speed (about 45 s of wall time): ``MasterConfig.quick()`` with
+Chosen for speed (about 45 s of wall time, 75 s with the caster sweep): ``MasterConfig.quick()`` with
 200-sample calibration captures (2 s: camber from gravity averages the
 accelerometer there), a 2 s averaging window, a 1 s settle rule and a 5 s
 fixture dwell, and short simulated motions (1 s turns, 1.5 s transfers, 2 s
@@ -273,7 +273,7 @@ def run_demo(
     motion_s: Mapping[str, float] | None = None,
     job: Any = None,
     status: Callable[[str, float | None], None] | None = None,
-    caster: bool = False,
+    caster: bool = True,
 ) -> DemoResult:
     """Run the whole demo and return its result (see the module docstring).
 
@@ -297,7 +297,8 @@ def run_demo(
     """
     import can
 
-    from toecan.master import AlignmentMaster, CalibrationPlan, EventKind, MasterConfig, MasterEvent, SimOperator
+    from toecan.master import (AlignmentMaster, CalibrationPlan, CasterPlan, EventKind, MasterConfig, MasterEvent,
+                               SimOperator)
     from toecan.sim import GRADES, Vehicle
     from toecan.simnode import SimulatedSensors
 
@@ -320,7 +321,10 @@ def run_demo(
                                  gyro_scale_ppm=g.scale_factor_ppm, gyro_cross_axis_ppm=g.cross_axis_ppm,
                                  accel_noise_g=g.accel_noise_g, euler_noise_deg=g.euler_noise_deg,
                                  # 2 s per pose and a 2 s window: camber from gravity averages the accelerometer
-                                 calibration=CalibrationPlan(samples_per_capture=200), window_s=2.0)
+                                 calibration=CalibrationPlan(samples_per_capture=200), window_s=2.0,
+                                 # the housing x-axis about k as the z-axis calibration leaves it: the gyro's
+                                 # yaw misalignment (the grade's 1σ), which caster's σ must own
+                                 caster=CasterPlan(frame_yaw_sigma_deg=g.misalignment_deg))
     vspec = VehicleSpec.load(spec) if isinstance(spec, str) else spec
     ch = channel or f"toecan-demo-{os.getpid()}-{next(_channels)}"
     motions = {"turn": 1.0, "transfer": 1.5, "mount": 2.0, "roll": 2.0, **(motion_s or {})}

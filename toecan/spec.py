@@ -361,10 +361,16 @@ class VehicleSpec:
         return [self._check_one(name, key, result.quantity(name, key)) for name, key in quantity_paths()]
 
     def check_steering(self, result: SteeringResult) -> list[SpecCheck]:
-        """Every steering-sweep quantity of ``result`` (caster, SAI, … in display order) against this spec."""
+        """Every steering-sweep quantity of ``result`` (caster, SAI, … in display order) against this spec.
+
+        Toe-out on turns is left out when the sweep did not measure it (a 10° sweep: ``toot_inner_deg``
+        NaN): not measured is not "invalid".
+        """
         if not isinstance(result, SteeringResult):
             raise TypeError(f"check_steering needs a SteeringResult, got {type(result).__name__}")
-        return [self._check_one(name, key, result.quantity(name, key)) for name, key in steering_paths()]
+        measured_toot = not math.isnan(result.toot_inner_deg)
+        return [self._check_one(name, key, result.quantity(name, key)) for name, key in steering_paths()
+                if measured_toot or name not in STEERING_TURN_QUANTITIES]
 
     def _check_one(self, name: str, key: str | None, q: Quantity) -> SpecCheck:
         limit = self.limits.get((name, key))

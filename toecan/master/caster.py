@@ -7,7 +7,7 @@ The product's procedure (``CasterPlan``, the math in ``toecan.steering``):
    (a pendulum head hides the knuckle's rotation about the spindle).
 2. Straight ahead: all four sensors at rest, the centre pose captured (the
    live window of each front sensor: mean Euler set, mean acceleration;
-   the rear sensors' heading and camber for the "moved" check).
+   the rear sensors' heading for the "moved" check).
 3. A left turn until FL (the inner wheel) is at ``+sweep_deg``, a right turn
    until FR is at ``−sweep_deg``, then back to straight ahead; each turn is
    guided live: while the technician turns, the front wheels' steer angle
@@ -178,7 +178,7 @@ def run_sweep(proc: Procedure, plan: CasterPlan) -> CasterResult:
 
 def _sweep(proc: Procedure, plan: CasterPlan, check: Callable[[], None], t0: float) -> CasterResult:
     index = 2
-    centre = _capture(proc, "centre", None, check)
+    centre = _capture(proc, plan, "centre", None, check)
     poses: dict[str, list[SweepPose]] = {w: [centre[w]] for w in FRONT_WHEELS}
     rear0 = {w: centre[w] for w in REAR_WHEELS}
     for label, inner, sign in _TURNS:
@@ -186,7 +186,7 @@ def _sweep(proc: Procedure, plan: CasterPlan, check: Callable[[], None], t0: flo
         while True:
             _steer(proc, plan, (inner,), target, centre, index, check)
             index += 1
-            got = _capture(proc, label, centre, check)
+            got = _capture(proc, plan, label, centre, check)
             _check_rear(plan, rear0, got)
             steer = got[inner].steer_deg
             if sign * steer < plan.sweep_deg - plan.max_short_deg:
@@ -201,7 +201,7 @@ def _sweep(proc: Procedure, plan: CasterPlan, check: Callable[[], None], t0: flo
         for w in FRONT_WHEELS:
             poses[w].append(got[w])
     _steer(proc, plan, FRONT_WHEELS, 0.0, centre, index, check)
-    end = _capture(proc, "return", centre, check)
+    end = _capture(proc, plan, "return", centre, check)
     _check_rear(plan, rear0, end)
     for w in FRONT_WHEELS:
         off = end[w].steer_deg
@@ -211,33 +211,38 @@ def _sweep(proc: Procedure, plan: CasterPlan, check: Callable[[], None], t0: flo
                 f"the sweep ended {off:+.2f}° from its centre pose (limit {limit:.2f}°)", wheel=w,
                 hint="turn the steering back to straight ahead when told, and let go; the sweep is repeated")
         poses[w].append(end[w])
-    rear_change = {w: max(abs(end[w].heading_deg - rear0[w].heading_deg), abs(end[w].camber_deg - rear0[w].camber_deg))
-                   for w in REAR_WHEELS}
+    rear_change = {w: abs(end[w].heading_deg - rear0[w].heading_deg) for w in REAR_WHEELS}
     steering, axes = _estimate(proc, plan, poses, centre)
     return CasterResult(steering, MappingProxyType(axes), MappingProxyType({w: tuple(p) for w, p in poses.items()}),
                         MappingProxyType(rear_change), plan, time.monotonic() - t0)
 
 
 def _check_rear(plan: CasterPlan, rear0: Mapping[str, SweepPose], now: Mapping[str, SweepPose]) -> None:
-    """A rear sensor whose heading or camber changed since the centre pose: the vehicle moved."""
+    """A rear sensor whose heading changed since the centre pose: the vehicle moved.
+
+    The heading only: a rear wheel's live camber (from gravity, runout-compensated) was seen to step by
+    about its runout between two still readings with nothing moving (noticed in issue 15's work), which
+    a camber check would call a move.
+    """
     for w in REAR_WHEELS:
         a, b = rear0[w], now[w]
-        for what, d, s in (("heading", b.heading_deg - a.heading_deg, math.hypot(a.heading_sigma_deg, b.heading_sigma_deg)),
-                           ("camber", b.camber_deg - a.camber_deg, math.hypot(a.camber_sigma_deg, b.camber_sigma_deg))):
-            limit = max(plan.rear_limit_deg, 4.0 * s) if math.isfinite(s) else plan.rear_limit_deg
-            if abs(d) > limit:
-                raise SensorMovedError(
-                    f"the rear sensor's {what} changed by {d:+.3f}° during the caster sweep (limit {limit:.3f}°): "
-                    f"the vehicle moved", wheel=w,
-                    hint="lock the brakes with the pedal depressor and keep the vehicle still; the sweep is repeated")
+        d = b.heading_deg - a.heading_deg
+        s = math.hypot(a.heading_sigma_deg, b.heading_sigma_deg)
+        limit = max(plan.rear_limit_deg, 4.0 * s) if math.isfinite(s) else plan.rear_limit_deg
+        if abs(d) > limit:
+            raise SensorMovedError(
+                f"the rear sensor's heading changed by {d:+.3f}° during the caster sweep (limit {limit:.3f}°): "
+                f"the vehicle moved", wheel=w,
+                hint="lock the brakes with the pedal depressor and keep the vehicle still; the sweep is repeated")
 
 
-def _capture(proc: Procedure, label: str, centre: Mapping[str, SweepPose] | None,
+def _capture(proc: Procedure, plan: CasterPlan, label: str, centre: Mapping[str, SweepPose] | None,
              check: Callable[[], None]) -> dict[str, SweepPose]:
     """All four at rest, then each wheel's live window: the pose (``steer_deg`` against ``centre``)."""
     _state(proc, phase=SweepPhase.HOLDING, at_target=False)
     proc._progress(f"{label}: waiting for the wheels to rest")
-    reading = proc._wait(WHEELS, lambda lw: lw.settled and lw.valid, f"the wheels at rest ({label})", check)
+    reading = proc._wait(WHEELS, lambda lw: lw.settled and lw.valid, f"the wheels at rest ({label})", check,
+                         plan.rest_timeout_s)
     eng = proc.ctx.engine
     cfg = proc.ctx.config
 

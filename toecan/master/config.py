@@ -100,9 +100,11 @@ class CasterPlan:
     Limits: "stop, you are there" within ``stop_window_deg`` of the target; a
     turn more than ``max_short_deg`` short of ``sweep_deg`` is too small; the
     sweep's end pose more than ``centre_limit_deg`` from its start is not back
-    at centre; a rear sensor whose heading or camber changed by more than
+    at centre; a rear sensor whose heading changed by more than
     ``rear_limit_deg`` (or 4σ of the change, if larger) moved: the vehicle
-    rolled. ``feedback_s``: how often the live steer angle is looked at.
+    rolled. ``feedback_s``: how often the live steer angle is looked at;
+    ``rest_timeout_s``: how long a pose waits for the wheels to come to rest
+    (None: the master's ``step_timeout_s``).
     ``frame_yaw_sigma_deg``: 1σ of the housing x-axis about k as the z-axis
     calibration leaves it (``sensor_frame`` takes the gyro's x: its yaw
     misalignment in the housing, which turns the thrust-line frame and mixes
@@ -119,6 +121,7 @@ class CasterPlan:
     toot_deg: float = 20.0
     feedback_s: float = 0.1
     frame_yaw_sigma_deg: float = 0.0
+    rest_timeout_s: float | None = None
 
     def __post_init__(self) -> None:
         sweep = _positive("sweep_deg", self.sweep_deg)
@@ -132,6 +135,8 @@ class CasterPlan:
                      "feedback_s"):
             _positive(name, getattr(self, name))
         _positive("frame_yaw_sigma_deg", self.frame_yaw_sigma_deg, allow_zero=True)
+        if self.rest_timeout_s is not None:
+            _positive("rest_timeout_s", self.rest_timeout_s)
         if self.max_short_deg >= sweep:
             raise ConfigError(f"max_short_deg ({self.max_short_deg:g}°) must be below sweep_deg ({sweep:g}°)")
 
