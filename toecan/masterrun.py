@@ -26,7 +26,8 @@ from toecan.alignment import AlignmentResult
 from toecan.master.errors import MasterError, NotCalibratedError
 
 if TYPE_CHECKING:
-    from toecan.master import AlignmentMaster, LiveReading, MasterConfig, MasterEvent, Operator, ProcedureResult
+    from toecan.master import (AlignmentMaster, CasterPlan, LiveReading, MasterConfig, MasterEvent, Operator,
+                               ProcedureResult)
     from toecan.report import AlignmentReport, Job
     from toecan.spec import VehicleSpec
 
@@ -124,6 +125,7 @@ def run_master(
     job: Job | None = None,
     intrinsic: bool = False,
     intrinsic_quick: bool = False,
+    caster: bool | CasterPlan = False,
 ) -> MasterRun:
     """Run the alignment master on a bus to the end and return its report.
 
@@ -143,6 +145,8 @@ def run_master(
     (``AlignmentMaster.intrinsic_calibrate``; ``intrinsic_quick``: its
     17-pose plan), which voids their z-axis calibration, so the procedure
     then calibrates all four (``calibrate`` False is then a ``ValueError``).
+    ``caster`` (True or a ``CasterPlan``): the caster sweep after the
+    measurement; its results join the report.
 
     Raises ``BusOpenError`` when the bus cannot be opened, ``ProcedureAborted``
     or another ``MasterError`` when the procedure fails; the bus is closed in
@@ -183,7 +187,7 @@ def run_master(
             intrinsic_results = master.intrinsic_calibrate(plan=plan)
         if calibrate is False and master.needs_calibration():
             raise CalibrationMissing(tuple(master.needs_calibration()))
-        proc = master.run_procedure(calibrate=calibrate, runout=runout)
+        proc = master.run_procedure(calibrate=calibrate, runout=runout, caster=caster)
         result = proc.result
         if live:
             _live(master, live_s, live_interval_s, on_live_start, on_live, live_stops_on)
@@ -214,7 +218,10 @@ def run_master(
             meta["intrinsic"] = {w: r.brief() for w, r in intrinsic_results.items()}
         if truth is not None:
             meta["truth_source"] = "simulated sensors' 0x5F01 (toe, camber)"
-        report = AlignmentReport(after=result, spec=spec, before=before, truth=truth, meta=meta, job=job)
+        if proc.caster is not None:
+            meta["caster_sweep"] = proc.caster.to_dict()
+        report = AlignmentReport(after=result, spec=spec, before=before, truth=truth, meta=meta, job=job,
+                                 steering=proc.caster.steering if proc.caster is not None else None)
         return MasterRun(report, proc, truth, stats, counter)
     finally:
         device.stop()

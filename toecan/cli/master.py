@@ -37,6 +37,7 @@ that set's counter (0x2004, ResultCounter in the DBC).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -124,6 +125,9 @@ def register(subparsers: Any) -> None:
                    help="first the intrinsic IMU calibration (the sensors on their faces on the platform, fitted "
                         "and stored in each sensor; rare: factory, yearly); the z-axis calibration follows for all "
                         "four. With --quick: 17 poses instead of 29")
+    p.add_argument("--caster", nargs="?", type=float, const=10.0, default=None, metavar="DEG",
+                   help="after the measurement, the caster sweep of the front wheels, DEG each way (default 10; "
+                        "20 also measures toe-out on turns): caster, SAI, included angle in the report")
     p.add_argument("--node-ids", help="node ids of FL,FR,RL,RR, comma separated, 1..127 but not 16 "
                                       "(the master's own; default 1,2,3,4)")
     p.add_argument("--sync-hz", type=float, default=100.0, help="SYNC rate in Hz, 0 = SYNC comes from another device "
@@ -164,6 +168,10 @@ def _check(args: argparse.Namespace) -> tuple[dict[str, int] | None, Any]:
     if args.intrinsic and args.operator == "lift-controller":
         raise UsageError("--intrinsic does not apply to --operator lift-controller (the lift controller sends "
                          "command 0x08 to node 0x10)")
+    if args.caster is not None:
+        check_number(args.caster, "--caster", minimum=5, unit="°")
+        if not 5 <= args.caster <= 25:
+            raise UsageError(f"--caster must be 5..25° each way, got {args.caster:g}")
     _check_service(args)
     spec = None
     if args.spec:
@@ -178,7 +186,8 @@ def _check_service(args: argparse.Namespace) -> None:
     service = args.operator == "lift-controller"
     if service:
         for flag, given in (("--json", args.json), ("--live", args.live), ("--html", args.html is not None),
-                            ("--before", getattr(args, "before", None) is not None)):
+                            ("--before", getattr(args, "before", None) is not None),
+                            ("--caster", getattr(args, "caster", None) is not None)):
             if given:
                 raise UsageError(f"{flag} does not apply to --operator lift-controller (the lift controller "
                                  "reads the results from node 0x10)")
@@ -285,7 +294,8 @@ def run(args: argparse.Namespace) -> int:
                 runout=not args.no_runout, on_event=on_event,
                 live=args.live, live_s=args.duration, on_live_start=on_live_start, on_live=on_live,
                 live_stops_on=(KeyboardInterrupt, Interrupted), spec=spec, before=before, job=job,
-                intrinsic=args.intrinsic, intrinsic_quick=args.quick)
+                intrinsic=args.intrinsic, intrinsic_quick=args.quick,
+                caster=False if args.caster is None else dataclasses.replace(config.caster, sweep_deg=args.caster))
     except BusOpenError as exc:
         return _fail(str(exc), EXIT_FAILURE)
     except CalibrationMissing as exc:

@@ -31,7 +31,15 @@ from dataclasses import dataclass
 from typing import IO, Protocol, runtime_checkable
 
 from toecan.intrinsic import support_name
-from toecan.protocol import SimAction, SimActionState, SimActionSub, SimObject, SimSupportSub
+from toecan.protocol import (
+    MASTER_WHEEL_SUB,
+    SimAction,
+    SimActionState,
+    SimActionSub,
+    SimObject,
+    SimSupportSub,
+    SteeringSub,
+)
 
 from .errors import OperatorError, ProcedureAborted, ProcedureError
 
@@ -47,6 +55,11 @@ class Action(str, enum.Enum):
     MOUNT = "mount"  # clamp it on its wheel, pendulum head hanging free
     ROLL_WHEEL = "roll-wheel"  # roll the vehicle so the wheels turn by angle_deg (runout)
     TIP = "tip"  # intrinsic calibration: tip it over on the platform onto support_deg (a face or a 45° wedge)
+    # the caster sweep (toecan.master.caster)
+    LOCK_BRAKE = "lock-brake"  # the brake pedal depressor: the wheels must not roll while they steer
+    LOCK_HEADS = "lock-heads"  # lock the sensor heads to their clamps (the head follows the knuckle)
+    STEER = "steer"  # turn the steering until the wheel of ``wheels`` is at angle_deg (+ = left), live-guided
+    UNLOCK_HEADS = "unlock-heads"  # the heads free again (pendulum)
 
 
 _TEXT = {
@@ -56,6 +69,10 @@ _TEXT = {
     Action.MOUNT: "Clamp sensor(s) {w} on their wheels, pendulum heads hanging free",
     Action.ROLL_WHEEL: "Roll the vehicle so that the wheels turn by {a:.0f}°, then let it rest",
     Action.TIP: "Tip sensor(s) {w} over on the platform onto {s}, and let go",
+    Action.LOCK_BRAKE: "Lock the brakes with the pedal depressor",
+    Action.LOCK_HEADS: "Lock sensor head(s) {w} to their clamps",
+    Action.STEER: "Turn the steering until {w} is at {a:.0f}° to the {d} (stop when told), and let go",
+    Action.UNLOCK_HEADS: "Unlock sensor head(s) {w} (pendulum free again)",
 }
 
 
@@ -79,6 +96,11 @@ class Instruction:
 
     @property
     def text(self) -> str:
+        if self.action is Action.STEER:
+            if self.angle_deg == 0:
+                return "Turn the steering back to straight ahead (stop when told), and let go"
+            return _TEXT[self.action].format(w=", ".join(self.wheels), a=abs(self.angle_deg),
+                                             d="left" if self.angle_deg > 0 else "right")
         direction = "counter-clockwise" if self.angle_deg > 0 else "clockwise"
         face = support_name(self.support_deg) if self.action is Action.TIP else ""
         return _TEXT[self.action].format(w=", ".join(self.wheels), a=self.angle_deg, d=direction, s=face)
@@ -134,6 +156,11 @@ class TerminalOperator:
         self.output.write(f"    {message}\n")
         self.output.flush()
 
+    def steer_feedback(self, text: str, at_target: bool) -> None:
+        """The caster sweep's live steer angle while the technician turns; "STOP" once at the target."""
+        self.output.write(f"    {'STOP: ' if at_target else ''}{text}\n")
+        self.output.flush()
+
     def offer_retry(self, error: ProcedureError, what: str) -> bool:
         """Ask at the terminal: Enter redoes ``what``, q + Enter (or end of input) ends the step with ``error``."""
         self.output.write(f"\n!!! {error}\n    Press Enter to redo {what} (what is done is kept), q + Enter aborts: ")
@@ -149,7 +176,12 @@ _SIM_ACTION = {
     Action.MOUNT: SimAction.MOUNT,
     Action.ROLL_WHEEL: SimAction.ROLL_WHEEL,
     Action.TIP: SimAction.TIP,
+    Action.STEER: SimAction.STEER,
+    Action.LOCK_HEADS: SimAction.LOCK_HEAD,
+    Action.UNLOCK_HEADS: SimAction.UNLOCK_HEAD,
 }
+#: What the simulated technician needs not do: the simulated wheels do not roll (the brakes are "locked").
+_SIM_NOTHING = frozenset({Action.LOCK_BRAKE})
 
 
 class SimOperator:
@@ -165,6 +197,15 @@ class SimOperator:
     slip it accepts in all (default 0: the slip ends the step, as tests of
     each error expect; the demo and ``toecan master --operator sim`` allow
     2); ``retried`` lists the ``what`` of each accepted one.
+
+    The caster sweep: a steering turn (``Action.STEER``: "until FL is at
+    +10°") goes to both front sensors with the named wheel in 0x5F06 sub5
+    (the simulator's Ackermann linkage steers the other); ``steer_s`` its
+    duration; ``steer_short_deg`` stops each turn that much short of its
+    target, ``centre_miss_deg`` the return that far from straight ahead
+    (tests make the technician slip with them). Locking the brakes needs
+    nothing (simulated wheels do not roll); the heads lock and unlock in
+    ``head_s``.
     """
 
     def __init__(
@@ -181,6 +222,10 @@ class SimOperator:
         timeout_margin_s: float = 10.0,
         log: IO[str] | None = None,
         retries: int = 0,
+        steer_s: float = 1.0,
+        head_s: float = 0.5,
+        steer_short_deg: float = 0.0,
+        centre_miss_deg: float = 0.0,
     ) -> None:
         self.sdo = sdo
         self.turn_s = turn_s
@@ -197,6 +242,10 @@ class SimOperator:
             raise ValueError(f"retries must be a non-negative integer, got {retries!r}")
         self.retries = retries
         self.retried: list[str] = []
+        self.steer_s = steer_s
+        self.head_s = head_s
+        self.steer_short_deg = steer_short_deg
+        self.centre_miss_deg = centre_miss_deg
 
     def _duration(self, action: Action) -> float:
         return {
@@ -206,23 +255,40 @@ class SimOperator:
             Action.MOUNT: self.mount_s,
             Action.ROLL_WHEEL: self.roll_s,
             Action.TIP: self.tip_s,
+            Action.STEER: self.steer_s,
+            Action.LOCK_HEADS: self.head_s,
+            Action.UNLOCK_HEADS: self.head_s,
         }[action]
 
     def perform(self, instruction: Instruction) -> None:
+        if instruction.action in _SIM_NOTHING:
+            self._done(instruction)
+            return
         duration = self._duration(instruction.action)
         code = _SIM_ACTION[instruction.action]
         wobble = self.wobble_deg if instruction.action is Action.TURN else 0.0
-        for wheel in instruction.wheels:
-            self.sdo.sdo_write(wheel, SimObject.ACTION, SimActionSub.ANGLE, "f", float(instruction.angle_deg))
+        wheels, angle = tuple(instruction.wheels), float(instruction.angle_deg)
+        if instruction.action is Action.STEER:  # one steering wheel: both front sensors move, the named one leads
+            named = wheels[0]
+            if angle:
+                angle -= self.steer_short_deg if angle > 0 else -self.steer_short_deg
+            else:
+                angle = self.centre_miss_deg
+            wheels = ("FL", "FR")
+            for wheel in wheels:
+                self.sdo.sdo_write(wheel, SimObject.STEERING, SteeringSub.STEERED_WHEEL, "B",
+                                   MASTER_WHEEL_SUB[named])
+        for wheel in wheels:
+            self.sdo.sdo_write(wheel, SimObject.ACTION, SimActionSub.ANGLE, "f", angle)
             self.sdo.sdo_write(wheel, SimObject.ACTION, SimActionSub.DURATION, "f", float(duration))
             self.sdo.sdo_write(wheel, SimObject.ACTION, SimActionSub.WOBBLE, "f", float(wobble))
             if instruction.action is Action.TIP:
                 for sub, v in zip(SimSupportSub, instruction.support_deg):
                     self.sdo.sdo_write(wheel, SimObject.SUPPORT, sub, "f", float(v))
-        for wheel in instruction.wheels:
+        for wheel in wheels:
             self.sdo.sdo_write(wheel, SimObject.ACTION, SimActionSub.ACTION, "B", int(code))
         deadline = time.monotonic() + duration + self.timeout_margin_s
-        pending = list(instruction.wheels)
+        pending = list(wheels)
         while pending:
             for wheel in list(pending):
                 state = int(self.sdo.sdo_read(wheel, SimObject.ACTION, SimActionSub.STATE, "B"))
@@ -244,6 +310,9 @@ class SimOperator:
                     wheel=pending[0],
                 )
             time.sleep(self.poll_s)
+        self._done(instruction)
+
+    def _done(self, instruction: Instruction) -> None:
         self.performed.append(instruction)
         if self.log is not None:
             self.log.write(f"    [sim technician] {instruction.text}: done\n")
