@@ -115,16 +115,19 @@ def test_technician_actions_placements_and_their_errors(sim_sensors, canopen_net
     assert act(node, 2, 10.0) == 0x80  # no turning on a wheel
     assert act(node, 6, -1.0) == 0x81  # a bump of negative size
     assert act(node, 6, 0.05, duration_s=0.1) == 0  # a proper one
-    with pytest.raises(canopen.SdoAbortedError) as info:
-        node.sdo[0x5F00][1].raw = 10
-    assert info.value.code == 0x06090030
+    for code in (10, 0x11):  # a code within the range but not an action (yet), one beyond it
+        with pytest.raises(canopen.SdoAbortedError) as info:
+            node.sdo[0x5F00][1].raw = code
+        assert info.value.code == 0x06090030
+    assert act(node, 16, 0.05, duration_s=0.2) == 0  # adjust the toe (a tie-rod turn)
+    assert node.sdo[0x5F08][1].raw == pytest.approx(0.35, abs=1e-6) and node.sdo[0x5F08][2].raw == pytest.approx(0.05)
     with pytest.raises(canopen.SdoAbortedError) as info:
         node.sdo[0x5F00][3].raw = 61.0
     assert info.value.code == 0x06090030
     with pytest.raises(canopen.SdoAbortedError) as info:
         node.sdo[0x5F02][1].raw = 0.0
     assert info.value.code == 0x06010002
-    assert node.sdo[0x5F00][1].raw == 6  # reads the last action
+    assert node.sdo[0x5F00][1].raw == 16  # reads the last action
 
 
 def test_injected_fault_and_power_cycle(sim_sensors, canopen_network, can_bus_config: BusConfig) -> None:

@@ -7,7 +7,8 @@
   technician: 0x5F00 action (write the parameters sub2/sub3/sub5, then the code
   in sub1, poll sub4 until idle; sub6 says where the sensor is), 0x5F01 the
   wheel truth used by MOUNT, 0x5F02 the true misalignment (read-only, for
-  tests), 0x5F03 the platform tilt used by PLACE. An action the simulator
+  tests), 0x5F03 the platform tilt used by PLACE, 0x5F08 the true toe as ADJUST_TOE
+  (16, a tie-rod turn) changes it. An action the simulator
   refuses where the sensor is ends in state 0x80, a value it rejects in 0x81;
   every action is logged (logger ``toecan.simnode``).
 - ``SimulatedSensors``: one to four of them on one python-can bus (the CLI
@@ -48,16 +49,19 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable, Mapping, Sequence
 
 import numpy as np
+from canopen.sdo import SdoAbortedError
 
 from toecan.node import WheelSensorNode
 from toecan.jsonfile import read_json_file
 from toecan.nvm import atomic_write_text, remove_stale_temporaries
 from toecan.protocol import (
     DEFAULT_NODE_IDS,
+    LiveAdjustSub,
     NmtState,
     WHEELS,
     Placement,
     PlatformSub,
+    SdoAbortCode,
     SimAction,
     SimActionState,
     SimActionSub,
@@ -262,6 +266,7 @@ class SimulatedSensorNode(WheelSensorNode):
             self._store_value(SimObject.WHEEL_TRUTH, sub, value)
         self.add_object_hooks(SimObject.ACTION, read=self._read_action, write=self._write_action)
         self.add_object_hooks(SimObject.TRUE_MISALIGNMENT, read=self._read_truth)
+        self.add_object_hooks(SimObject.LIVE_ADJUST, read=self._read_live_adjust)
         self.save_world()
 
     # ------------------------------------------------- SYNC off the Notifier thread
@@ -413,6 +418,19 @@ class SimulatedSensorNode(WheelSensorNode):
             return float(np.degrees(math.acos(max(-1.0, min(1.0, float(R[2, 2]))))))
         return None
 
+    def _read_live_adjust(self, sub: int) -> float | None:
+        """0x5F08: the mounted wheel's true toe at the node's clock (mid-adjustment too), the toe adjusted."""
+        with self.sim_source.lock:
+            p = self.sensor.place
+            if not isinstance(p, WheelPlace):
+                return 0.0 if sub in (LiveAdjustSub.TRUE_TOE, LiveAdjustSub.ADJUSTED) else None
+            if sub == LiveAdjustSub.TRUE_TOE:
+                toe = self.sensor.true_toe_deg(self.source_time_s())
+                return float(p.toe_deg if toe is None else toe)
+            if sub == LiveAdjustSub.ADJUSTED:
+                return float(p.toe_adjusted_deg)
+        return None
+
     def _p(self, index: int, sub: int) -> float:
         return float(self._param(index, sub))
 
@@ -420,7 +438,10 @@ class SimulatedSensorNode(WheelSensorNode):
         if sub != SimActionSub.ACTION:
             return
         assert isinstance(value, int)
-        action = SimAction(value)
+        try:
+            action = SimAction(value)
+        except ValueError:  # within the EDS range but no action (yet): refused, as a value above it is
+            raise SdoAbortedError(int(SdoAbortCode.VALUE_RANGE)) from None
         angle = self._p(SimObject.ACTION, SimActionSub.ANGLE)
         duration = self._p(SimObject.ACTION, SimActionSub.DURATION)
         wobble = self._p(SimObject.ACTION, SimActionSub.WOBBLE)
@@ -452,6 +473,9 @@ class SimulatedSensorNode(WheelSensorNode):
         elif action == SimAction.ROLL_WHEEL:
             what = f"roll the wheel {angle:+.1f}° over {duration:.2f} s"
             do = lambda s: s.roll_wheel(angle, duration)  # noqa: E731
+        elif action == SimAction.ADJUST_TOE:
+            what = f"adjust the toe by {angle:+.4f}° over {duration:.2f} s (a tie-rod turn)"
+            do = lambda s: s.adjust_toe(angle, duration)  # noqa: E731
         elif action == SimAction.BUMP:
             what = f"bump, {angle:.3f}° over {duration:.2f} s"
             do = lambda s: s.bump(angle, duration)  # noqa: E731

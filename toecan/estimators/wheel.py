@@ -76,6 +76,23 @@ class WheelEstimator:
     unknown (no drift period yet while correcting).
 
     Valid: reference set, window full, sensor still.
+
+    Live adjustment (``begin_adjust`` … ``end_adjust``: a technician turns
+    this wheel's tie rod while watching its reading). A slow turn, below the
+    stationarity limits (0.2°/min moves the heading 0.005° in 1.5 s), looks
+    exactly like a still sensor whose gyro drifts; fitted as drift it would
+    be subtracted again, and the reading would not move (or, after the turn,
+    be off by the fitted rate × the time since the reference). So while
+    adjusting, the drift rate is frozen at its estimate from the still
+    periods before (the fixture, the wheel at rest): no sample of the turn
+    enters the drift estimator, the open still period is closed at
+    ``begin_adjust`` and a new one opens at ``end_adjust``. The frozen rate's
+    σ·Δt and the random walk q²·Δt keep growing with the time since the
+    reference, as ever. The reading stays valid while the wheel turns (a
+    faster turn than the stationarity limits allow), as long as its window
+    is whole and its trend within ``adjust_trend_limit_deg``: it is the
+    window's mean, the wheel's heading at the window's mean time, so it
+    follows the turn ``window_s / 2`` late.
     """
 
     def __init__(
@@ -99,6 +116,7 @@ class WheelEstimator:
         accel_noise_g: float | None = None,
         euler_noise_deg: float | None = None,
         accel_resolution_g: float = ACCEL_G_PER_LSB,
+        adjust_trend_limit_deg: float = 0.5,
     ) -> None:
         try:
             self.side = wheel_side(wheel)
@@ -119,7 +137,12 @@ class WheelEstimator:
             raise EstimatorError(f"calibration_sigma_deg must be ≥ 0, got {calibration_sigma_deg!r}")
         if not (math.isfinite(resolution_deg) and resolution_deg >= 0):
             raise EstimatorError(f"resolution_deg must be ≥ 0, got {resolution_deg!r}")
+        if not (math.isfinite(adjust_trend_limit_deg) and adjust_trend_limit_deg > 0):
+            raise EstimatorError(f"adjust_trend_limit_deg must be positive, got {adjust_trend_limit_deg!r}")
         self.resolution_deg = float(resolution_deg)
+        self.adjust_trend_limit_deg = float(adjust_trend_limit_deg)
+        #: a live adjustment is under way (``begin_adjust``): drift frozen, readings follow the turn
+        self.adjusting = False
         self.wheel = wheel
         self.frame = frame
         self.window = AveragingWindow(window_samples)
@@ -181,8 +204,9 @@ class WheelEstimator:
         return self.detector.push_rows(t, R, a)
 
     def push_drift(self, t: float, R: Rot9) -> None:
-        """Second half of ``push``, after the check: the drift estimator takes the sample with the verdict."""
-        if self.detector.stationary:
+        """Second half of ``push``, after the check: the drift estimator takes the sample with the verdict
+        (none while adjusting: a turn is no still period, however slow)."""
+        if self.detector.stationary and not self.adjusting:
             acc, (ax, ay, az) = self._still_acc, self._last_a
             acc[0] += 1.0
             acc[1] += ax
@@ -236,6 +260,30 @@ class WheelEstimator:
     @property
     def stationary(self) -> bool:
         return self.detector.stationary
+
+    # -- live adjustment ------------------------------------------------------
+
+    def begin_adjust(self) -> None:
+        """A live adjustment of this wheel begins: the drift rate is frozen (see the class docstring)."""
+        self.adjusting = True
+        self.drift.close()  # the still period before the turn ends here (its last ``trim_s`` dropped)
+        self._anchor = None
+        self._still_acc = [0.0] * 7
+
+    def end_adjust(self) -> None:
+        """The adjustment is over (the wheel at rest again): still periods feed the drift estimator again."""
+        self.adjusting = False
+
+    @property
+    def follows(self) -> bool:
+        """While adjusting: the window may be read although the wheel turns (whole, judged, and its trend
+        within ``adjust_trend_limit_deg``). False when not adjusting."""
+        if not self.adjusting:
+            return False
+        d = self.detector
+        w = d.last
+        return d.judgeable and w is not None and w.trend_deg <= self.adjust_trend_limit_deg and (
+            w.spread_deg <= self.adjust_trend_limit_deg)
 
     # -- procedure ---------------------------------------------------------
 
@@ -322,7 +370,7 @@ class WheelEstimator:
             g = float(np.linalg.norm(w.accel_mean_g))
             sem_lat = float(np.linalg.norm(w.accel_sem_g * np.abs(self.frame.j)))
             var_c = math.degrees(sem_lat / g) ** 2 + self.calibration_sigma_deg**2
-        valid = self.window.full and self.stationary
+        valid = self.window.full and (self.stationary or self.follows)
         h = wrap(h)
         return WheelReading(h, c, math.sqrt(var_h), math.sqrt(var_c), valid=bool(valid), camber_common_sigma_deg=common_c)
 

@@ -67,7 +67,7 @@ from .events import EventKind, MasterEvent
 from .ingest import IngestStats, Sample, SampleSet
 from .liftcontroller import LiftControllerOperator, PromptTimeoutError
 from .operator import Action, Instruction, Operator, SimOperator, TerminalOperator
-from .procedure import CalibrationResult, PoseRecord, ProcedureResult, RunoutResult, ZeroResult
+from .procedure import AdjustResult, CalibrationResult, PoseRecord, ProcedureResult, RunoutResult, ZeroResult
 from .readings import LiveReading, WheelLive
 from .stream import Stream, Subscription
 
@@ -96,6 +96,7 @@ __all__ = [
     "PoseRecord",
     "ZeroResult",
     "RunoutResult",
+    "AdjustResult",
     "ProcedureResult",
     "Stream",
     "Subscription",

@@ -109,7 +109,13 @@ class MasterConfig:
       samples leaves; None = from the samples, conservatively); ``camber_source``
       ("gravity", the default: the accelerometer against the platform's gravity reference, fused
       with the gyro's roll where that is better; the gyro's alone where there is no reference);
-      ``reading_interval_s`` how often a live reading is published.
+      ``reading_interval_s`` how often a live reading is published. A live value is its window's
+      mean: while a wheel turns steadily it is the value ``live_lag_s`` (half the window) before
+      the reading's ``t_s``, and the reading comes out within ``reading_interval_s`` of that set:
+      ``live_latency_s``, the delay a technician watching a live adjustment sees.
+      ``adjust_trend_limit_deg``: during a live adjustment (``Procedure.adjust_toe``) the adjusted
+      wheel's reading stays valid while it turns, as long as its window's trend and spread are
+      within this (a tie rod turned by hand moves the toe well under 0.3°/s).
     Procedure:
       ``calibration`` plan; limits ``max_residual_deg`` (sensor moved),
       ``min_turn_deg`` (turn too small), ``max_platform_tilt_deg`` (platform
@@ -158,6 +164,7 @@ class MasterConfig:
     accel_noise_g: float | None = None
     euler_noise_deg: float | None = None
     reading_interval_s: float = 0.1
+    adjust_trend_limit_deg: float = 0.5
     calibration: CalibrationPlan = field(default_factory=CalibrationPlan)
     max_residual_deg: float = DEFAULT_MAX_RESIDUAL_DEG
     min_turn_deg: float = MIN_TURN_DEG
@@ -198,6 +205,7 @@ class MasterConfig:
                      "max_platform_tilt_deg", "step_timeout_s", "max_rate_deg_per_s"):
             _positive(name, getattr(self, name))
         _positive("fixture_dwell_s", self.fixture_dwell_s, allow_zero=True)
+        _positive("adjust_trend_limit_deg", self.adjust_trend_limit_deg)
         _positive("reanchor_sigma_deg", self.reanchor_sigma_deg, allow_zero=True)
         for name in ("arw_deg_per_rt_h", "bias_prior_deg_per_h", "gyro_scale_ppm", "gyro_cross_axis_ppm",
                      "accel_noise_g", "euler_noise_deg"):
@@ -235,6 +243,17 @@ class MasterConfig:
     @property
     def window_samples(self) -> int:
         return int(round(self.window_s * self.sample_rate_hz))
+
+    @property
+    def live_lag_s(self) -> float:
+        """How far a live value lags its reading's ``t_s`` while the wheel turns steadily (s): the averaging
+        window's mean time is (N − 1)/2 sample periods before its newest sample."""
+        return (self.window_samples - 1) / (2.0 * self.sample_rate_hz)
+
+    @property
+    def live_latency_s(self) -> float:
+        """The stated latency of a live value (s): ``live_lag_s`` plus the publishing interval."""
+        return self.live_lag_s + self.reading_interval_s
 
     @property
     def heartbeat_s(self) -> float:

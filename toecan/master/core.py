@@ -27,7 +27,7 @@ from .errors import ConfigError, NodeNotFoundError
 from .events import EventKind, MasterEvent
 from .ingest import Ingest, IngestStats, SampleSet
 from .operator import Operator
-from .procedure import CalibrationResult, Procedure, ProcedureResult, RunoutResult, ZeroResult
+from .procedure import AdjustResult, CalibrationResult, Procedure, ProcedureResult, RunoutResult, ZeroResult
 from .readings import LiveReading, ReadingsEngine
 from .stream import Stream, Subscription
 from .supervision import NodeLink, NodeSupervisor, StoredCalibration
@@ -424,6 +424,12 @@ class AlignmentMaster:
     def measure(self, timeout_s: float | None = None) -> AlignmentResult:
         """Step 5: the alignment, once all four wheels read valid."""
         return self._procedure.measure(timeout_s)
+
+    def adjust_toe(self, wheel: str, target_deg: float, tolerance_deg: float,
+                   timeout_s: float | None = None) -> AdjustResult:
+        """Step 6: a live adjustment of ``wheel``'s toe into ``target_deg ± tolerance_deg`` (front: against the
+        thrust line, rear: the centreline), its drift frozen meanwhile; the alignment before and after."""
+        return self._procedure.adjust_toe(wheel, target_deg, tolerance_deg, timeout_s)
 
     def abort(self, reason: str = "aborted") -> bool:
         """Stop the running procedure step from any thread: it raises ``ProcedureAborted`` within about

@@ -121,10 +121,14 @@ class LiftControllerOperator:
     def perform(self, instruction: Instruction) -> None:
         """Publish the prompt and block until the lift controller acknowledges it (see the module docstring)."""
         self._check_abort(instruction)
+        code = PROMPT_CODES.get(instruction.action)
+        if code is None:  # a step the lift controller has no prompt code for (0x3001 sub1) yet
+            raise OperatorError(f"the lift controller has no prompt for {instruction.action.value}",
+                                hint="run that step with another operator")
         timeout_s = self.device.prompt_timeout_s  # read outside our lock: the device has its own
         with self._cond:
             self._sequence = self._sequence % 0xFFFF + 1
-            prompt = Prompt(self._sequence, PROMPT_CODES[instruction.action], tuple(instruction.wheels),
+            prompt = Prompt(self._sequence, code, tuple(instruction.wheels),
                             float(instruction.angle_deg), instruction.text, instruction)
             self._current = prompt
             self.prompts.append(prompt)

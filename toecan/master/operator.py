@@ -25,6 +25,7 @@ without the method never retries. Aborting stays one answer away.
 from __future__ import annotations
 
 import enum
+import math
 import sys
 import time
 from dataclasses import dataclass
@@ -45,6 +46,7 @@ class Action(str, enum.Enum):
     PLACE_IN_FIXTURE = "place-in-fixture"  # put it in the zeroing fixture (x parallel to the runway)
     MOUNT = "mount"  # clamp it on its wheel, pendulum head hanging free
     ROLL_WHEEL = "roll-wheel"  # roll the vehicle so the wheels turn by angle_deg (runout)
+    ADJUST_TOE = "adjust-toe"  # turn one wheel's tie rod until its live toe is in the band (angle_deg: the change to go)
 
 
 _TEXT = {
@@ -53,6 +55,8 @@ _TEXT = {
     Action.PLACE_IN_FIXTURE: "Put sensor(s) {w} in the zeroing fixture and let go",
     Action.MOUNT: "Clamp sensor(s) {w} on their wheels, pendulum heads hanging free",
     Action.ROLL_WHEEL: "Roll the vehicle so that the wheels turn by {a:.0f}°, then let it rest",
+    Action.ADJUST_TOE: "Turn {w}'s tie rod until the live toe is in the green band ({band}), about {a:+.2f}° "
+                       "to go, then let go",
 }
 
 
@@ -62,7 +66,10 @@ class Instruction:
 
     ``step`` names the procedure step ("calibrate", "zero", …) and ``index``
     counts instructions within it, so scripted operators (tests) can act on
-    a particular one.
+    a particular one. ``ADJUST_TOE``: ``angle_deg`` is the toe change (toe-in
+    +) from the live reading to ``target_deg``, the middle of the green band
+    ``target_deg ± tolerance_deg`` (the technician watches the live toe, a
+    simulated one turns by ``angle_deg``).
     """
 
     action: Action
@@ -70,11 +77,17 @@ class Instruction:
     angle_deg: float = 0.0
     step: str = ""
     index: int = 0
+    target_deg: float = math.nan
+    tolerance_deg: float = math.nan
 
     @property
     def text(self) -> str:
         direction = "counter-clockwise" if self.angle_deg > 0 else "clockwise"
-        return _TEXT[self.action].format(w=", ".join(self.wheels), a=self.angle_deg, d=direction)
+        if math.isfinite(self.target_deg) and math.isfinite(self.tolerance_deg):
+            band = f"{self.target_deg:+.2f}° ± {self.tolerance_deg:.2f}°"
+        else:
+            band = "the specification"
+        return _TEXT[self.action].format(w=", ".join(self.wheels), a=self.angle_deg, d=direction, band=band)
 
 
 @runtime_checkable
@@ -141,6 +154,7 @@ _SIM_ACTION = {
     Action.PLACE_IN_FIXTURE: SimAction.PLACE_IN_FIXTURE,
     Action.MOUNT: SimAction.MOUNT,
     Action.ROLL_WHEEL: SimAction.ROLL_WHEEL,
+    Action.ADJUST_TOE: SimAction.ADJUST_TOE,
 }
 
 
@@ -157,6 +171,9 @@ class SimOperator:
     slip it accepts in all (default 0: the slip ends the step, as tests of
     each error expect; the demo and ``toecan master --operator sim`` allow
     2); ``retried`` lists the ``what`` of each accepted one.
+    ``adjust_deg_per_min``: how fast the simulated technician turns a tie rod
+    (``ADJUST_TOE``: the toe changes by the instruction's ``angle_deg`` at this
+    steady rate, at least 0.5 s, at most the 60 s 0x5F00 sub3 allows).
     """
 
     def __init__(
@@ -172,7 +189,11 @@ class SimOperator:
         timeout_margin_s: float = 10.0,
         log: IO[str] | None = None,
         retries: int = 0,
+        adjust_deg_per_min: float = 6.0,
     ) -> None:
+        if not (math.isfinite(adjust_deg_per_min) and adjust_deg_per_min > 0):
+            raise ValueError(f"adjust_deg_per_min must be positive, got {adjust_deg_per_min!r}")
+        self.adjust_deg_per_min = float(adjust_deg_per_min)
         self.sdo = sdo
         self.turn_s = turn_s
         self.transfer_s = transfer_s
@@ -188,7 +209,9 @@ class SimOperator:
         self.retries = retries
         self.retried: list[str] = []
 
-    def _duration(self, action: Action) -> float:
+    def _duration(self, action: Action, angle_deg: float = 0.0) -> float:
+        if action is Action.ADJUST_TOE:
+            return min(max(abs(angle_deg) / self.adjust_deg_per_min * 60.0, 0.5), 60.0)
         return {
             Action.TURN: self.turn_s,
             Action.PLACE_ON_PLATFORM: self.transfer_s,
@@ -198,7 +221,7 @@ class SimOperator:
         }[action]
 
     def perform(self, instruction: Instruction) -> None:
-        duration = self._duration(instruction.action)
+        duration = self._duration(instruction.action, instruction.angle_deg)
         code = _SIM_ACTION[instruction.action]
         wobble = self.wobble_deg if instruction.action is Action.TURN else 0.0
         for wheel in instruction.wheels:

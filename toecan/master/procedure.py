@@ -36,6 +36,13 @@ Steps and what they need:
    180°, a reading: mean = value, half-difference = runout; from then on the
    readings are compensated at the wheels' new position.
 5. ``measure()`` — the first reading with all four wheels valid.
+6. ``adjust_toe(wheel, target_deg, tolerance_deg)`` — live adjustment of one
+   wheel's toe (a tie-rod turn) while the master measures: the drift rate of
+   that wheel frozen (``WheelEstimator``, "Live adjustment": a slow turn
+   would otherwise be fitted as gyro drift), the technician prompted to turn
+   until the live toe is in the band, its reading valid while it turns; then
+   the wheel at rest for a whole window of samples after the turn, the
+   drift estimator running again, and a reading of all four wheels.
 """
 
 from __future__ import annotations
@@ -107,6 +114,7 @@ __all__ = [
     "CalibrationResult",
     "ZeroResult",
     "RunoutResult",
+    "AdjustResult",
     "ProcedureResult",
     "Procedure",
 ]
@@ -192,6 +200,38 @@ class RunoutResult:
     wheel: str
     heading_runout_deg: float
     camber_runout_deg: float
+
+
+@dataclass(frozen=True)
+class AdjustResult:
+    """A live toe adjustment (``Procedure.adjust_toe``): the alignment before and after, the band, the change asked.
+
+    Toe values are against the reference the specification judges: front
+    wheels against the thrust line, rear wheels against the geometric
+    centreline (``AlignmentResult.toe_thrust_deg``).
+    """
+
+    wheel: str
+    target_deg: float
+    tolerance_deg: float
+    asked_deg: float  # the toe change from the reading before to the band's middle, as prompted
+    before: AlignmentResult
+    after: AlignmentResult
+    reading: LiveReading  # the reading after
+
+    @property
+    def toe_before_deg(self) -> float:
+        return float(self.before.toe_thrust_deg[self.wheel])
+
+    @property
+    def toe_after_deg(self) -> float:
+        return float(self.after.toe_thrust_deg[self.wheel])
+
+    @property
+    def in_band(self) -> bool:
+        """The toe after is valid and within ``target_deg ± tolerance_deg``."""
+        v = self.toe_after_deg
+        return bool(self.after.valid["toe_thrust_deg"][self.wheel]) and abs(v - self.target_deg) <= self.tolerance_deg
 
 
 @dataclass(frozen=True)
@@ -325,12 +365,13 @@ class Procedure:
 
         return check
 
-    def _perform(self, action: Action, wheels: tuple[str, ...], angle: float = 0.0, index: int = 0) -> None:
+    def _perform(self, action: Action, wheels: tuple[str, ...], angle: float = 0.0, index: int = 0,
+                 **band: float) -> None:
         op = self.ctx.operator()
         if op is None:
             raise ProcedureError("no operator: the procedure cannot ask the technician for anything",
                                  hint="pass operator= to the master (TerminalOperator, SimOperator, …)")
-        ins = Instruction(action, wheels, angle, self.step or "", index)
+        ins = Instruction(action, wheels, angle, self.step or "", index, **band)
         self._event(EventKind.PROMPT, ins.text, instruction=ins)
         op.perform(ins)
 
@@ -372,13 +413,15 @@ class Procedure:
                 raise error
 
     def _wait(self, wheels: tuple[str, ...], predicate: Callable[[Any], bool], what: str,
-              check: Callable[[], None], timeout_s: float | None = None) -> LiveReading:
+              check: Callable[[], None], timeout_s: float | None = None, since_t_s: float = -np.inf) -> LiveReading:
+        """The first fresh reading where ``predicate`` holds for every wheel (and ``t_s ≥ since_t_s``)."""
         timeout = self.ctx.config.step_timeout_s if timeout_s is None else timeout_s
         while True:
             self._fault_gate(wheels, f"the wait for {what}", check)
             try:
                 r = self.ctx.engine.wait_for(
-                    lambda r: bool(self._faulted(wheels)) or all(predicate(r.wheels[w]) for w in wheels), timeout,
+                    lambda r: bool(self._faulted(wheels)) or (
+                        r.t_s >= since_t_s and all(predicate(r.wheels[w]) for w in wheels)), timeout,
                     check, fresh=True)
                 if not self._faulted(wheels):
                     return r
@@ -898,3 +941,44 @@ class Procedure:
         self._done("measure", t0)
         return r
 
+    # -- 6. live toe adjustment -----------------------------------------------------------
+
+    def adjust_toe(self, wheel: str, target_deg: float, tolerance_deg: float,
+                   timeout_s: float | None = None) -> AdjustResult:
+        ws = self._wheels(wheel)
+        if len(ws) != 1:
+            raise ProcedureError("a live adjustment is of one wheel", hint="name one of FL, FR, RL, RR")
+        for name, v in (("target_deg", target_deg), ("tolerance_deg", tolerance_deg)):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
+                raise ProcedureError(f"{name} must be a finite number of degrees, got {v!r}")
+        if tolerance_deg <= 0:
+            raise ProcedureError(f"tolerance_deg must be positive, got {tolerance_deg!r}")
+        return self._run("adjust", lambda: self._adjust_toe(ws[0], float(target_deg), float(tolerance_deg),
+                                                            timeout_s))
+
+    def _adjust_toe(self, wheel: str, target: float, tolerance: float, timeout_s: float | None) -> AdjustResult:
+        t0 = self._begin("adjust", (wheel,))
+        check = self._guard(WHEELS)  # the thrust line needs the rear wheels
+        missing = [w for w in WHEELS if w not in self.mounted]
+        if missing:
+            raise StepOrderError(f"{', '.join(missing)} not mounted", hint="zero and mount all four sensors first")
+        eng = self.ctx.engine
+        before = self._wait(WHEELS, lambda lw: lw.valid, "valid readings on all four wheels", check, timeout_s)
+        asked = target - float(before.result.toe_thrust_deg[wheel])
+        track = eng.tracks[wheel]
+        eng.call(track.begin_adjust)
+        try:
+            self._progress(f"live adjustment of {wheel}: drift frozen, the live toe follows the tie rod")
+            self._perform(Action.ADJUST_TOE, (wheel,), asked, target_deg=target, tolerance_deg=tolerance)
+            # the turn is over when the technician says so; the wheel at rest for a whole window after that
+            # (its window then holds no sample of the turn) before the drift estimator takes samples again
+            done = self._wait((wheel,), lambda lw: lw.valid, f"a valid reading of {wheel}", check, timeout_s)
+            self._wait((wheel,), lambda lw: lw.valid and lw.still, f"{wheel} at rest after the adjustment", check,
+                       timeout_s, since_t_s=done.t_s + self.ctx.config.window_s)
+        finally:
+            eng.call(track.end_adjust)
+        after = self._wait(WHEELS, lambda lw: lw.valid, "valid readings on all four wheels", check, timeout_s)
+        result = AdjustResult(wheel, target, tolerance, asked, before.result, after.result, after)
+        self._done("adjust", t0, wheel=wheel, toe_before_deg=result.toe_before_deg,
+                   toe_after_deg=result.toe_after_deg)
+        return result

@@ -124,6 +124,7 @@ class WheelLive:
     drift_sigma_deg_per_s: float
     samples: int
     rejected: Mapping[str, int] = field(default_factory=lambda: MappingProxyType({}))  # bad samples refused, per kind
+    adjusting: bool = False  # a live adjustment of this wheel is under way (drift frozen, the reading follows)
 
 
 @dataclass(frozen=True)
@@ -225,6 +226,7 @@ class WheelTrack:
             gravity_reference=self.gravity,
             accel_noise_g=c.accel_noise_g,
             euler_noise_deg=c.euler_noise_deg,
+            adjust_trend_limit_deg=c.adjust_trend_limit_deg,
         )
 
     # -- state changes -------------------------------------------------------
@@ -361,10 +363,29 @@ class WheelTrack:
 
     def after_push(self) -> None:
         """After the bank took this wheel's sample: motion since the last valid reading, re-anchoring."""
-        if not self.still:
+        if not self.still or self.adjusting:  # a wheel being adjusted moves, however slowly
             self.moved_since_valid = True
         if self.needs_anchor and self.settled:
             self._reanchor()
+
+    # -- live adjustment -------------------------------------------------------
+
+    @property
+    def adjusting(self) -> bool:
+        """A live adjustment of this wheel is under way (``begin_adjust``)."""
+        est = self.estimator
+        return est is not None and est.adjusting
+
+    def begin_adjust(self) -> None:
+        """The technician starts turning this wheel's tie rod: drift frozen, readings follow the turn
+        (``WheelEstimator.begin_adjust``)."""
+        if self.estimator is None:
+            raise EstimatorError(f"{self.wheel}: no calibration, no live adjustment possible")
+        self.estimator.begin_adjust()
+
+    def end_adjust(self) -> None:
+        if self.estimator is not None:
+            self.estimator.end_adjust()
 
     # -- derived state -------------------------------------------------------
 
@@ -464,13 +485,15 @@ class WheelTrack:
             reasons.append("re-anchoring")
         elif not self.referenced:
             reasons.append("not zeroed")
-        if not self.still:
+        est = self.estimator
+        if est is not None and est.follows:
+            pass  # a live adjustment: the window's mean follows the turn (``WheelEstimator``, "Live adjustment")
+        elif not self.still:
             # a window with a gap in its samples (a stall, lost frames) cannot say still; that is not motion
             reasons.append("moving" if self._det.judgeable else "stillness unknown: samples missing")
         elif not self.settled:
             reasons.append("settling")
         reading = WheelReading.missing()
-        est = self.estimator
         if est is not None and self.referenced and not self.needs_anchor and not self.reference_lost and len(est.window):
             raw = est.reading(self.position)
             if math.isfinite(raw.heading_deg) and math.isfinite(raw.camber_deg):
@@ -510,6 +533,7 @@ class WheelTrack:
             drift_sigma_deg_per_s=rate_sigma,
             samples=self.samples,
             rejected=MappingProxyType(dict(self.rejected)),
+            adjusting=bool(est is not None and est.adjusting),
         )
 
 

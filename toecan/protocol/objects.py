@@ -46,6 +46,7 @@ __all__ = [
     "WheelTruthSub",
     "TrueMisalignmentSub",
     "PlatformSub",
+    "LiveAdjustSub",
     "pose_index",
     "StatusFlag",
     "ValidityFlag",
@@ -128,6 +129,7 @@ class SimObject(enum.IntEnum):
     WHEEL_TRUTH = 0x5F01
     TRUE_MISALIGNMENT = 0x5F02
     PLATFORM = 0x5F03
+    LIVE_ADJUST = 0x5F08  # LiveAdjustSub: the mounted wheel's true toe as action 16 changes it
 
 
 class EulerSub(enum.IntEnum):
@@ -342,6 +344,13 @@ class PlatformSub(enum.IntEnum):
     TILT_AZIMUTH = 2  # deg, direction the normal tilts towards
 
 
+class LiveAdjustSub(enum.IntEnum):
+    """Sub-indices of 0x5F08 (the truth of a live toe adjustment, action 16)."""
+
+    TRUE_TOE = 1  # deg, toe-in positive, at the sensor's current sample time
+    ADJUSTED = 2  # deg, the sum of the toe changes since mounting
+
+
 def pose_index(pose: int) -> int:
     """Object index of captured pose ``pose`` (0..7)."""
     if isinstance(pose, bool) or not isinstance(pose, int) or not 0 <= pose < NUM_POSES:
@@ -499,6 +508,7 @@ class SimAction(enum.IntEnum):
     INJECT_FAULT = 7
     CLEAR_FAULT = 8
     POWER_CYCLE = 9
+    ADJUST_TOE = 16  # a tie-rod turn: the mounted wheel's toe by Angle (toe-in +) at a steady rate over Motion duration
 
 
 class SimActionState(enum.IntEnum):

@@ -162,6 +162,7 @@ class WheelPlace:
     vehicle_yaw_deg: float = 0.0
     alpha_deg: float = 0.0
     offset_rotvec_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    toe_adjusted_deg: float = 0.0  # the sum of the toe adjustments (tie-rod turns) since mounting; in toe_deg
 
     kind = "wheel"
 
@@ -244,7 +245,8 @@ def place_from_dict(d: dict) -> Place:
             if len(off) != 3:
                 raise ValueError("offset_rotvec_deg must have 3 components")
             body["offset_rotvec_deg"] = tuple(_finite("offset_rotvec_deg", float(x)) for x in off)
-            for k in ("toe_deg", "camber_deg", "runout_deg", "runout_phase_deg", "vehicle_yaw_deg", "alpha_deg"):
+            for k in ("toe_deg", "camber_deg", "runout_deg", "runout_phase_deg", "vehicle_yaw_deg", "alpha_deg",
+                      "toe_adjusted_deg"):
                 if k in body:
                     body[k] = _finite(k, body[k])
             return WheelPlace(**body)
@@ -273,6 +275,8 @@ class MotionSegment:
     sf_table: Array | None = None  # (m, 3) rotation vectors of the world-frame error rotation W(u), radians
     sf_start: Array = field(default_factory=lambda: np.eye(3))  # the cumulative error rotation Ω at t0
     place_after: "Place | None" = None
+    #: a toe adjustment's truth: the wheel's toe (deg) before and after it, linear in u (``World.toe_at``)
+    toe_change_deg: tuple[float, float] | None = None
 
     @property
     def t_end_s(self) -> float:

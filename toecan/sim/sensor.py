@@ -296,6 +296,18 @@ class SimulatedSensor:
         self._world.roll_wheel(angle_deg, duration_s)
 
     @_locked
+    def adjust_toe(self, delta_toe_deg: float, duration_s: float = 10.0) -> None:
+        """Turn the mounted wheel's tie rod: its toe by ``delta_toe_deg`` (toe-in +) at a steady rate over
+        ``duration_s``; the sensor turns with the wheel about its steering axis (``World.adjust_toe``)."""
+        self._world.adjust_toe(delta_toe_deg, duration_s)
+
+    @_locked
+    def true_toe_deg(self, t_s: float | None = None) -> float | None:
+        """The true toe of the wheel the sensor is on at ``t_s`` (default now), mid-adjustment included; None
+        off a wheel."""
+        return self._world.toe_at(self.time_s if t_s is None else check_number("t_s", t_s))
+
+    @_locked
     def bump(self, magnitude_deg: float = 0.05, duration_s: float = 0.2) -> None:
         """A knock: a short jolt (about 1° peak, not still) that leaves a permanent offset of ``magnitude_deg``.
 

@@ -85,6 +85,17 @@ def check_number(name: str, value: object, *, lo: float | None = None, hi: float
 Path = Callable[[Array], Array]
 
 
+def steering_axis_W(place: WheelPlace) -> Array:
+    """The unit axis in W (z up) a wheel turns about when its toe is adjusted (a tie-rod turn), through the wheel.
+
+    For now the vertical for every wheel (a front wheel's steering axis without caster and SAI, a rear
+    wheel's near-vertical toe-link axis). Replaceable: once the simulator has steering-axis kinematics
+    (caster, SAI), a front wheel's axis comes from there and its camber changes with the turn; the toe
+    truth (``World.toe_at``) stays the toe change asked for. ``World.adjust_toe`` is its only user.
+    """
+    return np.array([0.0, 0.0, 1.0])
+
+
 class World:
     """The motion plan of one housing: the place it rests in and the motions queued to get there.
 
@@ -327,6 +338,44 @@ class World:
         travel = p.forward_W * WHEEL_RADIUS_M * math.radians(angle)
         self._schedule("roll_wheel", dur, path, new, travel, f"{angle:+.1f}° over {dur:.2f} s")
 
+    def adjust_toe(self, delta_toe_deg: float, duration_s: float) -> None:
+        """Turn the mounted wheel's tie rod: its toe changes by ``delta_toe_deg`` (toe-in positive) at a steady
+        rate over ``duration_s``; the wheel, and the sensor clamped on it, rotate about ``steering_axis_W``.
+
+        The wheel's true toe follows (``toe_at``; the place's ``toe_deg`` after the motion). The rate is
+        constant (a technician turning a tie rod steadily), so ``delta / duration`` is the rate.
+        """
+        delta = check_number("delta_toe_deg", delta_toe_deg, lo=-10, hi=10)
+        dur = check_number("duration_s", duration_s, lo=0)
+        p = self.place
+        if not isinstance(p, WheelPlace):
+            raise SimStateError(f"{self.name}: adjust_toe() needs the sensor on a wheel, it is {self.where()}")
+        toe = check_number("the adjusted toe", p.toe_deg + delta, lo=-10, hi=10)
+        new = replace(p, toe_deg=toe, toe_adjusted_deg=p.toe_adjusted_deg + delta)
+        R_start = p.pose()
+        axis = steering_axis_W(p)
+        # toe-in positive: a left wheel's heading turns by −Δ, a right wheel's by +Δ (h = ∓toe + yaw)
+        angle = math.radians(p.side * delta)
+
+        def path(u: Array) -> Array:
+            u = np.asarray(u, dtype=float)
+            return rotvec_to_matrix((u * angle)[..., None] * axis) @ R_start
+
+        self._schedule("adjust_toe", dur, path, new, np.zeros(3),
+                       f"{p.wheel}: toe {p.toe_deg:+.4f}° → {toe:+.4f}° over {dur:.2f} s", toe_change=(p.toe_deg, toe))
+
+    def toe_at(self, t_s: float) -> float | None:
+        """The true toe (deg) of the wheel the sensor is on at ``t_s``, on its way during an adjustment; None
+        off a wheel."""
+        seg, _ = self.segment_groups(np.array([float(t_s)]))[0]
+        if not isinstance(seg.place_after, WheelPlace):
+            return None
+        if seg.toe_change_deg is None:
+            return seg.place_after.toe_deg
+        toe0, toe1 = seg.toe_change_deg
+        u = float(seg.u_of(np.array([float(t_s)]))[0])
+        return toe0 + u * (toe1 - toe0)
+
     def bump(self, magnitude_deg: float, duration_s: float) -> None:
         """A knock: a short jolt (about 1° peak, not still) that leaves a permanent offset of ``magnitude_deg``.
 
@@ -370,13 +419,15 @@ class World:
         travel = _TRANSFER_M * np.array([math.cos(az), math.sin(az), 0.0])
         self._schedule(kind, dur, interpolating_path(R_start, R_end), new, travel, what)
 
-    def _schedule(self, kind: str, duration_s: float, path: Path, new: Place, travel: Array, what: str) -> None:
+    def _schedule(self, kind: str, duration_s: float, path: Path, new: Place, travel: Array, what: str,
+                  toe_change: tuple[float, float] | None = None) -> None:
         prev = self.segments[-1]
         earliest, t_state = self._timing()
         t0 = max(earliest, prev.t_end_s)
         R_start, R_end = self.place.pose(), new.pose()
         seg = MotionSegment(
-            kind, t0, float(duration_s), path, R_start, R_end, np.asarray(travel, dtype=float), place_after=new
+            kind, t0, float(duration_s), path, R_start, R_end, np.asarray(travel, dtype=float), place_after=new,
+            toe_change_deg=toe_change,
         )
         if self._annotate is not None:
             self._annotate(seg, prev)
