@@ -29,8 +29,17 @@ def test_the_demo_measures_the_vehicle_within_0_02_deg_and_reports_json_and_text
         assert set(d[part]["toe_deg"]) == set(WHEELS) and set(d[part]["camber_deg"]) == set(WHEELS)
         assert set(d[part]["total_toe_deg"]) == {"front", "rear"}
         assert isinstance(d[part]["thrust_angle_deg"], float)
-    assert d["truth"]["toe_deg"] == pytest.approx(dict(veh.toe_deg))
-    assert d["truth"]["total_toe_deg"]["front"] == pytest.approx(veh.toe_deg["FL"] + veh.toe_deg["FR"])
+    # FL came in 0.20° out of its band and was adjusted live into it: the truth is the simulator's after that
+    adj = d["demo"]["adjust"]
+    assert adj["wheel"] == "FL" and adj["truth_toe_before_deg"] == pytest.approx(veh.toe_deg["FL"] + 0.20)
+    assert adj["truth_toe_after_deg"] == pytest.approx(adj["truth_toe_before_deg"] + adj["asked_deg"], abs=1e-5)
+    assert d["truth"]["toe_deg"] == pytest.approx({**veh.toe_deg, "FL": adj["truth_toe_after_deg"]})
+    assert d["verdict"]["before"]["status"] == "out" and d["verdict"]["after"]["status"] == "in"
+    assert d["before"]["toe_thrust_deg"]["FL"] == pytest.approx(adj["toe_before_deg"], abs=1e-4)
+    assert adj["in_band"] and abs(adj["toe_after_deg"] - 0.05) <= 0.02  # the band: 0.05 ± 0.10 (demo spec)
+    live_toe = adj["live_toe_deg"]  # the live value moved from out of the band into it
+    assert len(live_toe) >= 3 and live_toe[0] > 0.15 and live_toe[-1] <= 0.15
+    assert d["truth"]["total_toe_deg"]["front"] == pytest.approx(adj["truth_toe_after_deg"] + veh.toe_deg["FR"])
     # the target: every toe and total toe within 0.02° of the truth, camber within 0.02°
     m, t = d["measured"], d["truth"]
     for w in WHEELS:
@@ -46,8 +55,10 @@ def test_the_demo_measures_the_vehicle_within_0_02_deg_and_reports_json_and_text
 
     # progress: every step, the technician's actions, the live table
     text = "\n".join(lines)
-    for step in ("calibrate", "zero", "mount", "runout", "measure"):
+    for step in ("calibrate", "zero", "mount", "runout", "measure", "adjust"):
         assert f"step: {step}" in text and f"{step} done" in text
+    assert "technician: Turn FL's tie rod until the live toe is in the green band (+0.05° ± 0.10°)" in text
+    assert "live toe FL" in text and "in the green band" in text
     assert "technician: Turn sensor(s) FL, FR, RL, RR on the platform by +90°" in text
     assert "holding still 5 s for the gyro drift estimate" in text  # the progress it knows is not hidden
     assert LIVE_HEADER in lines and live

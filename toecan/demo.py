@@ -18,6 +18,20 @@ claim. The default IMU grade is the best one ("navigation"), where every toe,
 total toe and camber comes out within 0.02° of the truth; noisier grades show
 what they cost.
 
+Live adjustment (issue 15): the car comes in with one front wheel out of
+specification. The demo sets FL's toe ``DEMO_MISADJUST_DEG`` (+0.20°) off
+the vehicle's before the job (a tie rod out of place; with the demo
+vehicle and spec FL is 0.23° against the thrust line, the band 0.05° ±
+0.10°), measures, then runs the master's ``adjust_toe`` step: the
+technician is prompted to turn FL's tie rod until the live toe is in the
+green band (the spec's band for FL), the simulated technician turns it at
+6°/min, the live value moves into the band (a progress line every 0.5 s),
+and the final reading is measured after the wheel came to rest. The report
+has the job before (``before``) and after the adjustment (``measured``), the
+truth after it (read back from the simulator, 0x5F08), and ``demo.adjust``
+the adjustment's figures. ``adjust=None`` (``toecan demo --no-adjust``)
+runs the job on the vehicle as given, without the adjustment.
+
 The truth is the vehicle's (toe against the geometric centreline, camber);
 toecan takes the runway as the centreline, so a vehicle file with a
 ``vehicle_yaw_deg`` shifts the measured individual toe by that yaw (total
@@ -26,6 +40,7 @@ toe, thrust-line toe and camber do not move).
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 import os
@@ -40,10 +55,16 @@ from toecan.alignment import AXLES, WHEELS, AlignmentResult, truth_result
 from toecan.report import AlignmentReport
 from toecan.spec import VehicleSpec
 
-__all__ = ["DEMO_GRADE", "demo_grade", "DemoResult", "run_demo", "errors_deg", "format_errors", "format_live_row", "LIVE_HEADER"]
+__all__ = ["DEMO_GRADE", "DEMO_ADJUST_WHEEL", "DEMO_MISADJUST_DEG", "demo_grade", "adjust_band", "DemoResult", "run_demo", "errors_deg", "format_errors", "format_live_row", "LIVE_HEADER"]
 
 #: The best IMU grade of ``toecan.sim.GRADES``: the demo's default.
 DEMO_GRADE = "navigation"
+#: The demo's wheel out of specification, adjusted live, and how far (deg of toe, toe-in +) it starts off
+#: the vehicle's value.
+DEMO_ADJUST_WHEEL = "FL"
+DEMO_MISADJUST_DEG = 0.20
+#: How fast the demo's simulated technician turns the tie rod (deg of toe per minute).
+DEMO_ADJUST_DEG_PER_MIN = 6.0
 
 _channels = itertools.count(1)
 
@@ -63,6 +84,21 @@ def _sig2(x: float) -> float:
 def demo_grade(grade: str | None, vehicle: Any = None) -> str:
     """The demo's IMU grade: ``grade``, else ``DEMO_GRADE`` whatever the vehicle (its imu_grade is ``toecan sim``'s)."""
     return grade or DEMO_GRADE
+
+
+def adjust_band(spec: VehicleSpec | None, wheel: str) -> tuple[float, float] | None:
+    """The green band (middle, half-width, deg) the spec gives ``wheel``'s toe (front: against the thrust
+    line, rear: the centreline); None when it gives none (no live adjustment then)."""
+    if spec is None:
+        return None
+    limit = spec.limits.get(("toe_thrust_deg", wheel))
+    if limit is None:
+        return None
+    if limit.nominal_deg is not None and limit.tolerance_deg is not None:
+        return float(limit.nominal_deg), float(limit.tolerance_deg)
+    if limit.min_deg is not None and limit.max_deg is not None and limit.max_deg > limit.min_deg:
+        return (limit.min_deg + limit.max_deg) / 2.0, (limit.max_deg - limit.min_deg) / 2.0
+    return None
 
 
 def errors_deg(measured: AlignmentResult, truth: AlignmentResult) -> dict[str, Any]:
@@ -101,6 +137,7 @@ class DemoResult:
     timings_s: Mapping[str, float]
     stats: Mapping[str, Any]
     calibrations: Mapping[str, Any]
+    adjust: Mapping[str, Any] | None = None  # the live adjustment's figures (``demo.adjust`` in the JSON)
 
     @property
     def max_toe_error_deg(self) -> float:
@@ -129,6 +166,7 @@ class DemoResult:
             "within_0_02_deg": self.within(0.02),
             "bus": dict(self.stats),
             "calibrations": {w: _rounded_calibration(c) for w, c in self.calibrations.items()},
+            "adjust": None if self.adjust is None else dict(self.adjust),
         }
         return d
 
@@ -210,6 +248,7 @@ def run_demo(
     motion_s: Mapping[str, float] | None = None,
     job: Any = None,
     status: Callable[[str, float | None], None] | None = None,
+    adjust: str | None = DEMO_ADJUST_WHEEL,
 ) -> DemoResult:
     """Run the whole demo and return its result (see the module docstring).
 
@@ -224,7 +263,9 @@ def run_demo(
     motions (keys turn, transfer, mount, roll). ``job``: the report's vehicle
     and job (``toecan.report.Job`` or its dict). ``status(text, fraction)``
     receives the current step and its progress (``fraction`` 0..1 where the
-    length is known, else None) for a progress display.
+    length is known, else None) for a progress display. ``adjust``: the
+    wheel that comes in ``DEMO_MISADJUST_DEG`` out and is adjusted live into
+    the spec's band (module docstring); None: no adjustment.
 
     Reproducible: the simulated truth, the sensor units and their noise are
     a function of ``seed``, ``grade`` and the vehicle alone (``toecan.sim``);
@@ -257,6 +298,14 @@ def run_demo(
                                  # 2 s per pose and a 2 s window: camber from gravity averages the accelerometer
                                  calibration=CalibrationPlan(samples_per_capture=200), window_s=2.0)
     vspec = VehicleSpec.load(spec) if isinstance(spec, str) else spec
+    if adjust is not None and adjust not in WHEELS:
+        raise ValueError(f"adjust must be one of {', '.join(WHEELS)} or None, got {adjust!r}")
+    band = adjust_band(vspec, adjust) if adjust is not None else None
+    mounted = veh  # the vehicle as it comes in: the adjusted wheel's tie rod out of place
+    if band is not None and adjust is not None:
+        toe = dict(veh.toe_deg)
+        toe[adjust] += DEMO_MISADJUST_DEG
+        mounted = dataclasses.replace(veh, toe_deg=toe)
     ch = channel or f"toecan-demo-{os.getpid()}-{next(_channels)}"
     motions = {"turn": 1.0, "transfer": 1.5, "mount": 2.0, "roll": 2.0, **(motion_s or {})}
 
@@ -293,14 +342,21 @@ def run_demo(
         say(f"toecan demo: 4 simulated wheel sensors (IMU grade {chosen}, seed {seed}, vehicle {veh.name!r}) "
             f"and the master on python-can's virtual bus {ch!r}")
         sensor_bus = can.Bus(interface="virtual", channel=ch)
-        with SimulatedSensors(sensor_bus, vehicle=veh, grade=chosen, seed=seed, state_dir=state):
+        with SimulatedSensors(sensor_bus, vehicle=mounted, grade=chosen, seed=seed, state_dir=state):
             master = AlignmentMaster.open("virtual", ch, config=cfg)
             try:
                 master.operator = SimOperator(master, turn_s=motions["turn"], transfer_s=motions["transfer"],
-                                              mount_s=motions["mount"], roll_s=motions["roll"], retries=2)
+                                              mount_s=motions["mount"], roll_s=motions["roll"], retries=2,
+                                              adjust_deg_per_min=DEMO_ADJUST_DEG_PER_MIN)
                 master.on_event(on_event)
                 master.start()
                 proc = master.run_procedure(calibrate=True)
+                adjusted = None
+                adjust_s = 0.0
+                if band is not None and adjust is not None:
+                    t_adjust = time.monotonic()
+                    adjusted = _adjust_live(master, adjust, band, say, clock)
+                    adjust_s = time.monotonic() - t_adjust
                 if live_s > 0:
                     say(f"{clock()} live readings for {live_s:g} s (degrees):")
                     say(LIVE_HEADER)
@@ -330,7 +386,27 @@ def run_demo(
         finally:
             if tmp is not None:
                 tmp.cleanup()
-    truth = truth_result(veh.toe_deg, veh.camber_deg)
+    toe_truth = dict(mounted.toe_deg)
+    adjust_info: dict[str, Any] | None = None
+    before: AlignmentResult | None = None
+    after = proc.result
+    if adjusted is not None and adjust is not None:
+        res, truth_after, live_toe = adjusted
+        toe_truth[adjust] = truth_after
+        before, after = res.before, res.after
+        adjust_info = {
+            "wheel": adjust,
+            "band_deg": {"target": band[0], "tolerance": band[1]} if band is not None else None,
+            "asked_deg": _json_error(res.asked_deg),
+            "toe_before_deg": _json_error(res.toe_before_deg),
+            "toe_after_deg": _json_error(res.toe_after_deg),
+            "truth_toe_before_deg": _json_error(mounted.toe_deg[adjust]),
+            "truth_toe_after_deg": _json_error(truth_after),
+            "in_band": res.in_band,
+            "live_toe_deg": [_json_error(x) for x in live_toe],  # the live value every 0.5 s while adjusting
+            "rate_deg_per_min": DEMO_ADJUST_DEG_PER_MIN,
+        }
+    truth = truth_result(toe_truth, veh.camber_deg)
     cals = {w: c.to_dict() for w, c in proc.calibrations.items()}
     meta = {
         "source": "toecan demo (simulated sensors on the virtual bus)",
@@ -346,9 +422,43 @@ def run_demo(
         "sync_mode": stats["sync_mode"],
         "bus": {k: stats[k] for k in BUS_COUNTERS},
     }
-    report = AlignmentReport(after=proc.result, spec=vspec, truth=truth, meta=meta, job=job)
-    errs = errors_deg(proc.result, truth)
+    report = AlignmentReport(after=after, before=before, spec=vspec, truth=truth, meta=meta, job=job)
+    errs = errors_deg(after, truth)
     keep = {k: stats[k] for k in ("frames", "sample_sets", "lost_frames", "malformed_frames", "unknown_frames",
                                   "sync_mode")}
-    return DemoResult(report, proc.result, truth, errs, chosen, seed, time.monotonic() - t_start,
-                      dict(proc.timings_s), keep, cals)
+    timings = dict(proc.timings_s)
+    if adjusted is not None:
+        timings["adjust"] = adjust_s
+    return DemoResult(report, after, truth, errs, chosen, seed, time.monotonic() - t_start,
+                      timings, keep, cals, adjust_info)
+
+
+def _adjust_live(master: Any, wheel: str, band: tuple[float, float], say: Callable[[str], None],
+                 clock: Callable[[], str]) -> tuple[Any, float, list[float]]:
+    """The master's live adjustment of ``wheel`` into ``band``, its live toe shown every 0.5 s; returns the
+    ``AdjustResult``, the true toe after it (the simulator's 0x5F08) and the live toe values shown."""
+    from toecan.protocol import LiveAdjustSub, SimObject
+
+    target, tol = band
+    shown: list[float] = []
+    last = [-math.inf]
+
+    def on_reading(r: Any) -> None:
+        lw = r.wheels[wheel]
+        now = time.monotonic()
+        if lw.adjusting and lw.valid and now - last[0] >= 0.5:
+            last[0] = now
+            toe = float(r.result.toe_thrust_deg[wheel])
+            shown.append(toe)
+            where = "in the green band" if abs(toe - target) <= tol else "out of the band"
+            say(f"{clock()}   live toe {wheel} {toe:+.4f}° (band {target - tol:+.2f}° … {target + tol:+.2f}°): {where}")
+
+    remove = master.on_reading(on_reading)
+    try:
+        res = master.adjust_toe(wheel, target, tol)
+    finally:
+        remove()
+    truth = float(master.sdo_read(wheel, SimObject.LIVE_ADJUST, LiveAdjustSub.TRUE_TOE, "f"))
+    say(f"{clock()} {wheel} adjusted: toe {res.toe_before_deg:+.4f}° → {res.toe_after_deg:+.4f}° "
+        f"({'in' if res.in_band else 'NOT in'} {target:+.2f}° ± {tol:.2f}°)")
+    return res, truth, shown

@@ -31,7 +31,10 @@ EPILOG = """\
 Four simulated wheel sensors with a known vehicle and the alignment master on
 python-can's in-process virtual bus: calibrate all four sensors (z-axis,
 Theorem 1 beside the estimator), zero them in the fixture, mount, runout,
-measure, a few seconds of live readings, the report, and measured against truth.
+measure; FL comes in 0.20 deg out of its toe specification and is adjusted live
+(the technician turns its tie rod while its live toe moves into the green band,
+the master's gyro drift estimate frozen meanwhile; --no-adjust skips it); a few
+seconds of live readings, the report (before and after), and measured against truth.
 
 IMU grade: --grade, else "navigation" (the best grade, where the demo measures
 within 0.02 deg), with or without --vehicle: a vehicle file's "imu_grade" is the
@@ -71,6 +74,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("--json", action="store_true", help="print only the report as one JSON object")
     p.add_argument("--html", type=Path, help="also write the report as an HTML page to this file (checked first)")
     p.add_argument("--live", type=float, default=3.0, help="seconds of live readings to show (default 3)")
+    p.add_argument("--no-adjust", action="store_true",
+                   help="the job on the vehicle as given: no front wheel out of spec, no live adjustment")
     p.add_argument("--units", choices=("deg", "dm", "mm"), default="deg",
                    help="units of the text and HTML report (mm needs --rim-diameter-mm)")
     p.add_argument("--rim-diameter-mm", type=float, metavar="D",
@@ -82,6 +87,7 @@ def register(subparsers: Any) -> None:
 
 
 DEMO_GRADE_NAME = "navigation"  # toecan.demo.DEMO_GRADE, without importing the demo for --help
+DEMO_ADJUST_WHEEL_NAME = "FL"  # toecan.demo.DEMO_ADJUST_WHEEL, likewise
 
 
 def _fail(message: str, status: int = EXIT_USAGE) -> int:
@@ -139,7 +145,8 @@ def run(args: argparse.Namespace) -> int:
         with stop_on_signals():
             result = run_demo(seed=args.seed, grade=args.grade, vehicle=vehicle, spec=spec,
                               progress=None if quiet else say, live_s=0.0 if quiet else args.live,
-                              status=show if status.enabled else None, job=job)
+                              status=show if status.enabled else None, job=job,
+                              adjust=None if args.no_adjust else DEMO_ADJUST_WHEEL_NAME)
     except (KeyboardInterrupt, Interrupted):
         status.clear()
         return interrupted("demo", out)

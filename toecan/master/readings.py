@@ -17,13 +17,24 @@ A ``LiveReading`` is published every ``reading_interval_s`` (and at once
 when a wheel changes state): ``toecan.alignment.compute_alignment`` of the
 four wheel readings, so every value carries its validity and 1σ.
 
+Latency: a value is its window's mean, so while a wheel turns steadily it
+is the wheel's value ``MasterConfig.live_lag_s`` (half the window) before
+the reading's ``t_s``, published within ``reading_interval_s`` of that set
+(``MasterConfig.live_latency_s``).
+
+Live adjustment (``WheelTrack.begin_adjust`` / ``end_adjust``, the
+procedure's ``adjust_toe``): the wheel's drift rate is frozen and its
+reading stays valid while it turns within ``adjust_trend_limit_deg``
+(``WheelLive.adjusting``; see ``WheelEstimator``, "Live adjustment").
+
 A wheel's reading is valid only when all of these hold: heartbeat alive,
 NMT state OPERATIONAL, samples fresh (none missing for ``stale_after_s``),
 no bad input for a whole window (below), the sensor's status says its
 calibration is valid, calibrated, referenced (zeroed in the fixture),
 still, and still for a whole window (so the averaging window holds no
-motion). Otherwise it is invalid and its values NaN in the result: never a
-stale value as current.
+motion; during a live adjustment of it: its window readable, above).
+Otherwise it is invalid and its values NaN in the result: never a stale
+value as current.
 
 Bad input. A sample the ingest flagged (``Sample.problem``: a value outside
 the EDS limits or "not available", IMU fault or saturated, a reserved
