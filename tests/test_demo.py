@@ -34,6 +34,11 @@ def test_the_demo_measures_the_vehicle_within_0_02_deg_and_reports_json_and_text
     assert adj["wheel"] == "FL" and adj["truth_toe_before_deg"] == pytest.approx(veh.toe_deg["FL"] + 0.20)
     assert adj["truth_toe_after_deg"] == pytest.approx(adj["truth_toe_before_deg"] + adj["asked_deg"], abs=1e-5)
     assert d["truth"]["toe_deg"] == pytest.approx({**veh.toe_deg, "FL": adj["truth_toe_after_deg"]})
+    # about the steering axis: with the demo's 5.9° caster FL's camber rose ≈ sin(caster)·0.18° (inner wheel, left)
+    assert adj["truth_camber_before_deg"] == pytest.approx(veh.camber_deg["FL"])
+    assert adj["truth_camber_after_deg"] - adj["truth_camber_before_deg"] == pytest.approx(
+        -math.sin(math.radians(veh.caster_deg["FL"])) * adj["asked_deg"], rel=0.1)
+    assert d["truth"]["camber_deg"] == pytest.approx({**veh.camber_deg, "FL": adj["truth_camber_after_deg"]})
     assert d["verdict"]["before"]["status"] == "out" and d["verdict"]["after"]["status"] == "in"
     assert d["before"]["toe_thrust_deg"]["FL"] == pytest.approx(adj["toe_before_deg"], abs=1e-4)
     assert adj["in_band"] and abs(adj["toe_after_deg"] - 0.05) <= 0.02  # the band: 0.05 ± 0.10 (demo spec)

@@ -14,6 +14,7 @@ clocks); one end-to-end run drives the master's ``adjust_toe`` step over the vir
 
 from __future__ import annotations
 
+import math
 import time
 from pathlib import Path
 
@@ -151,7 +152,7 @@ def test_without_an_adjustment_a_brisk_turn_makes_the_reading_invalid() -> None:
 # -- the simulator ------------------------------------------------------------------------------------
 
 
-def test_adjust_toe_turns_the_wheel_and_its_sensor_about_the_vertical_at_a_steady_rate() -> None:
+def test_adjust_toe_turns_the_wheel_and_its_sensor_about_its_steering_axis_at_a_steady_rate() -> None:
     s = SimulatedSensor(grade="ideal", seed=1, rate_hz=RATE_HZ)
     with pytest.raises(SimStateError, match="on a wheel"):
         s.adjust_toe(0.1, 1.0)
@@ -164,9 +165,16 @@ def test_adjust_toe_turns_the_wheel_and_its_sensor_about_the_vertical_at_a_stead
     assert s.true_toe_deg() == pytest.approx(-0.13) and s.wheel_truth is not None
     assert s.wheel_truth.toe_deg == pytest.approx(-0.13) and s.place.toe_adjusted_deg == pytest.approx(-0.2)
     assert s.heading_deg - h0 == pytest.approx(-0.2)  # a right wheel: h = +toe
-    assert s.wheel_truth.camber_deg == pytest.approx(-0.45)  # about the vertical: camber unchanged
+    assert s.wheel_truth.camber_deg == pytest.approx(-0.45)  # no caster (an upright axis): camber unchanged
+    # a front wheel with caster turns about its tilted steering axis: toe exactly as asked, camber with caster
+    s.mount("FL", 0.25, -0.6, caster_deg=5.9, sai_deg=12.8, duration_s=0.5)
+    s.read(100)
+    s.adjust_toe(-0.2, 2.0)
+    s.read(300)
+    assert s.true_toe_deg() == pytest.approx(0.05, abs=1e-12)
+    assert s.true_camber_deg() - (-0.6) == pytest.approx(math.sin(math.radians(5.9)) * 0.2, rel=0.05)
     with pytest.raises(ValueError, match="adjusted toe"):
-        s.adjust_toe(-9.95, 1.0)  # to −10.08°: beyond the simulator's ±10°
+        s.adjust_toe(10.0, 1.0)  # to 10.05°: beyond the simulator's ±10°
 
 
 # -- the operator -------------------------------------------------------------------------------------

@@ -28,8 +28,9 @@ green band (the spec's band for FL), the simulated technician turns it at
 6°/min, the live value moves into the band (a progress line every 0.5 s),
 and the final reading is measured after the wheel came to rest. The report
 has the job before (``before``) and after the adjustment (``measured``), the
-truth after it (read back from the simulator, 0x5F08), and ``demo.adjust``
-the adjustment's figures. ``adjust=None`` (``toecan demo --no-adjust``)
+truth after it (read back from the simulator, 0x5F08: the wheel turns about
+its steering axis, so with caster its camber moves a little too), and
+``demo.adjust`` the adjustment's figures. ``adjust=None`` (``toecan demo --no-adjust``)
 runs the job on the vehicle as given, without the adjustment.
 
 The truth is the vehicle's (toe against the geometric centreline, camber);
@@ -387,12 +388,14 @@ def run_demo(
             if tmp is not None:
                 tmp.cleanup()
     toe_truth = dict(mounted.toe_deg)
+    camber_truth = dict(mounted.camber_deg)
     adjust_info: dict[str, Any] | None = None
     before: AlignmentResult | None = None
     after = proc.result
     if adjusted is not None and adjust is not None:
-        res, truth_after, live_toe = adjusted
+        res, (truth_after, camber_after), live_toe = adjusted
         toe_truth[adjust] = truth_after
+        camber_truth[adjust] = camber_after
         before, after = res.before, res.after
         adjust_info = {
             "wheel": adjust,
@@ -402,11 +405,13 @@ def run_demo(
             "toe_after_deg": _json_error(res.toe_after_deg),
             "truth_toe_before_deg": _json_error(mounted.toe_deg[adjust]),
             "truth_toe_after_deg": _json_error(truth_after),
+            "truth_camber_before_deg": _json_error(mounted.camber_deg[adjust]),
+            "truth_camber_after_deg": _json_error(camber_after),
             "in_band": res.in_band,
             "live_toe_deg": [_json_error(x) for x in live_toe],  # the live value every 0.5 s while adjusting
             "rate_deg_per_min": DEMO_ADJUST_DEG_PER_MIN,
         }
-    truth = truth_result(toe_truth, veh.camber_deg)
+    truth = truth_result(toe_truth, camber_truth)
     cals = {w: c.to_dict() for w, c in proc.calibrations.items()}
     meta = {
         "source": "toecan demo (simulated sensors on the virtual bus)",
@@ -434,9 +439,10 @@ def run_demo(
 
 
 def _adjust_live(master: Any, wheel: str, band: tuple[float, float], say: Callable[[str], None],
-                 clock: Callable[[], str]) -> tuple[Any, float, list[float]]:
+                 clock: Callable[[], str]) -> tuple[Any, tuple[float, float], list[float]]:
     """The master's live adjustment of ``wheel`` into ``band``, its live toe shown every 0.5 s; returns the
-    ``AdjustResult``, the true toe after it (the simulator's 0x5F08) and the live toe values shown."""
+    ``AdjustResult``, the true toe and camber after it (the simulator's 0x5F08: a front wheel's camber
+    moves with its toe by caster) and the live toe values shown."""
     from toecan.protocol import LiveAdjustSub, SimObject
 
     target, tol = band
@@ -458,7 +464,8 @@ def _adjust_live(master: Any, wheel: str, band: tuple[float, float], say: Callab
         res = master.adjust_toe(wheel, target, tol)
     finally:
         remove()
-    truth = float(master.sdo_read(wheel, SimObject.LIVE_ADJUST, LiveAdjustSub.TRUE_TOE, "f"))
+    truth = (float(master.sdo_read(wheel, SimObject.LIVE_ADJUST, LiveAdjustSub.TRUE_TOE, "f")),
+             float(master.sdo_read(wheel, SimObject.LIVE_ADJUST, LiveAdjustSub.TRUE_CAMBER, "f")))
     say(f"{clock()} {wheel} adjusted: toe {res.toe_before_deg:+.4f}° → {res.toe_after_deg:+.4f}° "
         f"({'in' if res.in_band else 'NOT in'} {target:+.2f}° ± {tol:.2f}°)")
     return res, truth, shown

@@ -7,8 +7,9 @@
   technician: 0x5F00 action (write the parameters sub2/sub3/sub5, then the code
   in sub1, poll sub4 until idle; sub6 says where the sensor is), 0x5F01 the
   wheel truth used by MOUNT, 0x5F02 the true misalignment (read-only, for
-  tests), 0x5F03 the platform tilt used by PLACE, 0x5F08 the true toe as ADJUST_TOE
-  (16, a tie-rod turn) changes it. An action the simulator
+  tests), 0x5F03 the platform tilt used by PLACE, 0x5F06 the front wheel's steering axis (MOUNT) and
+  the wheel STEER names, 0x5F07 how far the wheel is steered (read-only), 0x5F08 the true toe as
+  ADJUST_TOE (16, a tie-rod turn) changes it. An action the simulator
   refuses where the sensor is ends in state 0x80, a value it rejects in 0x81;
   every action is logged (logger ``toecan.simnode``).
 - ``SimulatedSensors``: one to four of them on one python-can bus (the CLI
@@ -54,6 +55,7 @@ from canopen.sdo import SdoAbortedError
 from toecan.node import WheelSensorNode
 from toecan.jsonfile import read_json_file
 from toecan.nvm import atomic_write_text, remove_stale_temporaries
+
 from toecan.protocol import (
     DEFAULT_NODE_IDS,
     LiveAdjustSub,
@@ -66,6 +68,8 @@ from toecan.protocol import (
     SimActionState,
     SimActionSub,
     SimObject,
+    SteeringSub,
+    SteeringTruthSub,
     TrueMisalignmentSub,
     WheelTruthSub,
 )
@@ -264,8 +268,17 @@ class SimulatedSensorNode(WheelSensorNode):
             (WheelTruthSub.VEHICLE_YAW, truth["vehicle_yaw_deg"]),
         ):
             self._store_value(SimObject.WHEEL_TRUTH, sub, value)
+        if "caster_deg" in truth:  # a front wheel: its steering axis (0x5F06 defaults stay 0 on rear wheels)
+            for steering_sub, value in (
+                (SteeringSub.CASTER, truth["caster_deg"]),
+                (SteeringSub.SAI, truth["sai_deg"]),
+                (SteeringSub.TOE_OUT_ON_TURNS, truth["toe_out_on_turns_deg"]),
+                (SteeringSub.SCRUB_OFFSET, truth["scrub_offset_m"] * 1000.0),
+            ):
+                self._store_value(SimObject.STEERING, steering_sub, value)
         self.add_object_hooks(SimObject.ACTION, read=self._read_action, write=self._write_action)
         self.add_object_hooks(SimObject.TRUE_MISALIGNMENT, read=self._read_truth)
+        self.add_object_hooks(SimObject.STEERING_TRUTH, read=self._read_steering_truth)
         self.add_object_hooks(SimObject.LIVE_ADJUST, read=self._read_live_adjust)
         self.save_world()
 
@@ -418,18 +431,33 @@ class SimulatedSensorNode(WheelSensorNode):
             return float(np.degrees(math.acos(max(-1.0, min(1.0, float(R[2, 2]))))))
         return None
 
+    def _read_steering_truth(self, sub: int) -> float | int | None:
+        truth = self.sensor.wheel_truth
+        if sub == SteeringTruthSub.STEER_ANGLE:
+            return 0.0 if truth is None else truth.steer_deg
+        if sub == SteeringTruthSub.KNUCKLE_ANGLE:
+            return 0.0 if truth is None else truth.knuckle_deg
+        if sub == SteeringTruthSub.HEAD_LOCKED:
+            return int(truth is not None and truth.head_locked)
+        return None
+
     def _read_live_adjust(self, sub: int) -> float | None:
-        """0x5F08: the mounted wheel's true toe at the node's clock (mid-adjustment too), the toe adjusted."""
+        """0x5F08: the mounted wheel's true toe and camber at the node's clock (mid-adjustment too), the toe
+        adjusted since mounting."""
+        if sub not in (LiveAdjustSub.TRUE_TOE, LiveAdjustSub.ADJUSTED, LiveAdjustSub.TRUE_CAMBER):
+            return None
         with self.sim_source.lock:
             p = self.sensor.place
             if not isinstance(p, WheelPlace):
-                return 0.0 if sub in (LiveAdjustSub.TRUE_TOE, LiveAdjustSub.ADJUSTED) else None
-            if sub == LiveAdjustSub.TRUE_TOE:
-                toe = self.sensor.true_toe_deg(self.source_time_s())
-                return float(p.toe_deg if toe is None else toe)
+                return 0.0
             if sub == LiveAdjustSub.ADJUSTED:
                 return float(p.toe_adjusted_deg)
-        return None
+            t = self.source_time_s()
+            if sub == LiveAdjustSub.TRUE_TOE:
+                toe = self.sensor.true_toe_deg(t)
+                return float(p.toe_deg if toe is None else toe)
+            camber = self.sensor.true_camber_deg(t)
+            return float(p.camber_deg if camber is None else camber)
 
     def _p(self, index: int, sub: int) -> float:
         return float(self._param(index, sub))
@@ -468,8 +496,14 @@ class SimulatedSensorNode(WheelSensorNode):
             camber = self._p(SimObject.WHEEL_TRUTH, WheelTruthSub.CAMBER)
             runout = self._p(SimObject.WHEEL_TRUTH, WheelTruthSub.RUNOUT)
             yaw = self._p(SimObject.WHEEL_TRUTH, WheelTruthSub.VEHICLE_YAW)
+            steering = {
+                "caster_deg": self._p(SimObject.STEERING, SteeringSub.CASTER),
+                "sai_deg": self._p(SimObject.STEERING, SteeringSub.SAI),
+                "toe_out_on_turns_deg": self._p(SimObject.STEERING, SteeringSub.TOE_OUT_ON_TURNS),
+                "scrub_offset_m": self._p(SimObject.STEERING, SteeringSub.SCRUB_OFFSET) / 1000.0,
+            }
             what = f"mount on wheel {wheel}: toe {toe:+.3f}°, camber {camber:+.3f}°, runout {runout:.3f}°, {duration:.2f} s"
-            do = lambda s: s.mount(wheel, toe, camber, runout, yaw, duration_s=duration)  # noqa: E731
+            do = lambda s: s.mount(wheel, toe, camber, runout, yaw, duration_s=duration, **steering)  # noqa: E731
         elif action == SimAction.ROLL_WHEEL:
             what = f"roll the wheel {angle:+.1f}° over {duration:.2f} s"
             do = lambda s: s.roll_wheel(angle, duration)  # noqa: E731
@@ -479,6 +513,16 @@ class SimulatedSensorNode(WheelSensorNode):
         elif action == SimAction.BUMP:
             what = f"bump, {angle:.3f}° over {duration:.2f} s"
             do = lambda s: s.bump(angle, duration)  # noqa: E731
+        elif action == SimAction.STEER:
+            named = ("FL", "FR")[int(self._param(SimObject.STEERING, SteeringSub.STEERED_WHEEL)) - 1]
+            what = f"steer until {named} is at {angle:+.3f}° over {duration:.2f} s"
+            do = lambda s: s.steer(named, angle, duration)  # noqa: E731
+        elif action == SimAction.LOCK_HEAD:
+            what = f"lock the head, {duration:.2f} s"
+            do = lambda s: s.lock_head(duration)  # noqa: E731
+        elif action == SimAction.UNLOCK_HEAD:
+            what = f"unlock the head, {duration:.2f} s"
+            do = lambda s: s.unlock_head(duration)  # noqa: E731
         elif action == SimAction.INJECT_FAULT:
             what = "inject an IMU fault"
             do = lambda s: s.set_fault(True)  # noqa: E731

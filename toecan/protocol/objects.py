@@ -46,6 +46,8 @@ __all__ = [
     "WheelTruthSub",
     "TrueMisalignmentSub",
     "PlatformSub",
+    "SteeringSub",
+    "SteeringTruthSub",
     "LiveAdjustSub",
     "pose_index",
     "StatusFlag",
@@ -129,6 +131,8 @@ class SimObject(enum.IntEnum):
     WHEEL_TRUTH = 0x5F01
     TRUE_MISALIGNMENT = 0x5F02
     PLATFORM = 0x5F03
+    STEERING = 0x5F06  # SteeringSub: the front wheel's steering axis, the steered wheel of STEER
+    STEERING_TRUTH = 0x5F07  # SteeringTruthSub: how far this wheel is steered (read-only, tests)
     LIVE_ADJUST = 0x5F08  # LiveAdjustSub: the mounted wheel's true toe as action 16 changes it
 
 
@@ -344,11 +348,30 @@ class PlatformSub(enum.IntEnum):
     TILT_AZIMUTH = 2  # deg, direction the normal tilts towards
 
 
+class SteeringSub(enum.IntEnum):
+    """Sub-indices of 0x5F06 (steering geometry used by MOUNT, the steered wheel of STEER)."""
+
+    CASTER = 1  # deg, top rearward positive
+    SAI = 2  # deg, top inboard positive
+    TOE_OUT_ON_TURNS = 3  # deg at an inner 20°
+    SCRUB_OFFSET = 4  # mm
+    STEERED_WHEEL = 5  # 1 FL, 2 FR
+
+
+class SteeringTruthSub(enum.IntEnum):
+    """Sub-indices of 0x5F07 (the true steering of this wheel, read-only)."""
+
+    STEER_ANGLE = 1  # deg, left positive
+    KNUCKLE_ANGLE = 2  # deg
+    HEAD_LOCKED = 3  # 0/1
+
+
 class LiveAdjustSub(enum.IntEnum):
     """Sub-indices of 0x5F08 (the truth of a live toe adjustment, action 16)."""
 
     TRUE_TOE = 1  # deg, toe-in positive, at the sensor's current sample time
     ADJUSTED = 2  # deg, the sum of the toe changes since mounting
+    TRUE_CAMBER = 3  # deg, top outward positive, at the sensor's current sample time (changes with toe by caster)
 
 
 def pose_index(pose: int) -> int:
@@ -508,6 +531,9 @@ class SimAction(enum.IntEnum):
     INJECT_FAULT = 7
     CLEAR_FAULT = 8
     POWER_CYCLE = 9
+    STEER = 13  # the wheel of 0x5F06 sub5 to Angle from straight ahead (+ = left), over Motion duration
+    LOCK_HEAD = 14  # lock the pendulum head to its clamp (for the caster sweep)
+    UNLOCK_HEAD = 15
     ADJUST_TOE = 16  # a tie-rod turn: the mounted wheel's toe by Angle (toe-in +) at a steady rate over Motion duration
 
 

@@ -25,6 +25,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from toecan.errors import ToecanError
+from toecan.geometry import T_phi, T_psi, rotation_about
+from toecan.sim.knuckle import front_steer_deg, head_offset_W, knuckle_angle_deg, pendulum_angle_deg
 from toecan.sim.motion import (
     WHEEL_RADIUS_M,
     WHEELS,
@@ -55,7 +57,11 @@ class SimStateError(ToecanError, RuntimeError):
 
 @dataclass(frozen=True)
 class WheelTruth:
-    """What a sensor mounted on a wheel truly sees (degrees); heading/camber include runout at the current α."""
+    """What a sensor mounted on a wheel truly sees (degrees); heading/camber include runout at the current α.
+
+    Heading and camber are those straight ahead; ``steer_deg`` (left positive) and ``knuckle_deg`` say how
+    far the wheel is steered, ``caster_deg``/``sai_deg`` its steering axis (against the vehicle body).
+    """
 
     wheel: str
     toe_deg: float
@@ -66,6 +72,11 @@ class WheelTruth:
     alpha_deg: float
     housing_heading_deg: float
     housing_camber_deg: float
+    caster_deg: float = 0.0
+    sai_deg: float = 0.0
+    steer_deg: float = 0.0
+    knuckle_deg: float = 0.0
+    head_locked: bool = False
 
 
 def check_number(name: str, value: object, *, lo: float | None = None, hi: float | None = None) -> float:
@@ -85,15 +96,24 @@ def check_number(name: str, value: object, *, lo: float | None = None, hi: float
 Path = Callable[[Array], Array]
 
 
-def steering_axis_W(place: WheelPlace) -> Array:
-    """The unit axis in W (z up) a wheel turns about when its toe is adjusted (a tie-rod turn), through the wheel.
+def tie_rod_change(place: WheelPlace, delta_toe_deg: float) -> tuple[float, float]:
+    """(toe, camber) of ``place``'s wheel after a tie-rod turn that changes its toe by ``delta_toe_deg``.
 
-    For now the vertical for every wheel (a front wheel's steering axis without caster and SAI, a rear
-    wheel's near-vertical toe-link axis). Replaceable: once the simulator has steering-axis kinematics
-    (caster, SAI), a front wheel's axis comes from there and its camber changes with the turn; the toe
-    truth (``World.toe_at``) stays the toe change asked for. ``World.adjust_toe`` is its only user.
+    A front wheel turns about its steering axis (``toecan.sim.knuckle``: caster and SAI, the knuckle angle
+    that changes the wheel's heading by exactly the toe change): its camber changes with caster (about
+    sin(caster) per degree of toe); the wheel frame's turn about its own axle that a tilted axis adds is
+    absorbed by the pendulum head (and would shift the runout phase by as much: left out). A rear wheel's
+    toe link turns it about the vertical: camber unchanged. Straight-ahead values (``steer_deg`` stays).
     """
-    return np.array([0.0, 0.0, 1.0])
+    toe = place.toe_deg + delta_toe_deg
+    if not place.steers:
+        return toe, place.camber_deg
+    W0 = place.wheel_pose()
+    knuckle = knuckle_angle_deg(place.axis_W, W0, place.side * delta_toe_deg)
+    W1 = rotation_about(place.axis_W, float(knuckle)) @ W0
+    # W = Rz(h)·Rx(roll)·Ry(β): the axle's (column y's) height is sin(roll); camber = side·roll
+    roll = math.degrees(math.asin(max(-1.0, min(1.0, float(W1[2, 1])))))
+    return toe, place.side * roll
 
 
 class World:
@@ -153,6 +173,11 @@ class World:
             p.alpha_deg,
             float(p.housing_heading_deg(p.alpha_deg)),
             float(p.housing_camber_deg(p.alpha_deg)),
+            p.caster_deg,
+            p.sai_deg,
+            p.steer_deg,
+            float(p.knuckle_deg()),
+            p.head_lock_deg is not None,
         )
 
     def placement_at(self, t_s: float) -> str:
@@ -303,11 +328,17 @@ class World:
         vehicle_yaw_deg: float,
         runout_phase_deg: float | None,
         duration_s: float,
+        *,
+        caster_deg: float = 0.0,
+        sai_deg: float = 0.0,
+        toe_out_on_turns_deg: float = 0.0,
+        scrub_offset_m: float = 0.0,
     ) -> None:
         """Clamp the sensor on a wheel: heading ∓toe (+vehicle yaw), roll ∓camber (upper sign: left wheels).
 
         ``runout_phase_deg`` (φ0) is drawn from the seed when not given; the
-        wheel angle α starts at 0.
+        wheel angle α starts at 0, the wheel straight ahead, the head free. A front wheel steers about
+        the axis of ``caster_deg``/``sai_deg`` (``WheelPlace``).
         """
         if wheel not in WHEELS:
             raise ValueError(f"unknown wheel {wheel!r}; wheels are {', '.join(WHEELS)}")
@@ -315,9 +346,14 @@ class World:
         camber = check_number("camber_deg", camber_deg, lo=-15, hi=15)
         runout = check_number("runout_deg", runout_deg, lo=0, hi=5)
         yaw = check_number("vehicle_yaw_deg", vehicle_yaw_deg, lo=-45, hi=45)
+        caster = check_number("caster_deg", caster_deg, lo=-15, hi=20)
+        sai = check_number("sai_deg", sai_deg, lo=-10, hi=30)
+        toot = check_number("toe_out_on_turns_deg", toe_out_on_turns_deg, lo=0, hi=10)
+        scrub = check_number("scrub_offset_m", scrub_offset_m, lo=-0.2, hi=0.2)
         drawn = self._rng.uniform(0.0, 360.0)
         phase = drawn if runout_phase_deg is None else check_number("runout_phase_deg", runout_phase_deg)
-        new = WheelPlace(wheel, toe, camber, runout, phase, yaw)
+        new = WheelPlace(wheel, toe, camber, runout, phase, yaw, caster_deg=caster, sai_deg=sai,
+                         toe_out_on_turns_deg=toot, scrub_offset_m=scrub)
         self._transfer(
             "mount", new, duration_s, f"{wheel}: toe {toe:+.3f}°, camber {camber:+.3f}°, runout {runout:.3f}° @ {phase:.1f}°"
         )
@@ -338,43 +374,109 @@ class World:
         travel = p.forward_W * WHEEL_RADIUS_M * math.radians(angle)
         self._schedule("roll_wheel", dur, path, new, travel, f"{angle:+.1f}° over {dur:.2f} s")
 
+    def steer(self, named_wheel: str, steer_deg: float, duration_s: float) -> None:
+        """Turn the steering wheel until ``named_wheel`` is steered ``steer_deg`` from straight ahead (left +).
+
+        This sensor's front wheel follows by the Ackermann relation (``knuckle.front_steer_deg``): the
+        same command sent to both front sensors moves them as the linkage does. The knuckle turns about
+        the steering axis (the brakes held: the wheel does not roll), the head with it, free or locked.
+        """
+        if named_wheel not in ("FL", "FR"):
+            raise ValueError(f"the named wheel of a steering command is FL or FR, got {named_wheel!r}")
+        target = check_number("steer_deg", steer_deg, lo=-45, hi=45)
+        dur = check_number("duration_s", duration_s, lo=0)
+        p = self.place
+        if not isinstance(p, WheelPlace) or not p.steers:
+            raise SimStateError(f"{self.name}: steer() needs the sensor on a front wheel, it is {self.where()}")
+        new_steer = front_steer_deg(p.wheel, named_wheel, target, p.toe_out_on_turns_deg)
+        new = replace(p, steer_deg=new_steer)
+        s0, a0 = p.steer_deg, p.alpha_deg
+
+        def path(u: Array) -> Array:
+            return p.poses(np.full(np.shape(u), a0), s0 + smooth_step(u) * (new_steer - s0))
+
+        axis = p.axis_W
+        offset = head_offset_W(p.wheel, p.wheel_pose(), p.sai_deg, p.scrub_offset_m)
+        d0, d1 = float(p.knuckle_deg()), float(new.knuckle_deg())
+        travel = (rotation_about(axis, d1) - rotation_about(axis, d0)) @ offset
+        self._schedule("steer", dur, path, new, travel,
+                       f"{named_wheel} to {target:+.3f}°: this wheel {s0:+.3f}° → {new_steer:+.3f}° over {dur:.2f} s")
+
+    def lock_head(self, duration_s: float) -> None:
+        """Lock the head to its clamp at the angle it hangs at (the technician's hand: not still meanwhile)."""
+        dur = check_number("duration_s", duration_s, lo=0)
+        p = self.place
+        if not isinstance(p, WheelPlace):
+            raise SimStateError(f"{self.name}: lock_head() needs the sensor on a wheel, it is {self.where()}")
+        if p.head_lock_deg is not None:
+            new = p
+        else:
+            # the free head hangs at the pendulum angle of the knuckle's pose: lock it there
+            R_hang = T_psi(p.housing_heading_deg(p.alpha_deg)) @ T_phi(p.side * p.housing_camber_deg(p.alpha_deg))
+            R_knuckle = rotation_about(p.axis_W, float(p.knuckle_deg())) @ R_hang if p.steers else R_hang
+            new = replace(p, head_lock_deg=float(pendulum_angle_deg(R_knuckle)))
+        R0 = p.pose()
+        self._schedule("lock_head", dur, lambda u: np.broadcast_to(R0, np.shape(u) + (3, 3)).copy(), new,
+                       np.zeros(3), f"head locked over {dur:.2f} s")
+
+    def unlock_head(self, duration_s: float) -> None:
+        """Free the head: the pendulum swings level about the clamp axis over ``duration_s``."""
+        dur = check_number("duration_s", duration_s, lo=0)
+        p = self.place
+        if not isinstance(p, WheelPlace):
+            raise SimStateError(f"{self.name}: unlock_head() needs the sensor on a wheel, it is {self.where()}")
+        new = replace(p, head_lock_deg=None)
+        self._schedule("unlock_head", dur, interpolating_path(p.pose(), new.pose()), new, np.zeros(3),
+                       f"head unlocked over {dur:.2f} s")
+
     def adjust_toe(self, delta_toe_deg: float, duration_s: float) -> None:
         """Turn the mounted wheel's tie rod: its toe changes by ``delta_toe_deg`` (toe-in positive) at a steady
-        rate over ``duration_s``; the wheel, and the sensor clamped on it, rotate about ``steering_axis_W``.
+        rate over ``duration_s``; the wheel, and the sensor clamped on it, turn about its steering axis
+        (``tie_rod_change``: a front wheel's camber changes with its caster).
 
-        The wheel's true toe follows (``toe_at``; the place's ``toe_deg`` after the motion). The rate is
-        constant (a technician turning a tie rod steadily), so ``delta / duration`` is the rate.
+        The wheel's true toe and camber follow linearly (``wheel_angles_at``; the place's after the
+        motion). The rate is constant (a technician turning a tie rod steadily): ``delta / duration``.
         """
         delta = check_number("delta_toe_deg", delta_toe_deg, lo=-10, hi=10)
         dur = check_number("duration_s", duration_s, lo=0)
         p = self.place
         if not isinstance(p, WheelPlace):
             raise SimStateError(f"{self.name}: adjust_toe() needs the sensor on a wheel, it is {self.where()}")
-        toe = check_number("the adjusted toe", p.toe_deg + delta, lo=-10, hi=10)
-        new = replace(p, toe_deg=toe, toe_adjusted_deg=p.toe_adjusted_deg + delta)
-        R_start = p.pose()
-        axis = steering_axis_W(p)
-        # toe-in positive: a left wheel's heading turns by −Δ, a right wheel's by +Δ (h = ∓toe + yaw)
-        angle = math.radians(p.side * delta)
+        check_number("the adjusted toe", p.toe_deg + delta, lo=-10, hi=10)
+        toe, camber = tie_rod_change(p, delta)
+        new = replace(p, toe_deg=toe, camber_deg=camber, toe_adjusted_deg=p.toe_adjusted_deg + delta)
+        toe0, cam0, a0 = p.toe_deg, p.camber_deg, p.alpha_deg
+
+        steered = p.steers and (p.steer_deg != 0.0 or p.head_lock_deg is not None)
+        off = rotvec_to_matrix(np.deg2rad(np.asarray(p.offset_rotvec_deg, dtype=float)))
 
         def path(u: Array) -> Array:
+            """The place with toe and camber on their way (``WheelPlace.poses``, vectorised for a wheel straight
+            ahead with its head free; place by place otherwise)."""
             u = np.asarray(u, dtype=float)
-            return rotvec_to_matrix((u * angle)[..., None] * axis) @ R_start
+            if steered:
+                return np.stack([replace(p, toe_deg=toe0 + x * (toe - toe0), camber_deg=cam0 + x * (camber - cam0))
+                                 .poses(a0) for x in u.reshape(-1).tolist()]).reshape(u.shape + (3, 3))
+            h = p.side * (toe0 + u * (toe - toe0)) + p.vehicle_yaw_deg + p.heading_error_deg(a0)
+            roll = p.side * (cam0 + u * (camber - cam0) + p.camber_error_deg(a0))
+            return T_psi(h) @ T_phi(roll) @ off
 
         self._schedule("adjust_toe", dur, path, new, np.zeros(3),
-                       f"{p.wheel}: toe {p.toe_deg:+.4f}° → {toe:+.4f}° over {dur:.2f} s", toe_change=(p.toe_deg, toe))
+                       f"{p.wheel}: toe {toe0:+.4f}° → {toe:+.4f}°, camber {cam0:+.4f}° → {camber:+.4f}° over {dur:.2f} s",
+                       wheel_change=((toe0, cam0), (toe, camber)))
 
-    def toe_at(self, t_s: float) -> float | None:
-        """The true toe (deg) of the wheel the sensor is on at ``t_s``, on its way during an adjustment; None
-        off a wheel."""
+    def wheel_angles_at(self, t_s: float) -> tuple[float, float] | None:
+        """The true (toe, camber) in deg of the wheel the sensor is on at ``t_s``, on their way during an
+        adjustment; None off a wheel."""
         seg, _ = self.segment_groups(np.array([float(t_s)]))[0]
-        if not isinstance(seg.place_after, WheelPlace):
+        p = seg.place_after
+        if not isinstance(p, WheelPlace):
             return None
-        if seg.toe_change_deg is None:
-            return seg.place_after.toe_deg
-        toe0, toe1 = seg.toe_change_deg
+        if seg.wheel_change_deg is None:
+            return p.toe_deg, p.camber_deg
+        (toe0, cam0), (toe1, cam1) = seg.wheel_change_deg
         u = float(seg.u_of(np.array([float(t_s)]))[0])
-        return toe0 + u * (toe1 - toe0)
+        return toe0 + u * (toe1 - toe0), cam0 + u * (cam1 - cam0)
 
     def bump(self, magnitude_deg: float, duration_s: float) -> None:
         """A knock: a short jolt (about 1° peak, not still) that leaves a permanent offset of ``magnitude_deg``.
@@ -420,14 +522,14 @@ class World:
         self._schedule(kind, dur, interpolating_path(R_start, R_end), new, travel, what)
 
     def _schedule(self, kind: str, duration_s: float, path: Path, new: Place, travel: Array, what: str,
-                  toe_change: tuple[float, float] | None = None) -> None:
+                  wheel_change: tuple[tuple[float, float], tuple[float, float]] | None = None) -> None:
         prev = self.segments[-1]
         earliest, t_state = self._timing()
         t0 = max(earliest, prev.t_end_s)
         R_start, R_end = self.place.pose(), new.pose()
         seg = MotionSegment(
             kind, t0, float(duration_s), path, R_start, R_end, np.asarray(travel, dtype=float), place_after=new,
-            toe_change_deg=toe_change,
+            wheel_change_deg=wheel_change,
         )
         if self._annotate is not None:
             self._annotate(seg, prev)
