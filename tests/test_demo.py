@@ -50,7 +50,8 @@ def test_the_demo_measures_the_vehicle_within_0_02_deg_and_reports_json_and_text
     for w in WHEELS:
         assert m["toe_deg"][w] == pytest.approx(t["toe_deg"][w], abs=0.02)
         assert m["camber_deg"][w] == pytest.approx(t["camber_deg"][w], abs=0.02)
-        assert d["errors"]["toe_deg"][w] == pytest.approx(m["toe_deg"][w] - t["toe_deg"][w])
+        # (three values each rounded to 1e-5° in the JSON: the adjusted wheel's truth is the simulator's REAL32)
+        assert d["errors"]["toe_deg"][w] == pytest.approx(m["toe_deg"][w] - t["toe_deg"][w], abs=1.5e-5)
     for a in AXLES:
         assert m["total_toe_deg"][a] == pytest.approx(t["total_toe_deg"][a], abs=0.02)
     assert m["thrust_angle_deg"] == pytest.approx(t["thrust_angle_deg"], abs=0.02)
