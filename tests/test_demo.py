@@ -113,3 +113,26 @@ def test_bad_demo_arguments_exit_2_with_a_clear_message(argv: list[str], message
     with contextlib.redirect_stderr(err):
         assert main(argv) == 2
     assert message in err.getvalue() and "Traceback" not in err.getvalue()
+
+
+def test_the_demo_adjusts_fl_into_the_specs_band_unless_told_not_to(monkeypatch: pytest.MonkeyPatch) -> None:
+    import toecan.demo
+    from toecan.demo import DEMO_ADJUST_WHEEL, adjust_band
+    from toecan.spec import VehicleSpec
+
+    assert DEMO_ADJUST_WHEEL == "FL" and adjust_band(VehicleSpec.load("demo"), "FL") == pytest.approx((0.05, 0.10))
+    assert adjust_band(None, "FL") is None
+    no_toe = VehicleSpec.from_dict({"format": "toecan-spec/1", "name": "x", "source": "test",
+                                    "values": {"thrust_angle_deg": {"nominal_deg": 0.0, "tolerance_deg": 0.25}}})
+    assert adjust_band(no_toe, "FL") is None  # nothing to adjust into: the demo runs the job as given
+    seen: list[object] = []
+
+    def fake_run_demo(**kw: object) -> None:
+        seen.append(kw["adjust"])
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(toecan.demo, "run_demo", fake_run_demo)
+    assert main(["demo", "--json"]) == 130 and main(["demo", "--json", "--no-adjust"]) == 130
+    assert seen == ["FL", None]
+    with pytest.raises(ValueError, match="adjust must be one of"):
+        run_demo(adjust="XX")
