@@ -30,14 +30,29 @@ def test_the_demo_measures_the_vehicle_within_0_02_deg_and_reports_json_and_text
         assert set(d[part]["toe_deg"]) == set(WHEELS) and set(d[part]["camber_deg"]) == set(WHEELS)
         assert set(d[part]["total_toe_deg"]) == {"front", "rear"}
         assert isinstance(d[part]["thrust_angle_deg"], float)
-    assert d["truth"]["toe_deg"] == pytest.approx(dict(veh.toe_deg))
-    assert d["truth"]["total_toe_deg"]["front"] == pytest.approx(veh.toe_deg["FL"] + veh.toe_deg["FR"])
+    # FL came in 0.20° out of its band and was adjusted live into it: the truth is the simulator's after that
+    adj = d["demo"]["adjust"]
+    assert adj["wheel"] == "FL" and adj["truth_toe_before_deg"] == pytest.approx(veh.toe_deg["FL"] + 0.20)
+    assert adj["truth_toe_after_deg"] == pytest.approx(adj["truth_toe_before_deg"] + adj["asked_deg"], abs=1e-5)
+    assert d["truth"]["toe_deg"] == pytest.approx({**veh.toe_deg, "FL": adj["truth_toe_after_deg"]})
+    # about the steering axis: with the demo's 5.9° caster FL's camber rose ≈ sin(caster)·0.18° (inner wheel, left)
+    assert adj["truth_camber_before_deg"] == pytest.approx(veh.camber_deg["FL"])
+    assert adj["truth_camber_after_deg"] - adj["truth_camber_before_deg"] == pytest.approx(
+        -math.sin(math.radians(veh.caster_deg["FL"])) * adj["asked_deg"], rel=0.1)
+    assert d["truth"]["camber_deg"] == pytest.approx({**veh.camber_deg, "FL": adj["truth_camber_after_deg"]})
+    assert d["verdict"]["before"]["status"] == "out" and d["verdict"]["after"]["status"] == "in"
+    assert d["before"]["toe_thrust_deg"]["FL"] == pytest.approx(adj["toe_before_deg"], abs=1e-4)
+    assert adj["in_band"] and abs(adj["toe_after_deg"] - 0.05) <= 0.02  # the band: 0.05 ± 0.10 (demo spec)
+    live_toe = adj["live_toe_deg"]  # the live value moved from out of the band into it
+    assert len(live_toe) >= 3 and live_toe[0] > 0.15 and live_toe[-1] <= 0.15
+    assert d["truth"]["total_toe_deg"]["front"] == pytest.approx(adj["truth_toe_after_deg"] + veh.toe_deg["FR"])
     # the target: every toe and total toe within 0.02° of the truth, camber within 0.02°
     m, t = d["measured"], d["truth"]
     for w in WHEELS:
         assert m["toe_deg"][w] == pytest.approx(t["toe_deg"][w], abs=0.02)
         assert m["camber_deg"][w] == pytest.approx(t["camber_deg"][w], abs=0.02)
-        assert d["errors"]["toe_deg"][w] == pytest.approx(m["toe_deg"][w] - t["toe_deg"][w])
+        # (three values each rounded to 1e-5° in the JSON: the adjusted wheel's truth is the simulator's REAL32)
+        assert d["errors"]["toe_deg"][w] == pytest.approx(m["toe_deg"][w] - t["toe_deg"][w], abs=1.5e-5)
     for a in AXLES:
         assert m["total_toe_deg"][a] == pytest.approx(t["total_toe_deg"][a], abs=0.02)
     assert m["thrust_angle_deg"] == pytest.approx(t["thrust_angle_deg"], abs=0.02)
@@ -54,8 +69,10 @@ def test_the_demo_measures_the_vehicle_within_0_02_deg_and_reports_json_and_text
 
     # progress: every step, the technician's actions, the live table
     text = "\n".join(lines)
-    for step in ("calibrate", "zero", "mount", "runout", "measure"):
+    for step in ("calibrate", "zero", "mount", "runout", "measure", "adjust"):
         assert f"step: {step}" in text and f"{step} done" in text
+    assert "technician: Turn FL's tie rod until the live toe is in the green band (+0.05° ± 0.10°)" in text
+    assert "live toe FL" in text and "in the green band" in text
     assert "technician: Turn sensor(s) FL, FR, RL, RR on the platform by +90°" in text
     assert "holding still 5 s for the gyro drift estimate" in text  # the progress it knows is not hidden
     assert LIVE_HEADER in lines and live
@@ -131,3 +148,26 @@ def test_bad_demo_arguments_exit_2_with_a_clear_message(argv: list[str], message
     with contextlib.redirect_stderr(err):
         assert main(argv) == 2
     assert message in err.getvalue() and "Traceback" not in err.getvalue()
+
+
+def test_the_demo_adjusts_fl_into_the_specs_band_unless_told_not_to(monkeypatch: pytest.MonkeyPatch) -> None:
+    import toecan.demo
+    from toecan.demo import DEMO_ADJUST_WHEEL, adjust_band
+    from toecan.spec import VehicleSpec
+
+    assert DEMO_ADJUST_WHEEL == "FL" and adjust_band(VehicleSpec.load("demo"), "FL") == pytest.approx((0.05, 0.10))
+    assert adjust_band(None, "FL") is None
+    no_toe = VehicleSpec.from_dict({"format": "toecan-spec/1", "name": "x", "source": "test",
+                                    "values": {"thrust_angle_deg": {"nominal_deg": 0.0, "tolerance_deg": 0.25}}})
+    assert adjust_band(no_toe, "FL") is None  # nothing to adjust into: the demo runs the job as given
+    seen: list[object] = []
+
+    def fake_run_demo(**kw: object) -> None:
+        seen.append(kw["adjust"])
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(toecan.demo, "run_demo", fake_run_demo)
+    assert main(["demo", "--json"]) == 130 and main(["demo", "--json", "--no-adjust"]) == 130
+    assert seen == ["FL", None]
+    with pytest.raises(ValueError, match="adjust must be one of"):
+        run_demo(adjust="XX")

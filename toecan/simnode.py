@@ -10,7 +10,8 @@
   tests), 0x5F03 the platform tilt used by PLACE, 0x5F04 the support TIP
   (action 10: onto a face or a 45° wedge, the intrinsic calibration's faces)
   lays the sensor on, 0x5F06 the front wheel's steering axis (MOUNT) and
-  the wheel STEER names, 0x5F07 how far the wheel is steered (read-only). The
+  the wheel STEER names, 0x5F07 how far the wheel is steered (read-only),
+  0x5F08 the true toe as ADJUST_TOE (16, a tie-rod turn) changes it. The
   source tells the node's intrinsic fit the grade's ARW and the samples' grid
   (``SimSource.imu_figures``). An action the simulator
   refuses where the sensor is ends in state 0x80, a value it rejects in 0x81;
@@ -62,10 +63,12 @@ from toecan.nvm import atomic_write_text, remove_stale_temporaries
 
 from toecan.protocol import (
     DEFAULT_NODE_IDS,
+    LiveAdjustSub,
     NmtState,
     WHEELS,
     Placement,
     PlatformSub,
+    SdoAbortCode,
     SimAction,
     SimActionState,
     SimActionSub,
@@ -291,6 +294,7 @@ class SimulatedSensorNode(WheelSensorNode):
         self.add_object_hooks(SimObject.ACTION, read=self._read_action, write=self._write_action)
         self.add_object_hooks(SimObject.TRUE_MISALIGNMENT, read=self._read_truth)
         self.add_object_hooks(SimObject.STEERING_TRUTH, read=self._read_steering_truth)
+        self.add_object_hooks(SimObject.LIVE_ADJUST, read=self._read_live_adjust)
         self.save_world()
 
     # ------------------------------------------------- SYNC off the Notifier thread
@@ -453,6 +457,24 @@ class SimulatedSensorNode(WheelSensorNode):
             return int(truth is not None and truth.head_locked)
         return None
 
+    def _read_live_adjust(self, sub: int) -> float | None:
+        """0x5F08: the mounted wheel's true toe and camber at the node's clock (mid-adjustment too), the toe
+        adjusted since mounting."""
+        if sub not in (LiveAdjustSub.TRUE_TOE, LiveAdjustSub.ADJUSTED, LiveAdjustSub.TRUE_CAMBER):
+            return None
+        with self.sim_source.lock:
+            p = self.sensor.place
+            if not isinstance(p, WheelPlace):
+                return 0.0
+            if sub == LiveAdjustSub.ADJUSTED:
+                return float(p.toe_adjusted_deg)
+            t = self.source_time_s()
+            if sub == LiveAdjustSub.TRUE_TOE:
+                toe = self.sensor.true_toe_deg(t)
+                return float(p.toe_deg if toe is None else toe)
+            camber = self.sensor.true_camber_deg(t)
+            return float(p.camber_deg if camber is None else camber)
+
     def _p(self, index: int, sub: int) -> float:
         return float(self._param(index, sub))
 
@@ -462,8 +484,8 @@ class SimulatedSensorNode(WheelSensorNode):
         assert isinstance(value, int)
         try:
             action = SimAction(value)
-        except ValueError:  # a code inside the EDS range that no action has (yet)
-            raise SdoAbortedError(0x06090030) from None
+        except ValueError:  # within the EDS range but no action (yet): refused, as a value above it is
+            raise SdoAbortedError(int(SdoAbortCode.VALUE_RANGE)) from None
         angle = self._p(SimObject.ACTION, SimActionSub.ANGLE)
         duration = self._p(SimObject.ACTION, SimActionSub.DURATION)
         wobble = self._p(SimObject.ACTION, SimActionSub.WOBBLE)
@@ -501,6 +523,9 @@ class SimulatedSensorNode(WheelSensorNode):
         elif action == SimAction.ROLL_WHEEL:
             what = f"roll the wheel {angle:+.1f}° over {duration:.2f} s"
             do = lambda s: s.roll_wheel(angle, duration)  # noqa: E731
+        elif action == SimAction.ADJUST_TOE:
+            what = f"adjust the toe by {angle:+.4f}° over {duration:.2f} s (a tie-rod turn)"
+            do = lambda s: s.adjust_toe(angle, duration)  # noqa: E731
         elif action == SimAction.BUMP:
             what = f"bump, {angle:.3f}° over {duration:.2f} s"
             do = lambda s: s.bump(angle, duration)  # noqa: E731

@@ -70,7 +70,7 @@ from .ingest import IngestStats, Sample, SampleSet
 from .liftcontroller import LiftControllerOperator, PromptTimeoutError
 from .operator import Action, Instruction, Operator, SimOperator, TerminalOperator
 from .intrinsicstep import IntrinsicCoverageError, IntrinsicFitError, IntrinsicPlan, IntrinsicResult
-from .procedure import CalibrationResult, PoseRecord, ProcedureResult, RunoutResult, ZeroResult
+from .procedure import AdjustResult, CalibrationResult, PoseRecord, ProcedureResult, RunoutResult, ZeroResult
 from .readings import LiveReading, WheelLive
 from .stream import Stream, Subscription
 
@@ -107,6 +107,7 @@ __all__ = [
     "PoseRecord",
     "ZeroResult",
     "RunoutResult",
+    "AdjustResult",
     "ProcedureResult",
     "Stream",
     "Subscription",

@@ -29,7 +29,7 @@ from .events import EventKind, MasterEvent
 from .ingest import Ingest, IngestStats, SampleSet
 from .intrinsicstep import IntrinsicPlan, IntrinsicResult
 from .operator import Operator
-from .procedure import CalibrationResult, Procedure, ProcedureResult, RunoutResult, ZeroResult
+from .procedure import AdjustResult, CalibrationResult, Procedure, ProcedureResult, RunoutResult, ZeroResult
 from .readings import LiveReading, ReadingsEngine
 from .stream import Stream, Subscription
 from .supervision import NodeLink, NodeSupervisor, StoredCalibration
@@ -436,6 +436,11 @@ class AlignmentMaster:
     def caster(self, plan: CasterPlan | None = None) -> CasterResult:
         """Step 6: the caster sweep of the front wheels (caster, SAI, included angle, toe-out on turns at 20°)."""
         return self._procedure.caster(plan)
+    def adjust_toe(self, wheel: str, target_deg: float, tolerance_deg: float,
+                   timeout_s: float | None = None) -> AdjustResult:
+        """Step 7: a live adjustment of ``wheel``'s toe into ``target_deg ± tolerance_deg`` (front: against the
+        thrust line, rear: the centreline), its drift frozen meanwhile; the alignment before and after."""
+        return self._procedure.adjust_toe(wheel, target_deg, tolerance_deg, timeout_s)
 
     def abort(self, reason: str = "aborted") -> bool:
         """Stop the running procedure step from any thread: it raises ``ProcedureAborted`` within about

@@ -25,6 +25,7 @@ without the method never retries. Aborting stays one answer away.
 from __future__ import annotations
 
 import enum
+import math
 import sys
 import time
 from dataclasses import dataclass
@@ -60,6 +61,7 @@ class Action(str, enum.Enum):
     LOCK_HEADS = "lock-heads"  # lock the sensor heads to their clamps (the head follows the knuckle)
     STEER = "steer"  # turn the steering until the wheel of ``wheels`` is at angle_deg (+ = left), live-guided
     UNLOCK_HEADS = "unlock-heads"  # the heads free again (pendulum)
+    ADJUST_TOE = "adjust-toe"  # turn one wheel's tie rod until its live toe is in the band (angle_deg: the change to go)
 
 
 _TEXT = {
@@ -73,6 +75,8 @@ _TEXT = {
     Action.LOCK_HEADS: "Lock sensor head(s) {w} to their clamps",
     Action.STEER: "Turn the steering until {w} is at {a:.0f}° to the {d} (stop when told), and let go",
     Action.UNLOCK_HEADS: "Unlock sensor head(s) {w} (pendulum free again)",
+    Action.ADJUST_TOE: "Turn {w}'s tie rod until the live toe is in the green band ({band}), about {a:+.2f}° "
+                       "to go, then let go",
 }
 
 
@@ -85,6 +89,10 @@ class Instruction:
     a particular one. ``support_deg`` (TIP): what the housing is to rest on,
     its rotation vector in degrees from lying on its base
     (``toecan.sim.motion.PlatformPlace.support_rotvec_deg``); the text names the face.
+    ``ADJUST_TOE``: ``angle_deg`` is the toe change (toe-in
+    +) from the live reading to ``target_deg``, the middle of the green band
+    ``target_deg ± tolerance_deg`` (the technician watches the live toe, a
+    simulated one turns by ``angle_deg``).
     """
 
     action: Action
@@ -93,6 +101,8 @@ class Instruction:
     step: str = ""
     index: int = 0
     support_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    target_deg: float = math.nan
+    tolerance_deg: float = math.nan
 
     @property
     def text(self) -> str:
@@ -103,7 +113,11 @@ class Instruction:
                                              d="left" if self.angle_deg > 0 else "right")
         direction = "counter-clockwise" if self.angle_deg > 0 else "clockwise"
         face = support_name(self.support_deg) if self.action is Action.TIP else ""
-        return _TEXT[self.action].format(w=", ".join(self.wheels), a=self.angle_deg, d=direction, s=face)
+        if math.isfinite(self.target_deg) and math.isfinite(self.tolerance_deg):
+            band = f"{self.target_deg:+.2f}° ± {self.tolerance_deg:.2f}°"
+        else:
+            band = "the specification"
+        return _TEXT[self.action].format(w=", ".join(self.wheels), a=self.angle_deg, d=direction, s=face, band=band)
 
 
 @runtime_checkable
@@ -179,6 +193,7 @@ _SIM_ACTION = {
     Action.STEER: SimAction.STEER,
     Action.LOCK_HEADS: SimAction.LOCK_HEAD,
     Action.UNLOCK_HEADS: SimAction.UNLOCK_HEAD,
+    Action.ADJUST_TOE: SimAction.ADJUST_TOE,
 }
 #: What the simulated technician needs not do: the simulated wheels do not roll (the brakes are "locked").
 _SIM_NOTHING = frozenset({Action.LOCK_BRAKE})
@@ -197,6 +212,9 @@ class SimOperator:
     slip it accepts in all (default 0: the slip ends the step, as tests of
     each error expect; the demo and ``toecan master --operator sim`` allow
     2); ``retried`` lists the ``what`` of each accepted one.
+    ``adjust_deg_per_min``: how fast the simulated technician turns a tie rod
+    (``ADJUST_TOE``: the toe changes by the instruction's ``angle_deg`` at this
+    steady rate, at least 0.5 s, at most the 60 s 0x5F00 sub3 allows).
 
     The caster sweep: a steering turn (``Action.STEER``: "until FL is at
     +10°") goes to both front sensors with the named wheel in 0x5F06 sub5
@@ -226,7 +244,11 @@ class SimOperator:
         head_s: float = 0.5,
         steer_short_deg: float = 0.0,
         centre_miss_deg: float = 0.0,
+        adjust_deg_per_min: float = 6.0,
     ) -> None:
+        if not (math.isfinite(adjust_deg_per_min) and adjust_deg_per_min > 0):
+            raise ValueError(f"adjust_deg_per_min must be positive, got {adjust_deg_per_min!r}")
+        self.adjust_deg_per_min = float(adjust_deg_per_min)
         self.sdo = sdo
         self.turn_s = turn_s
         self.transfer_s = transfer_s
@@ -247,7 +269,9 @@ class SimOperator:
         self.steer_short_deg = steer_short_deg
         self.centre_miss_deg = centre_miss_deg
 
-    def _duration(self, action: Action) -> float:
+    def _duration(self, action: Action, angle_deg: float = 0.0) -> float:
+        if action is Action.ADJUST_TOE:
+            return min(max(abs(angle_deg) / self.adjust_deg_per_min * 60.0, 0.5), 60.0)
         return {
             Action.TURN: self.turn_s,
             Action.PLACE_ON_PLATFORM: self.transfer_s,
@@ -264,7 +288,7 @@ class SimOperator:
         if instruction.action in _SIM_NOTHING:
             self._done(instruction)
             return
-        duration = self._duration(instruction.action)
+        duration = self._duration(instruction.action, instruction.angle_deg)
         code = _SIM_ACTION[instruction.action]
         wobble = self.wobble_deg if instruction.action is Action.TURN else 0.0
         wheels, angle = tuple(instruction.wheels), float(instruction.angle_deg)

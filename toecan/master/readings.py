@@ -17,13 +17,24 @@ A ``LiveReading`` is published every ``reading_interval_s`` (and at once
 when a wheel changes state): ``toecan.alignment.compute_alignment`` of the
 four wheel readings, so every value carries its validity and 1σ.
 
+Latency: a value is its window's mean, so while a wheel turns steadily it
+is the wheel's value ``MasterConfig.live_lag_s`` (half the window) before
+the reading's ``t_s``, published within ``reading_interval_s`` of that set
+(``MasterConfig.live_latency_s``).
+
+Live adjustment (``WheelTrack.begin_adjust`` / ``end_adjust``, the
+procedure's ``adjust_toe``): the wheel's drift rate is frozen and its
+reading stays valid while it turns within ``adjust_trend_limit_deg``
+(``WheelLive.adjusting``; see ``WheelEstimator``, "Live adjustment").
+
 A wheel's reading is valid only when all of these hold: heartbeat alive,
 NMT state OPERATIONAL, samples fresh (none missing for ``stale_after_s``),
 no bad input for a whole window (below), the sensor's status says its
 calibration is valid, calibrated, referenced (zeroed in the fixture),
 still, and still for a whole window (so the averaging window holds no
-motion). Otherwise it is invalid and its values NaN in the result: never a
-stale value as current.
+motion; during a live adjustment of it: its window readable, above).
+Otherwise it is invalid and its values NaN in the result: never a stale
+value as current.
 
 Bad input. A sample the ingest flagged (``Sample.problem``: a value outside
 the EDS limits or "not available", IMU fault or saturated, a reserved
@@ -127,6 +138,7 @@ class WheelLive:
     samples: int
     rejected: Mapping[str, int] = field(default_factory=lambda: MappingProxyType({}))  # bad samples refused, per kind
     full_resolution: bool = False  # the reading is of the sensor's full-resolution window (0x2220), not its PDOs
+    adjusting: bool = False  # a live adjustment of this wheel is under way (drift frozen, the reading follows)
 
 
 @dataclass(frozen=True)
@@ -242,6 +254,7 @@ class WheelTrack:
             accel_noise_g=c.accel_noise_g,
             euler_noise_deg=c.euler_noise_deg,
             accel_matrix_sigma_ppm=_accel_matrix_ppm(c),
+            adjust_trend_limit_deg=c.adjust_trend_limit_deg,
         )
 
     # -- state changes -------------------------------------------------------
@@ -381,11 +394,30 @@ class WheelTrack:
 
     def after_push(self) -> None:
         """After the bank took this wheel's sample: motion since the last valid reading, re-anchoring."""
-        if not self.still:
+        if not self.still or self.adjusting:  # a wheel being adjusted moves, however slowly
             self.moved_since_valid = True
             self.fine = None
         if self.needs_anchor and self.settled:
             self._reanchor()
+
+    # -- live adjustment -------------------------------------------------------
+
+    @property
+    def adjusting(self) -> bool:
+        """A live adjustment of this wheel is under way (``begin_adjust``)."""
+        est = self.estimator
+        return est is not None and est.adjusting
+
+    def begin_adjust(self) -> None:
+        """The technician starts turning this wheel's tie rod: drift frozen, readings follow the turn
+        (``WheelEstimator.begin_adjust``)."""
+        if self.estimator is None:
+            raise EstimatorError(f"{self.wheel}: no calibration, no live adjustment possible")
+        self.estimator.begin_adjust()
+
+    def end_adjust(self) -> None:
+        if self.estimator is not None:
+            self.estimator.end_adjust()
 
     # -- derived state -------------------------------------------------------
 
@@ -505,13 +537,15 @@ class WheelTrack:
             reasons.append("re-anchoring")
         elif not self.referenced:
             reasons.append("not zeroed")
-        if not self.still:
+        est = self.estimator
+        if est is not None and est.follows:
+            pass  # a live adjustment: the window's mean follows the turn (``WheelEstimator``, "Live adjustment")
+        elif not self.still:
             # a window with a gap in its samples (a stall, lost frames) cannot say still; that is not motion
             reasons.append("moving" if self._det.judgeable else "stillness unknown: samples missing")
         elif not self.settled:
             reasons.append("settling")
         reading = WheelReading.missing()
-        est = self.estimator
         if est is not None and self.referenced and not self.needs_anchor and not self.reference_lost and len(est.window):
             raw = est.reading(self.position, fine=self.fine)
             if math.isfinite(raw.heading_deg) and math.isfinite(raw.camber_deg):
@@ -552,6 +586,7 @@ class WheelTrack:
             samples=self.samples,
             rejected=MappingProxyType(dict(self.rejected)),
             full_resolution=self.fine is not None and reading.valid,
+            adjusting=bool(est is not None and est.adjusting),
         )
 
 

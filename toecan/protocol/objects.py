@@ -66,6 +66,7 @@ __all__ = [
     "PlatformSub",
     "SteeringSub",
     "SteeringTruthSub",
+    "LiveAdjustSub",
     "pose_index",
     "StatusFlag",
     "ValidityFlag",
@@ -165,6 +166,7 @@ class SimObject(enum.IntEnum):
     SUPPORT = 0x5F04  # SimSupportSub: what the TIP action (SimAction 10) lays the sensor on
     STEERING = 0x5F06  # SteeringSub: the front wheel's steering axis, the steered wheel of STEER
     STEERING_TRUTH = 0x5F07  # SteeringTruthSub: how far this wheel is steered (read-only, tests)
+    LIVE_ADJUST = 0x5F08  # LiveAdjustSub: the mounted wheel's true toe as action 16 changes it
 
 
 class EulerSub(enum.IntEnum):
@@ -550,6 +552,14 @@ class SteeringTruthSub(enum.IntEnum):
     HEAD_LOCKED = 3  # 0/1
 
 
+class LiveAdjustSub(enum.IntEnum):
+    """Sub-indices of 0x5F08 (the truth of a live toe adjustment, action 16)."""
+
+    TRUE_TOE = 1  # deg, toe-in positive, at the sensor's current sample time
+    ADJUSTED = 2  # deg, the sum of the toe changes since mounting
+    TRUE_CAMBER = 3  # deg, top outward positive, at the sensor's current sample time (changes with toe by caster)
+
+
 def pose_index(pose: int) -> int:
     """Object index of captured pose ``pose`` (0..7)."""
     if isinstance(pose, bool) or not isinstance(pose, int) or not 0 <= pose < NUM_POSES:
@@ -736,6 +746,7 @@ class SimAction(enum.IntEnum):
     STEER = 13  # the wheel of 0x5F06 sub5 to Angle from straight ahead (+ = left), over Motion duration
     LOCK_HEAD = 14  # lock the pendulum head to its clamp (for the caster sweep)
     UNLOCK_HEAD = 15
+    ADJUST_TOE = 16  # a tie-rod turn: the mounted wheel's toe by Angle (toe-in +) at a steady rate over Motion duration
 
 
 class SimActionState(enum.IntEnum):

@@ -176,6 +176,7 @@ class WheelPlace:
     scrub_offset_m: float = 0.0
     steer_deg: float = 0.0
     head_lock_deg: float | None = None
+    toe_adjusted_deg: float = 0.0  # the sum of the toe adjustments (tie-rod turns) since mounting; in toe_deg
 
     kind = "wheel"
 
@@ -287,7 +288,8 @@ def place_from_dict(d: dict) -> Place:
                 raise ValueError("offset_rotvec_deg must have 3 components")
             body["offset_rotvec_deg"] = tuple(_finite("offset_rotvec_deg", float(x)) for x in off)
             for k in ("toe_deg", "camber_deg", "runout_deg", "runout_phase_deg", "vehicle_yaw_deg", "alpha_deg",
-                      "caster_deg", "sai_deg", "toe_out_on_turns_deg", "scrub_offset_m", "steer_deg"):
+                      "caster_deg", "sai_deg", "toe_out_on_turns_deg", "scrub_offset_m", "steer_deg",
+                      "toe_adjusted_deg"):
                 if k in body:
                     body[k] = _finite(k, body[k])
             if body.get("head_lock_deg") is not None:
@@ -318,6 +320,9 @@ class MotionSegment:
     sf_table: Array | None = None  # (m, 3) rotation vectors of the world-frame error rotation W(u), radians
     sf_start: Array = field(default_factory=lambda: np.eye(3))  # the cumulative error rotation Ω at t0
     place_after: "Place | None" = None
+    #: a toe adjustment's truth: the wheel's (toe, camber) in deg before and after it, linear in u
+    #: (``World.wheel_angles_at``)
+    wheel_change_deg: tuple[tuple[float, float], tuple[float, float]] | None = None
 
     @property
     def t_end_s(self) -> float:

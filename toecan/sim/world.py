@@ -26,7 +26,7 @@ from numpy.typing import NDArray
 
 from toecan.errors import ToecanError
 from toecan.geometry import T_phi, T_psi, rotation_about
-from toecan.sim.knuckle import front_steer_deg, head_offset_W, pendulum_angle_deg
+from toecan.sim.knuckle import front_steer_deg, head_offset_W, knuckle_angle_deg, pendulum_angle_deg
 from toecan.sim.motion import (
     WHEEL_RADIUS_M,
     WHEELS,
@@ -94,6 +94,26 @@ def check_number(name: str, value: object, *, lo: float | None = None, hi: float
 
 
 Path = Callable[[Array], Array]
+
+
+def tie_rod_change(place: WheelPlace, delta_toe_deg: float) -> tuple[float, float]:
+    """(toe, camber) of ``place``'s wheel after a tie-rod turn that changes its toe by ``delta_toe_deg``.
+
+    A front wheel turns about its steering axis (``toecan.sim.knuckle``: caster and SAI, the knuckle angle
+    that changes the wheel's heading by exactly the toe change): its camber changes with caster (about
+    sin(caster) per degree of toe); the wheel frame's turn about its own axle that a tilted axis adds is
+    absorbed by the pendulum head (and would shift the runout phase by as much: left out). A rear wheel's
+    toe link turns it about the vertical: camber unchanged. Straight-ahead values (``steer_deg`` stays).
+    """
+    toe = place.toe_deg + delta_toe_deg
+    if not place.steers:
+        return toe, place.camber_deg
+    W0 = place.wheel_pose()
+    knuckle = knuckle_angle_deg(place.axis_W, W0, place.side * delta_toe_deg)
+    W1 = rotation_about(place.axis_W, float(knuckle)) @ W0
+    # W = Rz(h)·Rx(roll)·Ry(β): the axle's (column y's) height is sin(roll); camber = side·roll
+    roll = math.degrees(math.asin(max(-1.0, min(1.0, float(W1[2, 1])))))
+    return toe, place.side * roll
 
 
 class World:
@@ -409,6 +429,55 @@ class World:
         self._schedule("unlock_head", dur, interpolating_path(p.pose(), new.pose()), new, np.zeros(3),
                        f"head unlocked over {dur:.2f} s")
 
+    def adjust_toe(self, delta_toe_deg: float, duration_s: float) -> None:
+        """Turn the mounted wheel's tie rod: its toe changes by ``delta_toe_deg`` (toe-in positive) at a steady
+        rate over ``duration_s``; the wheel, and the sensor clamped on it, turn about its steering axis
+        (``tie_rod_change``: a front wheel's camber changes with its caster).
+
+        The wheel's true toe and camber follow linearly (``wheel_angles_at``; the place's after the
+        motion). The rate is constant (a technician turning a tie rod steadily): ``delta / duration``.
+        """
+        delta = check_number("delta_toe_deg", delta_toe_deg, lo=-10, hi=10)
+        dur = check_number("duration_s", duration_s, lo=0)
+        p = self.place
+        if not isinstance(p, WheelPlace):
+            raise SimStateError(f"{self.name}: adjust_toe() needs the sensor on a wheel, it is {self.where()}")
+        check_number("the adjusted toe", p.toe_deg + delta, lo=-10, hi=10)
+        toe, camber = tie_rod_change(p, delta)
+        new = replace(p, toe_deg=toe, camber_deg=camber, toe_adjusted_deg=p.toe_adjusted_deg + delta)
+        toe0, cam0, a0 = p.toe_deg, p.camber_deg, p.alpha_deg
+
+        steered = p.steers and (p.steer_deg != 0.0 or p.head_lock_deg is not None)
+        off = rotvec_to_matrix(np.deg2rad(np.asarray(p.offset_rotvec_deg, dtype=float)))
+
+        def path(u: Array) -> Array:
+            """The place with toe and camber on their way (``WheelPlace.poses``, vectorised for a wheel straight
+            ahead with its head free; place by place otherwise)."""
+            u = np.asarray(u, dtype=float)
+            if steered:
+                return np.stack([replace(p, toe_deg=toe0 + x * (toe - toe0), camber_deg=cam0 + x * (camber - cam0))
+                                 .poses(a0) for x in u.reshape(-1).tolist()]).reshape(u.shape + (3, 3))
+            h = p.side * (toe0 + u * (toe - toe0)) + p.vehicle_yaw_deg + p.heading_error_deg(a0)
+            roll = p.side * (cam0 + u * (camber - cam0) + p.camber_error_deg(a0))
+            return T_psi(h) @ T_phi(roll) @ off
+
+        self._schedule("adjust_toe", dur, path, new, np.zeros(3),
+                       f"{p.wheel}: toe {toe0:+.4f}° → {toe:+.4f}°, camber {cam0:+.4f}° → {camber:+.4f}° over {dur:.2f} s",
+                       wheel_change=((toe0, cam0), (toe, camber)))
+
+    def wheel_angles_at(self, t_s: float) -> tuple[float, float] | None:
+        """The true (toe, camber) in deg of the wheel the sensor is on at ``t_s``, on their way during an
+        adjustment; None off a wheel."""
+        seg, _ = self.segment_groups(np.array([float(t_s)]))[0]
+        p = seg.place_after
+        if not isinstance(p, WheelPlace):
+            return None
+        if seg.wheel_change_deg is None:
+            return p.toe_deg, p.camber_deg
+        (toe0, cam0), (toe1, cam1) = seg.wheel_change_deg
+        u = float(seg.u_of(np.array([float(t_s)]))[0])
+        return toe0 + u * (toe1 - toe0), cam0 + u * (cam1 - cam0)
+
     def bump(self, magnitude_deg: float, duration_s: float) -> None:
         """A knock: a short jolt (about 1° peak, not still) that leaves a permanent offset of ``magnitude_deg``.
 
@@ -452,13 +521,15 @@ class World:
         travel = _TRANSFER_M * np.array([math.cos(az), math.sin(az), 0.0])
         self._schedule(kind, dur, interpolating_path(R_start, R_end), new, travel, what)
 
-    def _schedule(self, kind: str, duration_s: float, path: Path, new: Place, travel: Array, what: str) -> None:
+    def _schedule(self, kind: str, duration_s: float, path: Path, new: Place, travel: Array, what: str,
+                  wheel_change: tuple[tuple[float, float], tuple[float, float]] | None = None) -> None:
         prev = self.segments[-1]
         earliest, t_state = self._timing()
         t0 = max(earliest, prev.t_end_s)
         R_start, R_end = self.place.pose(), new.pose()
         seg = MotionSegment(
-            kind, t0, float(duration_s), path, R_start, R_end, np.asarray(travel, dtype=float), place_after=new
+            kind, t0, float(duration_s), path, R_start, R_end, np.asarray(travel, dtype=float), place_after=new,
+            wheel_change_deg=wheel_change,
         )
         if self._annotate is not None:
             self._annotate(seg, prev)
