@@ -210,6 +210,8 @@ def run_demo(
     motion_s: Mapping[str, float] | None = None,
     job: Any = None,
     status: Callable[[str, float | None], None] | None = None,
+    operator: Callable[[Any, Any], Any] | None = None,
+    before_procedure: Callable[[Any], None] | None = None,
 ) -> DemoResult:
     """Run the whole demo and return its result (see the module docstring).
 
@@ -225,6 +227,9 @@ def run_demo(
     and job (``toecan.report.Job`` or its dict). ``status(text, fraction)``
     receives the current step and its progress (``fraction`` 0..1 where the
     length is known, else None) for a progress display.
+    ``operator(master, sim_technician)``: the technician to use instead of the simulated one
+    (``toecan.web``'s page, which hands each instruction to the simulated technician once Done
+    is pressed); ``before_procedure(master)`` is called once the sensors run (the page's Start).
 
     Reproducible: the simulated truth, the sensor units and their noise are
     a function of ``seed``, ``grade`` and the vehicle alone (``toecan.sim``);
@@ -296,10 +301,13 @@ def run_demo(
         with SimulatedSensors(sensor_bus, vehicle=veh, grade=chosen, seed=seed, state_dir=state):
             master = AlignmentMaster.open("virtual", ch, config=cfg)
             try:
-                master.operator = SimOperator(master, turn_s=motions["turn"], transfer_s=motions["transfer"],
-                                              mount_s=motions["mount"], roll_s=motions["roll"], retries=2)
+                sim = SimOperator(master, turn_s=motions["turn"], transfer_s=motions["transfer"],
+                                  mount_s=motions["mount"], roll_s=motions["roll"], retries=2)
+                master.operator = sim if operator is None else operator(master, sim)
                 master.on_event(on_event)
                 master.start()
+                if before_procedure is not None:
+                    before_procedure(master)
                 proc = master.run_procedure(calibrate=True)
                 if live_s > 0:
                     say(f"{clock()} live readings for {live_s:g} s (degrees):")

@@ -122,6 +122,8 @@ def run_master(
     spec: VehicleSpec | None = None,
     before: AlignmentResult | None = None,
     job: Job | None = None,
+    on_master: Callable[[AlignmentMaster], None] | None = None,
+    before_procedure: Callable[[AlignmentMaster], None] | None = None,
 ) -> MasterRun:
     """Run the alignment master on a bus to the end and return its report.
 
@@ -137,6 +139,9 @@ def run_master(
     ``live_stops_on`` is raised (Ctrl-C: the run then ends normally, with the
     report); ``on_live_start()`` is called first. ``read_truth`` (default: with
     the sim operator) reads the simulated sensors' truth into the report.
+    ``on_master(master)`` is called once the master exists (before it starts: a web view follows it
+    from the first event), ``before_procedure(master)`` once the sensors run, just before the
+    procedure (the web page's Start).
 
     Raises ``BusOpenError`` when the bus cannot be opened, ``ProcedureAborted``
     or another ``MasterError`` when the procedure fails; the bus is closed in
@@ -157,6 +162,8 @@ def run_master(
     try:
         if on_event is not None:
             master.on_event(on_event)
+        if on_master is not None:
+            on_master(master)
         if operator == "sim":
             master.operator = SimOperator(master, retries=2)
         elif operator == "terminal":
@@ -169,6 +176,8 @@ def run_master(
         device.start()  # node 0x10: result PDOs and procedure objects for a lift controller
         if calibrate is False and master.needs_calibration():
             raise CalibrationMissing(tuple(master.needs_calibration()))
+        if before_procedure is not None:
+            before_procedure(master)
         proc = master.run_procedure(calibrate=calibrate, runout=runout)
         result = proc.result
         if live:

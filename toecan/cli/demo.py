@@ -52,6 +52,8 @@ examples:
   toecan demo --grade industrial --seed 3
   toecan demo --vehicle car.json --html report.html
   toecan demo --units mm --rim-diameter-mm 406.4
+  toecan demo --web 8080 --live 60            # watch it in a browser at http://127.0.0.1:8080/
+  toecan demo --web 8080 --operator web       # click it through: open the address with the token
 
 """ + EXIT_STATUS_HELP
 
@@ -75,9 +77,14 @@ def register(subparsers: Any) -> None:
                    help="units of the text and HTML report (mm needs --rim-diameter-mm)")
     p.add_argument("--rim-diameter-mm", type=float, metavar="D",
                    help="reference (rim) diameter D in mm for --units mm: toe in mm = D·tan(toe)")
+    p.add_argument("--operator", choices=("sim", "web"), default="sim",
+                   help="who acts as the technician: sim (default, unattended) or web: the page of --web (Start, "
+                        "Done, Cancel; the simulated technician then moves the simulated sensors)")
     from toecan.cli.jobargs import add_job_arguments
+    from toecan.cli.webargs import add_web_arguments
 
     add_job_arguments(p)
+    add_web_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -102,6 +109,9 @@ def _check(args: argparse.Namespace) -> tuple[Any, Any]:
     if args.rim_diameter_mm is not None and args.units != "mm":
         raise UsageError("--rim-diameter-mm applies only with --units mm")
     check_output_file(args.html, "--html")
+    from toecan.cli.webargs import check_web_arguments
+
+    check_web_arguments(args)
     spec = load_spec(args.spec)
     vehicle = None
     if args.vehicle is not None:
@@ -135,18 +145,52 @@ def run(args: argparse.Namespace) -> int:
         status.show(text, fraction)
 
     quiet = args.json
+    from toecan.cli.webargs import linger, web_session_from_args
+
+    try:
+        web = web_session_from_args(args, spec, "demo", "toecan demo: live alignment")
+    except Exception as exc:  # toecan.web.WebError (port in use), a missing web extra
+        return _fail(f"--web: {exc}", EXIT_FAILURE)
+    try:
+        try:
+            with stop_on_signals():
+                result = run_demo(seed=args.seed, grade=args.grade, vehicle=vehicle, spec=spec,
+                                  progress=None if quiet else say,
+                                  live_s=(0.0 if quiet and web is None else args.live),
+                                  status=show if status.enabled else None, job=job,
+                                  operator=None if web is None else web.operator,
+                                  before_procedure=None if web is None else (lambda m: web.wait_start()))
+        except (KeyboardInterrupt, Interrupted):
+            status.clear()
+            return interrupted("demo", out)
+        except MasterError as exc:
+            status.clear()
+            code = _fail(f"the procedure failed: {exc}", EXIT_FAILURE)
+            if web is not None:
+                web.fail(f"the procedure failed: {exc}")
+                _linger(web, args, linger)
+            return code
+        status.clear()
+        code = _print(args, result, out)
+        if web is not None:
+            web.finish(result.report)
+            _linger(web, args, linger)
+        return code
+    finally:
+        if web is not None:
+            web.close()
+
+
+def _linger(web: Any, args: argparse.Namespace, linger: Any) -> None:
     try:
         with stop_on_signals():
-            result = run_demo(seed=args.seed, grade=args.grade, vehicle=vehicle, spec=spec,
-                              progress=None if quiet else say, live_s=0.0 if quiet else args.live,
-                              status=show if status.enabled else None, job=job)
+            linger(web, args, "demo")
     except (KeyboardInterrupt, Interrupted):
-        status.clear()
-        return interrupted("demo", out)
-    except MasterError as exc:
-        status.clear()
-        return _fail(f"the procedure failed: {exc}", EXIT_FAILURE)
-    status.clear()
+        pass
+
+
+def _print(args: argparse.Namespace, result: Any, out: PipeGuard) -> int:
+    """The demo's output (and --html) once it ran; the exit status."""
     if out.closed:
         return EXIT_OK
     report_kw: dict[str, Any] = {"units": args.units}

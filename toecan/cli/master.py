@@ -9,6 +9,15 @@ procedure failed (the message says why), 2 for bad arguments (checked before
 the bus is opened, output files included), 130 when interrupted (Ctrl-C, SIGTERM).
 On a terminal the current step and its progress show on stderr.
 
+``--web [HOST:]PORT`` serves the live view (``toecan.web``) during the run:
+the step, the prompt, progress and errors, live gauges against the spec, the
+top view, and at the end the verdict and the report to download; it stays up
+after the run until Ctrl-C (or ``--web-linger`` seconds). It binds 127.0.0.1
+unless a host is given. ``--operator web`` makes that page the technician
+(Start, Done, Cancel) through the same operator interface; control needs the
+per-run token in the address printed on stderr. ``--sim-hands`` lets the
+simulated technician move simulated sensors once Done is pressed.
+
 ``--operator lift-controller`` makes it a service (a standing device on the
 lift): it configures the sensors, then stands as node 0x10 serving the
 lift controller's commands (0x3000/0x3001) until SIGTERM or SIGINT, which end
@@ -71,6 +80,8 @@ examples:
   toecan master --interface socketcan --channel vcan0 --operator sim --json
   toecan master --interface socketcan --channel can0                 # a technician at the terminal
   toecan master -i socketcan -c vcan0 --operator sim --sync-hz 25 --live --duration 30
+  toecan master -i socketcan -c can0 --operator web --web 0.0.0.0:8080  # the technician's tablet drives it
+  toecan master -i socketcan -c vcan0 --operator web --sim-hands --web 8080 --quick  # against toecan sim
   toecan master -i socketcan -c can0 --operator lift-controller --bitrate 250000        # the service on a lift
   toecan master -i socketcan -c can0 --operator lift-controller --nmt managed --sync-hz 0 --plc-node-id 1 \\
       --plc-heartbeat-ms 500                                   # the PLC is NMT master and SYNC producer
@@ -98,9 +109,17 @@ def register(subparsers: Any) -> None:
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--operator", choices=("terminal", "sim", "lift-controller"), default="terminal",
-                   help="who carries out the technician's actions (default terminal); lift-controller: run as a "
+    p.add_argument("--operator", choices=("terminal", "sim", "web", "lift-controller"), default="terminal",
+                   help="who carries out the technician's actions (default terminal); web: the page of --web "
+                        "(Start, Done and Cancel buttons); lift-controller: run as a "
                         "service serving the PLC's commands on node 0x10 until SIGTERM")
+    p.add_argument("--sim-hands", action="store_true",
+                   help="with --operator web on simulated sensors (toecan sim): once Done is pressed, the simulated "
+                        "technician carries the instruction out")
+    p.add_argument("--units", choices=("deg", "dm", "mm"), default="deg",
+                   help="units of the report and the web view (mm needs --rim-diameter-mm)")
+    p.add_argument("--rim-diameter-mm", type=float, metavar="D",
+                   help="reference (rim) diameter D in mm for --units mm: toe in mm = D·tan(toe)")
     p.add_argument("--nmt", choices=("master", "managed"), default="master",
                    help="NMT role (CiA 302-2 0x1F80 bit 0): master = toecan starts the sensors (default); "
                         "managed = the PLC is NMT master, toecan sends no NMT command")
@@ -130,6 +149,9 @@ def register(subparsers: Any) -> None:
     p.add_argument("--html", type=Path, help="also write the report as an HTML page (checked before the run)")
     add_bus_arguments(p)
     from toecan.cli.jobargs import add_before_argument, add_job_arguments
+    from toecan.cli.webargs import add_web_arguments
+
+    add_web_arguments(p)
 
     add_before_argument(p)
     add_job_arguments(p)
@@ -155,10 +177,27 @@ def _check(args: argparse.Namespace) -> tuple[dict[str, int] | None, Any]:
     check_interface(args.interface)
     check_output_file(args.html, "--html")
     _check_service(args)
+    _check_web(args)
     spec = None
     if args.spec:
         spec = load_spec(args.spec)
     return node_ids, spec
+
+
+def _check_web(args: argparse.Namespace) -> None:
+    """--web, --operator web, --sim-hands, --units (``UsageError``)."""
+    from toecan.cli.webargs import check_web_arguments
+
+    check_web_arguments(args)
+    if args.operator == "lift-controller" and args.web is not None:
+        raise UsageError("--web does not apply to --operator lift-controller (yet): the service has no page")
+    if args.sim_hands and args.operator != "web":
+        raise UsageError("--sim-hands applies only with --operator web")
+    check_number(args.rim_diameter_mm, "--rim-diameter-mm", minimum=0, strict_minimum=True, unit=" mm")
+    if args.units == "mm" and args.rim_diameter_mm is None:
+        raise UsageError("--units mm needs --rim-diameter-mm D (the reference diameter; toe in mm = D·tan(toe))")
+    if args.rim_diameter_mm is not None and args.units != "mm":
+        raise UsageError("--rim-diameter-mm applies only with --units mm")
 
 
 def _check_service(args: argparse.Namespace) -> None:
@@ -266,34 +305,94 @@ def run(args: argparse.Namespace) -> int:
             flags = "".join(w[0] + w[1].lower() if lw.valid else "--" for w, lw in r.wheels.items())
             out.print(format_live_row(t_s, r.result, flags))
 
+    from toecan.cli.webargs import web_session_from_args
+
     try:
-        with stop_on_signals():
-            run_ = run_master(
-                args.interface, args.channel, config=config, bus_kwargs=bus_kwargs,
-                operator=args.operator, operator_output=log,
-                calibrate={"auto": None, "always": True, "never": False}[args.calibrate],
-                runout=not args.no_runout, on_event=on_event,
-                live=args.live, live_s=args.duration, on_live_start=on_live_start, on_live=on_live,
-                live_stops_on=(KeyboardInterrupt, Interrupted), spec=spec, before=before, job=job)
-    except BusOpenError as exc:
-        return _fail(str(exc), EXIT_FAILURE)
-    except CalibrationMissing as exc:
-        return _fail(f"--calibrate never, but {exc}", EXIT_FAILURE)
-    except ProcedureAborted as exc:
-        return _fail(str(exc), EXIT_FAILURE)
-    except MasterError as exc:
-        return _fail(f"the procedure failed: {exc}", EXIT_FAILURE)
-    except (KeyboardInterrupt, Interrupted):
-        return interrupted("master", out)
-    except OSError as exc:
-        return _fail(str(exc), EXIT_FAILURE)
+        web = web_session_from_args(args, spec, "master", "toecan master: live alignment")
+    except Exception as exc:  # toecan.web.WebError (port in use), a missing web extra
+        return _fail(f"--web: {exc}", EXIT_FAILURE)
+    operator: Any = args.operator
+    if web is not None:
+        from toecan.master import SimOperator
+
+        def operator(master: Any) -> Any:
+            hands: Any = None
+            if args.operator == "sim" or args.sim_hands:
+                hands = SimOperator(master, retries=2)
+            elif args.operator == "terminal":
+                from toecan.master import TerminalOperator
+
+                hands = TerminalOperator(output=log)
+            return web.operator(master, hands)
+
+        operator.__name__ = args.operator  # the report's meta.operator: who answered (web, sim, terminal)
+    try:
+        try:
+            with stop_on_signals():
+                run_ = run_master(
+                    args.interface, args.channel, config=config, bus_kwargs=bus_kwargs,
+                    operator=operator, operator_output=log,
+                    calibrate={"auto": None, "always": True, "never": False}[args.calibrate],
+                    runout=not args.no_runout, on_event=on_event,
+                    live=args.live, live_s=args.duration, on_live_start=on_live_start, on_live=on_live,
+                    live_stops_on=(KeyboardInterrupt, Interrupted), spec=spec, before=before, job=job,
+                    read_truth=args.operator == "sim" or args.sim_hands,
+                    before_procedure=None if web is None else (lambda m: web.wait_start()))
+        except BusOpenError as exc:
+            return _fail_web(web, args, str(exc))
+        except CalibrationMissing as exc:
+            return _fail_web(web, args, f"--calibrate never, but {exc}")
+        except ProcedureAborted as exc:
+            return _fail_web(web, args, str(exc))
+        except MasterError as exc:
+            return _fail_web(web, args, f"the procedure failed: {exc}")
+        except (KeyboardInterrupt, Interrupted):
+            return interrupted("master", out)
+        except OSError as exc:
+            return _fail_web(web, args, str(exc))
+        finally:
+            status_line.clear()
+        status = _report(args, run_, out, jsonl, emit_json)
+        if web is not None:
+            web.finish(run_.report)
+            try:
+                with stop_on_signals():
+                    from toecan.cli.webargs import linger
+
+                    linger(web, args, "master")
+            except (KeyboardInterrupt, Interrupted):
+                pass
+        return status
     finally:
-        status_line.clear()
+        if web is not None:
+            web.close()
+
+
+def _fail_web(web: Any, args: argparse.Namespace, message: str) -> int:
+    """The run failed: the message on the terminal (and on the page, kept up as after a run)."""
+    status = _fail(message, EXIT_FAILURE)
+    if web is not None:
+        web.fail(message)
+        try:
+            with stop_on_signals():
+                from toecan.cli.webargs import linger
+
+                linger(web, args, "master")
+        except (KeyboardInterrupt, Interrupted):
+            pass
+    return status
+
+
+def _report(args: argparse.Namespace, run_: Any, out: Any, jsonl: bool, emit_json: Any) -> int:
+    """Print (and write) the report of a finished run; the exit status."""
     report = run_.report
     status = EXIT_OK
+    units: dict[str, Any] = {"units": args.units}
+    if args.units == "mm":
+        units["rim_diameter_mm"] = args.rim_diameter_mm
     if args.html is not None:
         try:
-            args.html.write_text(report.to_html(), encoding="utf-8")
+            args.html.write_text(report.to_html(**units), encoding="utf-8")
         except OSError as exc:  # checked before the run; the report still goes to stdout below
             status = _fail(f"cannot write {args.html}: {exc.strerror or exc}", EXIT_FAILURE)
     if jsonl:
@@ -301,7 +400,7 @@ def run(args: argparse.Namespace) -> int:
     elif args.json:
         print(report.to_json(indent=None), flush=True)
     else:
-        print(report.to_text(), end="", flush=True)
+        print(report.to_text(**units), end="", flush=True)
     return status
 
 

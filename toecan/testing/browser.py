@@ -6,9 +6,13 @@ package ``chromium`` with apt-get (logged; ``TOECAN_NO_INSTALL=1`` forbids it,
 ``TOECAN_CHROMIUM=/path`` names a browser). When that is impossible it raises
 :class:`BrowserUnavailable` with what was tried: the test fails, never skips.
 
-Only Chromium's own command line is used (``--headless --screenshot``,
-``--dump-dom``), no driver: a page script can leave its measurements in the
-DOM, and ``--dump-dom`` returns the DOM after the page's scripts ran.
+For static pages only Chromium's own command line is used (``--headless
+--screenshot``, ``--dump-dom``), no driver: a page script can leave its
+measurements in the DOM, and ``--dump-dom`` returns the DOM after the page's
+scripts ran. Live pages (``toecan.web``) are driven with Selenium through
+Debian's ``chromium-driver`` (:func:`webdriver`), installed the same way and
+matched to the browser by its package: Selenium is given both paths, so it
+never downloads a browser or a driver.
 """
 
 from __future__ import annotations
@@ -25,15 +29,20 @@ from pathlib import Path
 
 from toecan.errors import ToecanError
 
-__all__ = ["BrowserUnavailable", "Chromium", "chromium", "CHROMIUM_NAMES", "CHROMIUM_PACKAGE"]
+__all__ = ["BrowserUnavailable", "Chromium", "chromium", "chromedriver", "webdriver", "set_viewport", "CHROMIUM_NAMES",
+           "CHROMIUM_PACKAGE", "DRIVER_PACKAGE"]
 
 CHROMIUM_NAMES = ("chromium", "chromium-browser", "google-chrome", "google-chrome-stable")
 CHROMIUM_PACKAGE = "chromium"  # Debian's package
+DRIVER_NAMES = ("chromedriver", "chromium-driver")
+DRIVER_PACKAGE = "chromium-driver"  # Debian's, the same version as its chromium
+ENV_DRIVER = "TOECAN_CHROMEDRIVER"
 ENV_CHROMIUM = "TOECAN_CHROMIUM"
 ENV_NO_INSTALL = "TOECAN_NO_INSTALL"
 
 _lock = threading.Lock()
 _found: Chromium | None = None
+_driver: str | None = None
 
 
 class BrowserUnavailable(ToecanError, RuntimeError):
@@ -146,3 +155,89 @@ class Chromium:
     def dump_dom(self, page: Path, width: int, height: int, timeout_s: float = 120.0) -> str:
         """The serialised DOM after the page loaded and its scripts ran, laid out at ``width`` × ``height``."""
         return self._call(["--dump-dom", "--virtual-time-budget=5000"], page, width, height, timeout_s)
+
+
+def _find_driver() -> str | None:
+    given = os.environ.get(ENV_DRIVER)
+    if given:
+        return given if os.access(given, os.X_OK) else None
+    for name in DRIVER_NAMES:
+        path = shutil.which(name)
+        if path:
+            return path
+    for path in ("/usr/bin/chromedriver", "/usr/lib/chromium/chromedriver"):
+        if os.access(path, os.X_OK):
+            return path
+    return None
+
+
+def chromedriver(log: Callable[[str], None] = _stderr_log, allow_install: bool = True) -> str:
+    """Debian's chromedriver (package ``chromium-driver``), installed with apt-get first if missing and allowed."""
+    global _driver
+    chromium(log, allow_install)  # the browser first: the driver drives that one
+    with _lock:
+        if _driver is not None:
+            return _driver
+        tried: list[str] = []
+        path = _find_driver()
+        if path is None:
+            tried.append(f"none of {', '.join(DRIVER_NAMES)} on PATH" if not os.environ.get(ENV_DRIVER)
+                         else f"{ENV_DRIVER}={os.environ[ENV_DRIVER]}: not an executable file")
+            if not allow_install or os.environ.get(ENV_NO_INSTALL) == "1":
+                tried.append(f"installing: disabled ({ENV_NO_INSTALL}=1)")
+            elif hasattr(os, "geteuid") and os.geteuid() != 0:
+                tried.append(f"installing {DRIVER_PACKAGE} with apt-get: needs root, and this is not root")
+            elif not shutil.which("apt-get"):
+                tried.append("installing: apt-get not found (not a Debian/Ubuntu system)")
+            else:
+                log(f"toecan: no chromedriver on PATH; installing the Debian package {DRIVER_PACKAGE} with apt-get "
+                    "for the live page's browser tests")
+                lock = ["-o", "DPkg::Lock::Timeout=300"]
+                rc, out = _run(["apt-get", *lock, "install", "-y", "--no-install-recommends", DRIVER_PACKAGE], 1200)
+                if rc != 0:  # the package lists may be missing or old
+                    rc, out = _run(["apt-get", *lock, "update"], 600)
+                    tried.append(f"apt-get update: exit {rc}" + (f"\n{_tail(out)}" if rc else ""))
+                    rc, out = _run(["apt-get", *lock, "install", "-y", "--no-install-recommends", DRIVER_PACKAGE],
+                                   1200)
+                tried.append(f"apt-get install -y {DRIVER_PACKAGE}: exit {rc}" + (f"\n{_tail(out)}" if rc else ""))
+                path = _find_driver()
+        if path is None:
+            raise BrowserUnavailable("no chromedriver for the live page's browser tests:\n  " + "\n  ".join(tried)
+                                     + f"\nfix: as root, apt-get install -y {DRIVER_PACKAGE} "
+                                       f"(or set {ENV_DRIVER}=/path/to/chromedriver)")
+        _driver = path
+        return path
+
+
+def webdriver(width: int = 1280, height: int = 900, log: Callable[[str], None] = _stderr_log) -> object:
+    """A Selenium ``webdriver.Chrome`` on Debian's headless chromium and chromedriver (``quit()`` it after use).
+
+    The window is ``width`` × ``height`` CSS pixels at scale 1; timers of a page in the background are not
+    throttled (several pages at once, each measured).
+    """
+    from selenium import webdriver as sw
+    from selenium.webdriver.chrome.service import Service
+
+    browser = chromium(log)
+    driver = chromedriver(log)
+    opts = sw.ChromeOptions()
+    opts.binary_location = browser.path
+    for arg in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage", "--hide-scrollbars",
+                "--no-first-run", "--no-default-browser-check", "--disable-extensions",
+                "--disable-background-networking", "--mute-audio", "--force-device-scale-factor=1",
+                "--disable-background-timer-throttling", "--disable-renderer-backgrounding",
+                "--disable-backgrounding-occluded-windows", f"--window-size={width},{height}"):
+        opts.add_argument(arg)
+    try:
+        d = sw.Chrome(options=opts, service=Service(executable_path=driver))
+    except Exception as exc:  # selenium's WebDriverException and OS errors alike: say what was run
+        raise BrowserUnavailable(f"cannot start {driver} with {browser.path}: {exc}") from exc
+    set_viewport(d, width, height)
+    return d
+
+
+def set_viewport(driver: object, width: int, height: int) -> None:
+    """Lay the page out ``width`` × ``height`` CSS px (a headless window is at least 500 px wide: a phone's
+    390 px needs the DevTools protocol's device metrics; screenshots then have that size too)."""
+    driver.execute_cdp_cmd("Emulation.setDeviceMetricsOverride",  # type: ignore[attr-defined]
+                           {"width": width, "height": height, "deviceScaleFactor": 1, "mobile": width < 700})

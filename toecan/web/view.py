@@ -7,8 +7,9 @@ display units the way the report writes them (``toecan.report``); the
 page only places them. The gauge list is data-driven: every per-wheel
 quantity of ``toecan.alignment.WHEEL_QUANTITIES`` except centreline toe
 (the page shows toe as the report does: front against the thrust line,
-rear against the centreline), so a quantity added there (caster) appears
-without a change here.
+rear against the centreline; front against the centreline, and labelled so,
+while the rear wheels are invalid), so a quantity added there (caster)
+appears without a change here.
 
 Wheel health comes from the master's own reasons (``WheelLive.reasons``:
 "lost", "not calibrated", "moving", …): a wheel that is not valid has no
@@ -190,11 +191,25 @@ def _view(result: AlignmentResult, wheel_state: Mapping[str, dict[str, Any]], sp
     wheels: dict[str, Any] = {}
     per_wheel = wheel_gauge_names()
     for w in WHEELS:
-        wheels[w] = {**wheel_state[w],
-                     "gauges": [_gauge(by_path[f"{n}.{w}"], units) for n in per_wheel if f"{n}.{w}" in by_path]}
+        gauges = []
+        for n in per_wheel:
+            c = by_path.get(f"{n}.{w}")
+            if c is None:
+                continue
+            fallback = by_path.get(f"toe_deg.{w}")
+            centreline = n == "toe_thrust_deg" and c.status == "invalid" and fallback is not None \
+                and fallback.status != "invalid"
+            g = _gauge(fallback if centreline else c, units)  # type: ignore[arg-type]  # fallback is set then
+            g["slot"] = f"{n}.{w}"  # the same place on the page whichever toe it shows
+            if centreline:
+                g["short"] = "Toe (centreline: rear invalid)"
+            gauges.append(g)
+        wheels[w] = {**wheel_state[w], "gauges": gauges}
     axles = {a: [_gauge(by_path[f"{n}.{a}"], units) for n in AXLE_QUANTITIES if f"{n}.{a}" in by_path]
              for a in AXLES}
     single = [_gauge(by_path[n], units) for n in SCALAR_QUANTITIES if n in by_path]
+    for g in [g for gs in axles.values() for g in gs] + single:
+        g["slot"] = g["id"]
     return {"wheels": wheels, "axles": axles, "single": single, "top_view": top_view_state(by_path, units)}
 
 
@@ -214,8 +229,9 @@ def reading_view(reading: LiveReading, spec: VehicleSpec | None, units: Units) -
 
 def result_view(result: AlignmentResult, spec: VehicleSpec | None, units: Units) -> dict[str, Any]:
     """The procedure's final result in the same shape (health "result": the report's values, not live ones)."""
-    state: dict[str, dict[str, Any]] = {w: {"valid": bool(result.wheels_valid[w]), "health": "result" if result.wheels_valid[w] else "invalid",
-                 "reasons": [], "alive": False, "reanchored": False} for w in WHEELS}
+    state: dict[str, dict[str, Any]] = {
+        w: {"valid": bool(result.wheels_valid[w]), "health": "result" if result.wheels_valid[w] else "invalid",
+            "reasons": [], "alive": False, "reanchored": False} for w in WHEELS}
     return {"type": "result", **_view(result, state, spec, units)}
 
 

@@ -120,7 +120,7 @@
   function pct(x, lo, hi) { return Math.min(100, Math.max(0, 100 * (x - lo) / (hi - lo))); }
   function makeGauge(parent, g) {
     const root = el("div", "gauge");
-    root.dataset.id = g.id;
+    root.dataset.slot = g.slot || g.id;
     const head = el("div", "g-head");
     const label = el("span", "g-label", g.short || g.label);
     const value = el("span", "g-value", "—");
@@ -133,7 +133,7 @@
     root.append(head, bar, spec);
     parent.appendChild(root);
     const parts = {root, label, value, sigma, band, nominal, marker, spec};
-    gaugeEls[g.id] = parts;
+    gaugeEls[g.slot || g.id] = parts;
     return parts;
   }
   function specText(g) {
@@ -144,7 +144,9 @@
     return "not specified";
   }
   function updateGauge(parent, g, live) {
-    const p = gaugeEls[g.id] || makeGauge(parent, g);
+    const p = gaugeEls[g.slot || g.id] || makeGauge(parent, g);
+    p.root.dataset.id = g.id;
+    p.label.textContent = g.short || g.label;
     const shown = live && g.valid;
     p.root.className = "gauge st-" + String(g.status).replace(/ /g, "-") + (shown ? "" : " novalue");
     p.root.dataset.status = shown ? g.status : "invalid";
@@ -276,6 +278,7 @@
   }
   function onReading(r) {
     latest = r;
+    document.body.dataset.epoch = String(r.epoch);
     lastReadingAt = performance.now();
     $("stale").hidden = true;
     showReading(r, !ended);
