@@ -124,8 +124,9 @@ class LiveFeed:
                 st["step_line"] = f"step: {ev.message}"
                 st["progress"] = None
                 st["instruction"] = None
-            elif ev.kind is EventKind.STEP_DONE:
-                st["step_line"] = ev.message
+            elif ev.kind in (EventKind.STEP_DONE, EventKind.STEP_FAILED):
+                st["step"] = None
+                st["step_line"] = ev.message if ev.kind is EventKind.STEP_DONE else f"{view['step']} failed"
                 st["progress"] = None
                 st["instruction"] = None
             elif ev.kind is EventKind.PROMPT:

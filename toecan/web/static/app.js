@@ -58,6 +58,8 @@
     const box = $("prompt");
     if (!prompt || ended) { box.hidden = true; $("viewonly").hidden = true; return; }
     box.hidden = false;
+    box.dataset.id = String(prompt.id);
+    box.dataset.kind = prompt.kind;
     box.className = "prompt " + (prompt.kind === "retry" ? "retry" : "");
     $("prompt-text").textContent = prompt.text || "";
     $("prompt-detail").textContent = prompt.detail || "";
