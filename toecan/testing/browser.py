@@ -209,11 +209,13 @@ def chromedriver(log: Callable[[str], None] = _stderr_log, allow_install: bool =
         return path
 
 
-def webdriver(width: int = 1280, height: int = 900, log: Callable[[str], None] = _stderr_log) -> object:
+def webdriver(width: int = 1280, height: int = 900, log: Callable[[str], None] = _stderr_log,
+              nice: int = 0) -> object:
     """A Selenium ``webdriver.Chrome`` on Debian's headless chromium and chromedriver (``quit()`` it after use).
 
     The window is ``width`` × ``height`` CSS pixels at scale 1; timers of a page in the background are not
-    throttled (several pages at once, each measured).
+    throttled (several pages at once, each measured). ``nice``: the driver and its browser run at that
+    niceness (a benchmark's pages stand in for tablets: their rendering is not the master's CPU).
     """
     from selenium import webdriver as sw
     from selenium.webdriver.chrome.service import Service
@@ -229,7 +231,8 @@ def webdriver(width: int = 1280, height: int = 900, log: Callable[[str], None] =
                 "--disable-backgrounding-occluded-windows", f"--window-size={width},{height}"):
         opts.add_argument(arg)
     try:
-        d = sw.Chrome(options=opts, service=Service(executable_path=driver))
+        popen: dict[str, object] = {"preexec_fn": (lambda: os.nice(nice))} if nice else {}
+        d = sw.Chrome(options=opts, service=Service(executable_path=driver, popen_kw=popen))
     except Exception as exc:  # selenium's WebDriverException and OS errors alike: say what was run
         raise BrowserUnavailable(f"cannot start {driver} with {browser.path}: {exc}") from exc
     set_viewport(d, width, height)

@@ -21,8 +21,22 @@
     if (text !== undefined && text !== null) e.textContent = text;
     return e;
   }
+  // Only what changed is written: a page at 10 readings/s repaints what moved, not everything.
   function setAttr(node, name, value) {
-    if (node && SVG_ATTRS.has(name)) node.setAttribute(name, String(value));
+    if (node && SVG_ATTRS.has(name) && node.getAttribute(name) !== String(value)) node.setAttribute(name, String(value));
+  }
+  function txt(node, text) {
+    const t = text === undefined || text === null ? "" : String(text);
+    if (node.textContent !== t) node.textContent = t;
+  }
+  function sty(node, prop, value) {
+    if (node.style[prop] !== value) node.style[prop] = value;
+  }
+  function cls(node, name) {
+    if (node.className !== name) node.className = name;
+  }
+  function hide(node, hidden) {
+    if (node.hidden !== hidden) node.hidden = hidden;
   }
 
   // ---- control ------------------------------------------------------------------------------------
@@ -147,24 +161,24 @@
   }
   function updateGauge(parent, g, live) {
     const p = gaugeEls[g.slot || g.id] || makeGauge(parent, g);
-    p.root.dataset.id = g.id;
-    p.label.textContent = g.short || g.label;
     const shown = live && g.valid;
-    p.root.className = "gauge st-" + String(g.status).replace(/ /g, "-") + (shown ? "" : " novalue");
-    p.root.dataset.status = shown ? g.status : "invalid";
-    p.value.textContent = shown ? g.text : "—";
-    p.value.dataset.deg = shown ? String(g.value_deg) : "";
-    p.sigma.textContent = shown && g.sigma_text ? "1σ " + g.sigma_text : "";
-    p.spec.textContent = specText(g);
+    if (p.root.dataset.id !== g.id) p.root.dataset.id = g.id;
+    txt(p.label, g.short || g.label);
+    cls(p.root, "gauge st-" + String(g.status).replace(/ /g, "-") + (shown ? "" : " novalue"));
+    const status = shown ? g.status : "invalid";
+    if (p.root.dataset.status !== status) p.root.dataset.status = status;
+    txt(p.value, shown ? g.text : "—");
+    txt(p.sigma, shown && g.sigma_text ? "1σ " + g.sigma_text : "");
+    txt(p.spec, specText(g));
     const [lo, hi] = scale(g);
     if (g.min !== null && g.max !== null) {
-      p.band.hidden = false;
-      p.band.style.left = pct(g.min, lo, hi) + "%";
-      p.band.style.width = (pct(g.max, lo, hi) - pct(g.min, lo, hi)) + "%";
-    } else p.band.hidden = true;
-    if (g.nominal !== null) { p.nominal.hidden = false; p.nominal.style.left = pct(g.nominal, lo, hi) + "%"; }
-    else p.nominal.hidden = true;
-    if (shown) p.marker.style.left = pct(g.value, lo, hi) + "%";
+      hide(p.band, false);
+      sty(p.band, "left", pct(g.min, lo, hi) + "%");
+      sty(p.band, "width", (pct(g.max, lo, hi) - pct(g.min, lo, hi)) + "%");
+    } else hide(p.band, true);
+    if (g.nominal !== null) { hide(p.nominal, false); sty(p.nominal, "left", pct(g.nominal, lo, hi) + "%"); }
+    else hide(p.nominal, true);
+    if (shown) sty(p.marker, "left", pct(g.value, lo, hi).toFixed(1) + "%");
   }
 
   function wheelBox(w) {
@@ -197,7 +211,7 @@
   function setText(id, text, status) {
     const t = $(id);
     if (!t) return;
-    t.textContent = text;
+    txt(t, text);
     const fill = status === "in" ? "#2e9d48" : status === "out" ? "#d62728" : "#777";
     setAttr(t, "fill", fill);
     setAttr(t, "font-weight", status === "out" ? "bold" : "normal");
@@ -263,10 +277,10 @@
       const health = box.querySelector(".health");
       const wd = r ? r.wheels[w] : null;
       const ok = !!(live && wd && wd.valid);
-      health.textContent = !live ? (ended ? "ended" : "no live data") : (wd ? wd.health : "no data");
-      health.className = "health " + (ok ? "ok" : "bad");
-      health.id = "health-" + w;
-      health.dataset.valid = ok ? "1" : "0";
+      txt(health, !live ? (ended ? "ended" : "no live data") : (wd ? wd.health : "no data"));
+      cls(health, "health " + (ok ? "ok" : "bad"));
+      if (health.id !== "health-" + w) health.id = "health-" + w;
+      if (health.dataset.valid !== (ok ? "1" : "0")) health.dataset.valid = ok ? "1" : "0";
       if (wd) for (const g of wd.gauges) updateGauge(box.querySelector(".gauges"), g, live);
     }
     if (r) {
