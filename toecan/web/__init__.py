@@ -16,7 +16,9 @@ Usage::
     master.operator = operator
     with WebServer(feed, "8080", operator=operator, abort=master.abort) as web:
         print(web.control_url)                   # the token is in its fragment
-        feed.set_report(report_of(master.run_procedure()))
+        master.start()
+        operator.wait_start()                    # the page's Start button
+        feed.set_report(AlignmentReport(master.run_procedure().result, spec))
 
 Needs the ``web`` extra (Starlette, uvicorn): ``pip install 'toecan[web]'``.
 """
