@@ -315,6 +315,8 @@ def run_demo(
     status: Callable[[str, float | None], None] | None = None,
     caster: bool = True,
     adjust: str | None = DEMO_ADJUST_WHEEL,
+    operator: Callable[[Any, Any], Any] | None = None,
+    before_procedure: Callable[[Any], None] | None = None,
 ) -> DemoResult:
     """Run the whole demo and return its result (see the module docstring).
 
@@ -333,6 +335,9 @@ def run_demo(
     caster sweep after the measurement (the master's ``CasterPlan``).
     ``adjust``: the wheel that comes in ``DEMO_MISADJUST_DEG`` out and is
     adjusted live into the spec's band (module docstring); None: no adjustment.
+    ``operator(master, sim_technician)``: the technician to use instead of the simulated one
+    (``toecan.web``'s page, which hands each instruction to the simulated technician once Done
+    is pressed); ``before_procedure(master)`` is called once the sensors run (the page's Start).
 
     Reproducible: the simulated truth, the sensor units and their noise are
     a function of ``seed``, ``grade`` and the vehicle alone (``toecan.sim``);
@@ -417,11 +422,14 @@ def run_demo(
         with SimulatedSensors(sensor_bus, vehicle=mounted, grade=chosen, seed=seed, state_dir=state):
             master = AlignmentMaster.open("virtual", ch, config=cfg)
             try:
-                master.operator = SimOperator(master, turn_s=motions["turn"], transfer_s=motions["transfer"],
-                                              mount_s=motions["mount"], roll_s=motions["roll"], retries=2,
-                                              adjust_deg_per_min=DEMO_ADJUST_DEG_PER_MIN)
+                sim = SimOperator(master, turn_s=motions["turn"], transfer_s=motions["transfer"],
+                                  mount_s=motions["mount"], roll_s=motions["roll"], retries=2,
+                                  adjust_deg_per_min=DEMO_ADJUST_DEG_PER_MIN)
+                master.operator = sim if operator is None else operator(master, sim)
                 master.on_event(on_event)
                 master.start()
+                if before_procedure is not None:
+                    before_procedure(master)
                 proc = master.run_procedure(calibrate=True, caster=caster)
                 adjusted = None
                 adjust_s = 0.0

@@ -126,6 +126,8 @@ def run_master(
     intrinsic: bool = False,
     intrinsic_quick: bool = False,
     caster: bool | CasterPlan = False,
+    on_master: Callable[[AlignmentMaster], None] | None = None,
+    before_procedure: Callable[[AlignmentMaster], None] | None = None,
 ) -> MasterRun:
     """Run the alignment master on a bus to the end and return its report.
 
@@ -147,6 +149,9 @@ def run_master(
     then calibrates all four (``calibrate`` False is then a ``ValueError``).
     ``caster`` (True or a ``CasterPlan``): the caster sweep after the
     measurement; its results join the report.
+    ``on_master(master)`` is called once the master exists (before it starts: a web view follows it
+    from the first event), ``before_procedure(master)`` once the sensors run, just before the
+    procedure (the web page's Start).
 
     Raises ``BusOpenError`` when the bus cannot be opened, ``ProcedureAborted``
     or another ``MasterError`` when the procedure fails; the bus is closed in
@@ -167,6 +172,8 @@ def run_master(
     try:
         if on_event is not None:
             master.on_event(on_event)
+        if on_master is not None:
+            on_master(master)
         if operator == "sim":
             master.operator = SimOperator(master, retries=2)
         elif operator == "terminal":
@@ -177,6 +184,8 @@ def run_master(
             raise ValueError(f"operator must be 'terminal', 'sim' or a factory, got {operator!r}")
         master.start()
         device.start()  # node 0x10: result PDOs and procedure objects for a lift controller
+        if before_procedure is not None:
+            before_procedure(master)
         intrinsic_results = {}
         if intrinsic:
             from toecan.master import IntrinsicPlan
