@@ -51,6 +51,7 @@ Steps and what they need:
 from __future__ import annotations
 
 import logging
+import math
 import threading
 import time
 from collections.abc import Callable, Iterable, Mapping
@@ -377,13 +378,14 @@ class Procedure:
 
         return check
 
-    def _perform(self, action: Action, wheels: tuple[str, ...], angle: float = 0.0, index: int = 0,
-                 **band: float) -> None:
+    def _perform(self, action: Action, wheels: tuple[str, ...], angle: float = 0.0, index: int = 0, *,
+                 target_deg: float = math.nan, tolerance_deg: float = math.nan) -> None:
         op = self.ctx.operator()
         if op is None:
             raise ProcedureError("no operator: the procedure cannot ask the technician for anything",
                                  hint="pass operator= to the master (TerminalOperator, SimOperator, …)")
-        ins = Instruction(action, wheels, angle, self.step or "", index, **band)
+        ins = Instruction(action, wheels, angle, self.step or "", index, target_deg=target_deg,
+                          tolerance_deg=tolerance_deg)
         self._event(EventKind.PROMPT, ins.text, instruction=ins)
         op.perform(ins)
 
