@@ -312,7 +312,7 @@ def test_commands_in_the_wrong_state_and_wrong_acknowledgements_are_refused() ->
         plc = r.plc
         assert plc.abort_code(PROMPT, P_ACK, 1) == DEVICE_STATE  # no prompt open
         assert plc.abort_code(PROC, CMD, ABORT) == DEVICE_STATE  # nothing to abort
-        assert plc.abort_code(PROC, CMD, 0x08) == VALUE_RANGE  # not a command
+        assert plc.abort_code(PROC, CMD, 0x0F) == VALUE_RANGE  # not a command (0x08 is INTRINSIC)
         assert plc.abort_code(PROC, CMD, 0x13) == VALUE_RANGE  # beyond the EDS limit (0x12 is RETRY)
         assert plc.abort_code(PROC, WHEEL_SEL, 5) == VALUE_RANGE
         assert plc.abort_code(PROC, STATE, 0) == READ_ONLY
