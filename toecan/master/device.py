@@ -8,7 +8,7 @@ EDS) reads the results and drives the procedure here, with no Python:
   −32768 and its validity bit (0x2003) is cleared — never a stale number. A
   wheel's bit covers its toe and camber together: when either is missing both
   are −32768. Bit 7 "measuring" is set from a completed MEASURE step (or full
-  procedure) until the next calibrate/zero/mount/runout step starts.
+  procedure) until the next calibrate/zero/mount/runout/intrinsic step starts.
 - Result sets. On every SYNC on which a result TPDO is due the current
   values are latched into the objects as one set and the counter 0x2004
   goes up by one; the due TPDOs carry that set, so SDO reads and TPDOs agree
