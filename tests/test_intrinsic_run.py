@@ -244,3 +244,59 @@ def test_toecan_dump_names_the_procedure_objects() -> None:
     assert names.name(2, 0x2212, 2) == "Intrinsic procedure.Intrinsic state"
     assert names.value(1, 0x2212, 6, bytes.fromhex("0000a03e")) == "0.3125"
     assert names.name(1, 0x5F04, 2) == "Support.Support rotation y"
+
+
+# ------------------------------------------------------------------ the master's reading of the states
+
+
+class _FakeLink:
+    """A sensor link that answers FIT with a given 0x2212 state (what the master's step reads back)."""
+
+    def __init__(self, final_state: int) -> None:
+        self.final = final_state
+        self.writes: list[tuple[int, int, int | float]] = []
+        self.nmts: list[int] = []
+        self.calibration = None
+        self._reads = 0
+
+    def nmt(self, command: int) -> None:
+        self.nmts.append(int(command))
+
+    def write(self, index: int, sub: int, fmt: str, value: int | float) -> None:
+        self.writes.append((index, sub, value))
+
+    def read(self, index: int, sub: int, fmt: str) -> int | float:
+        if (index, sub) == (0x2212, 2):
+            self._reads += 1
+            return 3 if self._reads == 1 else self.final  # fitting, then the answer
+        return {(0x2212, 3): 17, (0x2212, 6): 0.01}.get((index, sub), 0)
+
+
+class _FakeProc:
+    def __init__(self, link: _FakeLink) -> None:
+        from types import SimpleNamespace
+
+        self.ctx = SimpleNamespace(links={"FL": link})
+        self.events: list[str] = []
+
+    def _progress(self, message: str) -> None:
+        self.events.append(message)
+
+
+@pytest.mark.parametrize(("state", "error", "text"), [
+    (0x82, "IntrinsicCoverageError", "0x82: 17 poses, gravity spread 0.010"),
+    (0x83, "IntrinsicFitError", "did not converge or is out of range (0x2212 state 0x83)"),
+    (0x86, "IntrinsicFitError", "was interrupted"),
+    (0x84, "ProcedureError", "unexpected state 0x84"),
+])
+def test_the_master_names_each_fit_error_stores_nothing_and_starts_the_sensor_again(
+        state: int, error: str, text: str) -> None:
+    from toecan.master import intrinsicstep
+
+    link = _FakeLink(state)
+    with pytest.raises(intrinsicstep.ProcedureError) as info:
+        intrinsicstep._fit_and_store(_FakeProc(link), "FL", intrinsicstep.IntrinsicPlan(), lambda: None)  # type: ignore[arg-type]
+    assert type(info.value).__name__ == error and text in str(info.value) and info.value.wheel == "FL"
+    assert link.nmts == [0x80, 0x01]  # PRE-OPERATIONAL for the fit, started again after the error
+    assert (0x2212, 1, 3) in link.writes  # FIT was sent
+    assert not any(i in (0x1010, 0x2200) for i, _, _ in link.writes)  # nothing stored, the z-axis left alone
