@@ -300,3 +300,14 @@ def test_the_master_names_each_fit_error_stores_nothing_and_starts_the_sensor_ag
     assert link.nmts == [0x80, 0x01]  # PRE-OPERATIONAL for the fit, started again after the error
     assert (0x2212, 1, 3) in link.writes  # FIT was sent
     assert not any(i in (0x1010, 0x2200) for i, _, _ in link.writes)  # nothing stored, the z-axis left alone
+
+
+def test_a_fit_out_of_range_is_refused() -> None:
+    """An accelerometer with 25 % cross-axis coupling fits well, but no sound unit is that far from I."""
+    M_a = np.zeros((3, 3))
+    M_a[0, 2] = 0.25
+    sensor, block, windows = recording(accel_matrix=M_a)
+    run = new_run(sensor)
+    drive(run, block, windows)
+    cal, err, _ = fit(run)
+    assert cal is None and "from the identity" in err and "broken unit" in err
