@@ -138,7 +138,7 @@ def test_technician_actions_placements_and_their_errors(sim_sensors, canopen_net
     assert act(node, 2, 10.0) == 0x80  # no turning on a wheel
     assert act(node, 6, -1.0) == 0x81  # a bump of negative size
     assert act(node, 6, 0.05, duration_s=0.1) == 0  # a proper one
-    for code in (10, 0x11):  # a code within the range but not an action (yet), one beyond it
+    for code in (10, 0x11, 99):  # a code within the range but not an action (yet), two beyond it
         with pytest.raises(canopen.SdoAbortedError) as info:
             node.sdo[0x5F00][1].raw = code
         assert info.value.code == 0x06090030

@@ -8,8 +8,8 @@
   in sub1, poll sub4 until idle; sub6 says where the sensor is), 0x5F01 the
   wheel truth used by MOUNT, 0x5F02 the true misalignment (read-only, for
   tests), 0x5F03 the platform tilt used by PLACE, 0x5F06 the front wheel's steering axis (MOUNT) and
-  the wheel STEER names, 0x5F07 how far the wheel is steered (read-only), 0x5F08 the true toe as
-  ADJUST_TOE (16, a tie-rod turn) changes it. An action the simulator
+  the wheel STEER names, 0x5F07 how far the wheel is steered (read-only), 0x5F08 the true toe and
+  camber as ADJUST_TOE (16, a tie-rod turn) changes them. An action the simulator
   refuses where the sensor is ends in state 0x80, a value it rejects in 0x81;
   every action is logged (logger ``toecan.simnode``).
 - ``SimulatedSensors``: one to four of them on one python-can bus (the CLI
