@@ -11,9 +11,9 @@
   (action 10: onto a face or a 45° wedge, the intrinsic calibration's faces)
   lays the sensor on, 0x5F06 the front wheel's steering axis (MOUNT) and
   the wheel STEER names, 0x5F07 how far the wheel is steered (read-only),
-  0x5F08 the true toe as ADJUST_TOE (16, a tie-rod turn) changes it. The
-  source tells the node's intrinsic fit the grade's ARW and the samples' grid
-  (``SimSource.imu_figures``). An action the simulator
+  0x5F08 the true toe and camber as ADJUST_TOE (16, a tie-rod turn) changes
+  them. The source tells the node's intrinsic fit the grade's ARW and the
+  samples' grid (``SimSource.imu_figures``). An action the simulator
   refuses where the sensor is ends in state 0x80, a value it rejects in 0x81;
   every action is logged (logger ``toecan.simnode``).
 - ``SimulatedSensors``: one to four of them on one python-can bus (the CLI
