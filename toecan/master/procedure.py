@@ -973,15 +973,20 @@ class Procedure:
         if missing:
             raise StepOrderError(f"{', '.join(missing)} not mounted", hint="zero and mount all four sensors first")
         try:
-            r = self._wait(WHEELS, lambda lw: lw.valid, "valid readings on all four wheels", check, timeout_s)
-            if self.ctx.config.full_resolution:  # the final readings at the sensors' own resolution
-                fine = self._full_res(WHEELS, check)
-                eng = self.ctx.engine
-                eng.call(lambda: [eng.tracks[w].set_fine(fine[w]) for w in WHEELS])
-                r = self._wait(WHEELS, lambda lw: lw.valid, "valid readings on all four wheels", check, timeout_s)
+            r = self._final_reading(check, timeout_s)
         except SettleTimeoutError as exc:
             raise MeasurementError(exc.detail, hint=exc.hint) from None
         self._done("measure", t0)
+        return r
+
+    def _final_reading(self, check: Callable[[], None], timeout_s: float | None) -> LiveReading:
+        """Valid readings on all four wheels, then (``full_resolution``) the same at the sensors' own resolution."""
+        r = self._wait(WHEELS, lambda lw: lw.valid, "valid readings on all four wheels", check, timeout_s)
+        if self.ctx.config.full_resolution:
+            fine = self._full_res(WHEELS, check)
+            eng = self.ctx.engine
+            eng.call(lambda: [eng.tracks[w].set_fine(fine[w]) for w in WHEELS])
+            r = self._wait(WHEELS, lambda lw: lw.valid, "valid readings on all four wheels", check, timeout_s)
         return r
 
     def _full_res(self, wheels: tuple[str, ...], check: Callable[[], None]) -> dict[str, FullResWindow | None]:
@@ -1046,7 +1051,7 @@ class Procedure:
                        timeout_s, since_t_s=done.t_s + self.ctx.config.window_s)
         finally:
             eng.call(track.end_adjust)
-        after = self._wait(WHEELS, lambda lw: lw.valid, "valid readings on all four wheels", check, timeout_s)
+        after = self._final_reading(check, timeout_s)
         result = AdjustResult(wheel, target, tolerance, asked, before.result, after.result, after)
         self._done("adjust", t0, wheel=wheel, toe_before_deg=result.toe_before_deg,
                    toe_after_deg=result.toe_after_deg)
