@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -14,6 +16,31 @@ pytest_plugins = ["pytester"]
 def repo_root() -> Path:
     """The repository's top directory (where pyproject.toml, eds/ and dbc/ are)."""
     return Path(__file__).resolve().parent.parent
+
+
+@dataclass
+class DemoRun:
+    """What one ``run_demo`` gave: its result, its progress lines, its live readings, the job it was given."""
+
+    result: Any
+    lines: list[str]
+    live: list[Any]
+    job: dict[str, str]
+
+
+@pytest.fixture(scope="session")
+def demo_run() -> DemoRun:
+    """One whole demo (``run_demo`` as ``toecan demo`` runs it: seed 0, its grade and configuration, 1 s of live
+    readings, a job) that several tests assert on: a run takes 30-60 s (test_demo: accuracy, JSON and text;
+    test_report_cli: the report's meta, job and rounding)."""
+    from toecan.demo import run_demo
+
+    job = {"make": "Volkswagen", "model": "Golf VII", "vin": "WVWZZZAUZFW123456", "plate": "B-TC 1234",
+           "technician": "A. Mechanic", "shop": "Example Garage", "date": "2026-12-16"}
+    lines: list[str] = []
+    live: list[Any] = []
+    result = run_demo(progress=lines.append, live_s=1.0, live=lambda t, r: live.append(r), job=job)
+    return DemoRun(result, lines, live, job)
 
 
 # mypy's cold run (no .mypy_cache in a fresh clone) takes 15 s to over a minute of one core. It does not

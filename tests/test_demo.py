@@ -6,21 +6,20 @@ import contextlib
 import io
 import json
 import math
+from typing import Any
 
 import pytest
 
 from toecan.alignment import AXLES, WHEELS, truth_result
 from toecan.cli import main
 from toecan.cli.demo import text_summary
-from toecan.demo import DEMO_GRADE, LIVE_HEADER, errors_deg, format_errors, format_live_row, run_demo
+from toecan.demo import DEMO_GRADE, LIVE_HEADER, errors_deg, format_errors, format_live_row
 from toecan.sim import Vehicle
 
 
 @pytest.mark.slow
-def test_the_demo_measures_the_vehicle_within_0_02_deg_and_reports_json_and_text() -> None:
-    lines: list[str] = []
-    live: list[object] = []
-    result = run_demo(progress=lines.append, live_s=1.0, live=lambda t, r: live.append(r))
+def test_the_demo_measures_the_vehicle_within_0_02_deg_and_reports_json_and_text(demo_run: Any) -> None:
+    result, lines, live = demo_run.result, demo_run.lines, demo_run.live  # the session's one demo (conftest.py)
     assert result.grade == DEMO_GRADE == "navigation" and result.seed == 0
 
     d = json.loads(json.dumps(result.to_dict(), allow_nan=False))  # strict JSON, as --json prints it

@@ -9,13 +9,14 @@ import os
 import re
 import xml.etree.ElementTree as ET
 from pathlib import Path
+from typing import Any
 
 import can
 import pytest
 
 from toecan.alignment import WHEELS, WheelReading, compute_alignment
 from toecan.cli import main
-from toecan.demo import BUS_COUNTERS, run_demo
+from toecan.demo import BUS_COUNTERS
 from toecan.report import AlignmentReport
 from toecan.simnode import SimulatedSensors
 
@@ -104,19 +105,13 @@ def test_master_report_has_the_job_the_before_the_verdict_and_tables(tmp_path: P
 
 
 @pytest.mark.slow
-def test_demo_report_has_meta_bus_the_job_rounded_floats_and_a_readable_calibration_sigma() -> None:
-    from toecan.master import MasterConfig
-    from toecan.sim import GRADES
-
-    g = GRADES["navigation"]  # the demo's own configuration, on the slower bus the loaded CI machine keeps up with
-    config = MasterConfig.quick(arw_deg_per_rt_h=g.arw_deg_per_rt_h, bias_prior_deg_per_h=g.turn_on_bias_deg_per_h,
-                                sync_hz=25, heartbeat_ms=500)
-    lines: list[str] = []
-    result = run_demo(seed=1, job=JOB, live_s=0.0, progress=lines.append, config=config)
+def test_demo_report_has_meta_bus_the_job_rounded_floats_and_a_readable_calibration_sigma(demo_run: Any) -> None:
+    # the session's one demo run (conftest.py; test_demo asserts its accuracy), given a job like JOB
+    result, lines = demo_run.result, demo_run.lines
     d = json.loads(json.dumps(result.to_dict(), allow_nan=False))  # what `toecan demo --json` prints
     assert set(d["meta"]["bus"]) == set(BUS_COUNTERS) and d["meta"]["bus"]["lost_frames"] == 0
     assert d["meta"]["sync_mode"] == "observed"
-    assert d["job"] == JOB and d["verdict"]["after"]["status"] == "in"
+    assert d["job"] == demo_run.job and d["verdict"]["after"]["status"] == "in"
     text = json.dumps(d)
     assert not re.search(r"\d\.\d{9,}", text), re.findall(r"-?\d+\.\d{9,}", text)[:5]
     stored = [ln for ln in lines if "z-axis stored: σ" in ln]
