@@ -154,10 +154,12 @@ class UdpFrameSender:
     overwrite the timestamp with their receive time).
 
     Only the frames sent here are muted: what goes through ``bus.send``
-    (canopen's SDO answers, heartbeats) is heard as before. Another host
-    whose sender happens to use the same ephemeral port number is muted too;
-    such a sender sends only that process's PDOs and EMCYs, never what a
-    sensor has to answer (python-can sends from the group's port).
+    (canopen's SDO answers, NMT boot-up) is heard as before; ``toecan sim``
+    also sends its heartbeats here (``send_periodic``) and a SYNC's TPDOs in
+    one ``sendmmsg`` (``batch``). Another host whose sender happens to use
+    the same ephemeral port number is muted too; such a sender sends only
+    that process's PDOs, EMCYs and heartbeats, never what a sensor has to
+    answer (python-can sends from the group's port).
     """
 
     def __init__(self, bus: Any, destination: tuple[Any, ...]) -> None:
