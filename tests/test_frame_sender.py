@@ -182,11 +182,11 @@ def test_batches_of_several_threads_at_once_arrive_whole() -> None:
     intact (the sendmmsg buffers are shared), each thread's frames in their order."""
     group, port = _group("ipv4")
     bus = open_bus(interface="udp_multicast", channel=group, port=port)
-    plain = can.Bus(interface="udp_multicast", channel=group, port=port, receive_own_messages=False)
+    receiver = open_bus(interface="udp_multicast", channel=group, port=port)  # its large buffer: the burst fits
     sender = open_frame_sender(bus)
     try:
         assert isinstance(sender, UdpFrameSender)
-        n_threads, rounds = 4, 50
+        n_threads, rounds = 4, 100
 
         def hammer(k: int) -> None:
             for r in range(rounds):
@@ -199,7 +199,7 @@ def test_batches_of_several_threads_at_once_arrive_whole() -> None:
         got: list[tuple[int, bytes]] = []
         deadline = time.monotonic() + 20
         while len(got) < 2 * n_threads * rounds and time.monotonic() < deadline:
-            m = plain.recv(0.2)  # a datagram mixed from two batches would not unpack: CanOperationError
+            m = receiver.recv(0.2)  # a datagram mixed from two batches would not unpack: CanOperationError
             if m is not None:
                 got.append((m.arbitration_id, bytes(m.data)))
         for t in threads:
@@ -211,7 +211,7 @@ def test_batches_of_several_threads_at_once_arrive_whole() -> None:
     finally:
         if sender is not None:
             sender.close()
-        plain.shutdown()
+        receiver.shutdown()
         bus.shutdown()
 
 
