@@ -22,6 +22,7 @@ Also: the fit's parameters against the truth (|z| = |error| / stated σ over the
 matrix and bias parameters; for honest σ about 95% fall within 1.96).
 
     python benchmarks/intrinsic.py [--trials N] [--seed S] [--quick]
+    python benchmarks/intrinsic.py --z-variants all [--all-variants]   # procedures × z-axis estimators
 """
 
 from __future__ import annotations
@@ -37,22 +38,25 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from accuracy import POSE_SAMPLES, SETTLE_S, TURN_S, pct  # noqa: E402
 
-from toecan.calibration import estimate_z_axis  # noqa: E402
+from toecan.calibration import CalibrationError, ZAxisEstimate, estimate_z_axis, quantisation_bias_deg  # noqa: E402
 from toecan.estimators import window_estimate  # noqa: E402
 from toecan.geometry import angle_between_deg  # noqa: E402
 from toecan.intrinsic import calibrate_recording, faces_procedure, gauge_truth  # noqa: E402
 from toecan.sim import ACCEL_LSB_G, EULER_LSB_DEG, GRADES, SimulatedSensor, quantize_accel_g, quantize_euler_deg  # noqa: E402
 from toecan.sim.technician import record_still_poses  # noqa: E402
 
+_R95 = float(np.sqrt(-2.0 * np.log(0.05)))  # the 2-D 95% radius in per-axis σ
 TARGETS = {"consumer": 0.05, "industrial": 0.003, "navigation": 0.001}  # issue 10, z-axis p95 (°)
 
 
 def five_poses(sensor: SimulatedSensor, corrector, turns: tuple[float, ...] = (90.0,) * 4,
-               pose_samples: int = POSE_SAMPLES, turn_s: float = TURN_S) -> tuple[np.ndarray, np.ndarray]:
+               pose_samples: int = POSE_SAMPLES, turn_s: float = TURN_S
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The recommended procedure, every sample read: pose means of the raw and of the corrected stream (bus LSB).
 
-    ``turns``: the turns after the reference (four CCW 90°: the recommended procedure)."""
-    raw_poses, cor_poses = [], []
+    ``turns``: the turns after the reference (four CCW 90°: the recommended procedure). Also returns
+    each pose's capture window (first and last sample time, s), for the drift model."""
+    raw_poses, cor_poses, windows = [], [], []
 
     def take(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         b = sensor.read(n)
@@ -67,7 +71,8 @@ def five_poses(sensor: SimulatedSensor, corrector, turns: tuple[float, ...] = (9
         a = quantize_accel_g(acc)
         raw_poses.append(window_estimate(t, quantize_euler_deg(raw), a).euler_mean_deg)
         cor_poses.append(window_estimate(t, quantize_euler_deg(cor), a).euler_mean_deg)
-    return np.array(raw_poses), np.array(cor_poses)
+        windows.append((t[0], t[-1]))
+    return np.array(raw_poses), np.array(cor_poses), np.array(windows)
 
 
 def run_grade(grade: str, trials: int, seed: int, bus_input: bool) -> dict[str, np.ndarray | float]:
@@ -96,7 +101,7 @@ def run_grade(grade: str, trials: int, seed: int, bus_input: bool) -> dict[str, 
                                   (cal.accel_bias_g - sen.accel_bias_g) / cal.accel_bias_sigma_g]))
         # the field: a later power-on, then the z-axis calibration on the platform
         sen.power_on()
-        raw_p, cor_p = five_poses(sen, cal.orientation_corrector())
+        raw_p, cor_p, _ = five_poses(sen, cal.orientation_corrector())
         k = sen.k_true
         est_b, est_a = estimate_z_axis(raw_p), estimate_z_axis(cor_p)
         before.append(angle_between_deg(est_b.k, k))
@@ -118,11 +123,40 @@ Z_VARIANTS: list[Variant] = [
 ]
 
 
-def z_variants(grade: str, trials: int, seed: int, variants: list[Variant]) -> dict[Variant, np.ndarray]:
-    """The z-axis error after the intrinsic calibration for other z-axis procedures (``Z_VARIANTS``)."""
+#: The z-axis estimators compared (issue 10): the poses taken as independent (before), the gyro drift
+#: modelled (a constant bias ⊥ k, ``pose_windows_s``), and the drift with the ARW's covariance between
+#: poses (GLS), its scale estimated from the residuals or known from the grade (Euler noise, bus LSB).
+ESTIMATORS = ("independent poses", "drift", "drift + ARW GLS", "drift + ARW GLS, σ known")
+
+
+SHORT_VARIANTS = ("CCW 4×90° (recommended)", "CCW 16×90°, fast", "zigzag 0/90/−90/180/0", "zigzag, fast",
+                  "zigzag twice, fast")
+
+
+def _estimate(name: str, grade: str, poses: np.ndarray, windows: np.ndarray, turns: tuple[float, ...],
+              samples: int) -> ZAxisEstimate:
+    g = GRADES[grade]
+    if name == "independent poses":
+        return estimate_z_axis(poses)
+    kw: dict = {"pose_windows_s": windows, "planned_turns_deg": turns}
+    if name == "drift":
+        return estimate_z_axis(poses, **kw)
+    kw["arw_deg_per_rt_h"] = g.arw_deg_per_rt_h
+    if name == "drift + ARW GLS":
+        return estimate_z_axis(poses, **kw)
+    return estimate_z_axis(poses, sigma_deg=max(g.euler_noise_deg, 1e-6) / np.sqrt(samples),
+                           pose_floor_deg=quantisation_bias_deg(g.euler_noise_deg, EULER_LSB_DEG), **kw)
+
+
+def z_variants(grade: str, trials: int, seed: int, variants: list[Variant],
+               estimators: tuple[str, ...] = ESTIMATORS[:1]) -> dict[tuple[Variant, str], tuple[np.ndarray, np.ndarray]]:
+    """The z-axis error after the intrinsic calibration for other z-axis procedures (``Z_VARIANTS``).
+
+    Per variant and estimator: the errors (°) and whether each lies within the stated 2.45σ."""
     g = GRADES[grade]
     steps, closures = faces_procedure()
-    out: dict[Variant, list[float]] = {v: [] for v in variants}
+    out: dict[tuple[Variant, str], tuple[list[float], list[bool]]] = {
+        (v, e): ([], []) for v in variants for e in estimators}
     for ss in np.random.SeedSequence([seed, 5, zlib.crc32(grade.encode())]).spawn(trials):
         sen = SimulatedSensor(g, seed=ss, quantize=False)
         rec = record_still_poses(sen, steps)
@@ -133,9 +167,17 @@ def z_variants(grade: str, trials: int, seed: int, variants: list[Variant]) -> d
         for v in variants:
             _, turns, pose_s, turn_s = v
             sen.power_on()
-            _, cor_p = five_poses(sen, cal.orientation_corrector(), turns, int(round(pose_s * sen.rate_hz)), turn_s)
-            out[v].append(angle_between_deg(estimate_z_axis(cor_p).k, U @ sen.k_true))
-    return {v: np.array(e) for v, e in out.items()}
+            n = int(round(pose_s * sen.rate_hz))
+            _, cor_p, win = five_poses(sen, cal.orientation_corrector(), turns, n, turn_s)
+            for name in estimators:
+                try:
+                    est = _estimate(name, grade, cor_p, win, turns, n)
+                except CalibrationError:  # turns all one way: the drift is a tilt of the axis (no row)
+                    continue
+                err = angle_between_deg(est.k, U @ sen.k_true)
+                out[(v, name)][0].append(err)
+                out[(v, name)][1].append(err <= _R95 * est.sigma_deg)
+    return {key: (np.array(e), np.array(c)) for key, (e, c) in out.items()}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -144,7 +186,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=20240601, help="master seed (default 20240601)")
     ap.add_argument("--quick", action="store_true", help="10 trials per grade")
     ap.add_argument("--z-variants", metavar="GRADE", help="instead: the z-axis p95 after the intrinsic calibration "
-                    "for longer or larger z-axis procedures, on this grade")
+                    "for other z-axis procedures and estimators, on this grade (a comma list, or all)")
+    ap.add_argument("--all-variants", action="store_true", help="with --z-variants: every procedure of Z_VARIANTS "
+                    "(default: the recommended one and the back-and-forth ones)")
     args = ap.parse_args(argv)
     trials = args.trials if args.trials is not None else (10 if args.quick else 40)
     if trials < 1:
@@ -154,19 +198,31 @@ def main(argv: list[str] | None = None) -> int:
     print(f"seed {args.seed}; {trials} trials per row; numpy {np.__version__}")
     print()
     if args.z_variants:
-        grade = args.z_variants
-        res = z_variants(grade, trials, args.seed, Z_VARIANTS)
-        print(f"z-axis error after the intrinsic calibration (29-pose fit), {grade}: the reference and the turns; "
-              "settle 0.5 s after each turn; INTEGER16 poses; against the normal in G'.")
-        print()
-        print("| z-axis procedure | poses | s per pose | s per turn | total s | p50 ° | p95 ° | target p95 ° | met |")
-        print("|---|---|---|---|---|---|---|---|---|")
-        for (name, turns, pose_s, turn_s), e in res.items():
-            n = len(turns) + 1
-            total = n * pose_s + (n - 1) * (turn_s + SETTLE_S) + SETTLE_S
-            print(f"| {name} | {n} | {pose_s:g} | {turn_s:g} | {total:.1f} | {pct(e, 50):.5f} | {pct(e, 95):.5f} "
-                  f"| {TARGETS[grade]:g} | {'yes' if pct(e, 95) <= TARGETS[grade] else 'no'} |")
-            sys.stdout.flush()
+        grades = ("consumer", "industrial", "navigation") if args.z_variants == "all" else args.z_variants.split(",")
+        for grade in grades:
+            if grade not in TARGETS:
+                ap.error(f"unknown grade {grade!r} (consumer, industrial, navigation or all)")
+        variants = Z_VARIANTS if args.all_variants else [v for v in Z_VARIANTS if v[0] in SHORT_VARIANTS]
+        for grade in grades:
+            res = z_variants(grade, trials, args.seed, variants, ESTIMATORS)
+            print(f"z-axis error after the intrinsic calibration (29-pose fit), {grade}: the reference and the "
+                  "turns; settle 0.5 s after each turn; INTEGER16 poses; against the normal in G'. 'within 2.45σ': "
+                  "the fraction of errors inside the stated 95% bound (0.90–0.99 is honest).")
+            print()
+            print("| z-axis procedure | estimator | poses | total s | p50 ° | p95 ° | within 2.45σ | target p95 ° "
+                  "| met |")
+            print("|---|---|---|---|---|---|---|---|---|")
+            for ((name, turns, pose_s, turn_s), est), (e, c) in res.items():
+                if not e.size:
+                    print(f"| {name} | {est} | {len(turns) + 1} | | not identifiable (turns all one way) | | | | |")
+                    continue
+                n = len(turns) + 1
+                total = n * pose_s + (n - 1) * (turn_s + SETTLE_S) + SETTLE_S
+                print(f"| {name} | {est} | {n} | {total:.1f} | {pct(e, 50):.5f} | {pct(e, 95):.5f} "
+                      f"| {float(np.mean(c)):.3f} | {TARGETS[grade]:g} "
+                      f"| {'yes' if pct(e, 95) <= TARGETS[grade] else 'no'} |")
+                sys.stdout.flush()
+            print()
         return 0
     print("z-axis error of the recommended 5-pose procedure (°): before = raw stream vs the true normal in G; "
           "after = the node's corrected stream vs the normal in the calibrated frame G'. 'vs apparent' = before, "

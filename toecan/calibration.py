@@ -237,7 +237,10 @@ class ZAxisEstimate:
         sigma_gyro_deg: the part from the gyro's scale-factor/cross-axis matrix M, propagated from the
             datasheet figures given (0 when none were): the fit sees the apparent axis, not k.
         coverage_factor: the factor the pose-noise part was widened by so that 2.45σ holds 95% of the
-            errors although σ_pose was estimated from 2N − 4 residual degrees of freedom (1 when given).
+            errors although σ_pose was estimated from the residual degrees of freedom (1 when given).
+        gyro_drift_deg_per_h: with ``pose_windows_s``: the fitted constant gyro bias (drift rate) in G,
+            °/h, perpendicular to k (its part along k only shifts the turns); None without.
+        arw_deg_per_rt_h: the angle random walk the poses were weighted by (0: independent poses).
     """
 
     k: Array
@@ -255,6 +258,8 @@ class ZAxisEstimate:
     sigma_noise_deg: float = 0.0
     sigma_gyro_deg: float = 0.0
     coverage_factor: float = 1.0
+    gyro_drift_deg_per_h: Array | None = None
+    arw_deg_per_rt_h: float = 0.0
 
 
 def _skew(v: Array) -> Array:
@@ -315,16 +320,94 @@ def _eigen_axis(Rs: Array) -> Array:
     return k if k[2] >= 0.0 else -k
 
 
-def _model_residuals(Rs: Array, A: Array, k: Array, psi: Array) -> Array:
+def _model_residuals(Rs: Array, A: Array, k: Array, psi: Array, drift: Array | None = None) -> Array:
+    """Log((A·Pᵢ·Exp(Pᵢᵀ·e_i))ᵀ·Rᵢ); ``drift``: (N, 3) the gyro-bias error Dᵢ·b of each pose (rad, in G)."""
     P = rotation_about(k, psi, degrees=False)
-    return _log(np.swapaxes(A @ P, -1, -2) @ Rs)
+    model = A @ P
+    if drift is not None:
+        model = model @ np.stack([_exp(np.swapaxes(P, -1, -2)[i] @ drift[i]) for i in range(len(P))])
+    return _log(np.swapaxes(model, -1, -2) @ Rs)
 
 
-def _jacobian(k: Array, psi: Array, basis: Array) -> Array:
-    """d(residual)/d(δa, δk, δψ1..N−1), stacked (3N, N + 4); residual ≈ r − J·Δ."""
+def _pose_windows(value: ArrayLike, n: int) -> Array:
+    """(N, 2) capture windows (start, end) in s, one clock, in capture order, not overlapping."""
+    try:
+        w = np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise CalibrationError(f"pose_windows_s must be an (N, 2) array of (start, end) times in s: {exc}") from None
+    if w.shape != (n, 2):
+        raise CalibrationError(f"pose_windows_s must have shape ({n}, 2), one (start, end) per pose, got {w.shape}")
+    if not np.all(np.isfinite(w)):
+        raise CalibrationError("pose_windows_s is not finite")
+    if np.any(w[:, 1] < w[:, 0]):
+        i = int(np.argmax(w[:, 1] < w[:, 0]))
+        raise CalibrationError(f"pose {i}'s capture window ends before it starts: {w[i].tolist()} s")
+    if np.any(w[1:, 0] < w[:-1, 1]):
+        i = int(np.argmax(w[1:, 0] < w[:-1, 1])) + 1
+        raise CalibrationError(f"pose {i}'s capture window starts before pose {i - 1}'s ends (give the poses "
+                               "in capture order, windows not overlapping)")
+    return w
+
+
+def _turn_mean(k: Array, a: float, b: float) -> Array:
+    """Mean of Rot(k, ψ) over a turn at constant rate from ψ = a to b (rad)."""
+    d = b - a
+    if abs(d) < 1e-9:
+        return rotation_about(k, a, degrees=False)
+    kk = np.outer(k, k)
+    return kk + ((np.sin(b) - np.sin(a)) * (np.eye(3) - kk) + (np.cos(a) - np.cos(b)) * _skew(k)) / d
+
+
+def _headings(psi: Array, planned_rad: Array | None) -> Array:
+    """The turns' path: ψᵢ unwrapped pose by pose, each turn the shortest way or the planned one's."""
+    d = np.angle(np.exp(1j * np.diff(psi)))
+    if planned_rad is not None:
+        d = d + 2.0 * np.pi * np.round((planned_rad - d) / (2.0 * np.pi))
+    return np.concatenate([[psi[0]], psi[0] + np.cumsum(d)])
+
+
+def _drift_maps(k: Array, psi: Array, windows: Array, planned_rad: Array | None) -> Array:
+    """(N, 3, 3) Dᵢ (s): a constant gyro bias b (rad/s, in G) leaves pose i's mean turned by A·Dᵢ·b in G0.
+
+    Dᵢ = mean over capture window i of ∫_{s₀}^{t} Rot(k, ψ(t')) dt': the bias integrates in the body,
+    which the turns rotate. ψ is constant during a capture and changes at a constant rate between
+    captures (the turn's timing within the gap is not known; its error is second order in the gap).
+    """
+    h = _headings(psi, planned_rad)
+    out = np.empty((len(psi), 3, 3))
+    W = np.zeros((3, 3))
+    for i in range(len(psi)):
+        if i:
+            W = W + (windows[i, 0] - windows[i - 1, 1]) * _turn_mean(k, h[i - 1], h[i])
+        P = rotation_about(k, h[i], degrees=False)
+        L = windows[i, 1] - windows[i, 0]
+        out[i] = W + 0.5 * L * P
+        W = W + L * P
+    return out
+
+
+def _arw_shape(windows: Array) -> Array:
+    """(N, N) cov(ēᵢ, ēⱼ)/ARW² (s) of the window means of a random walk (per axis).
+
+    The walk's increments are independent and isotropic whatever the turns, so in G0 its covariance is
+    E[min(t, t')] over the two windows (s₀ − 1 s as origin: a common offset is absorbed by A).
+    """
+    s, e = windows[:, 0], windows[:, 1]
+    mid = 0.5 * (s + e)
+    i, j = np.meshgrid(np.arange(len(s)), np.arange(len(s)), indexing="ij")
+    m = np.where(i < j, mid[i], mid[j])
+    m[np.diag_indices(len(s))] = s + (e - s) / 3.0
+    return m - s[0] + 1.0
+
+
+def _jacobian(k: Array, psi: Array, basis: Array, maps: Array | None = None) -> Array:
+    """d(residual)/d(δa, δk, δψ1..N−1[, δb ⊥ k]), stacked (3N, N + 4 [+ 2]); residual ≈ r − J·Δ.
+
+    ``maps``: the drift maps Dᵢ (``_drift_maps``), which add the bias's two tangential components.
+    """
     n = len(psi)
     P = rotation_about(k, psi, degrees=False)
-    J = np.zeros((3 * n, n + 4))
+    J = np.zeros((3 * n, n + 4 + (0 if maps is None else 2)))
     B = basis.T
     for i in range(n):
         rows = slice(3 * i, 3 * i + 3)
@@ -332,6 +415,8 @@ def _jacobian(k: Array, psi: Array, basis: Array) -> Array:
         J[rows, 3:5] = psi[i] * _right_jacobian(psi[i] * k) @ B
         if i > 0:
             J[rows, 4 + i] = k
+        if maps is not None:
+            J[rows, n + 4:] = P[i].T @ maps[i] @ B
     return J
 
 
@@ -366,14 +451,14 @@ def quantisation_bias_deg(std_deg: float, resolution_deg: float, observed: bool 
     return float(np.sqrt(total) * resolution_deg)
 
 
-def _gyro_matrix_sensitivity(k: Array, psi: Array, basis: Array, J: Array) -> Array:
+def _gyro_matrix_sensitivity(k: Array, psi: Array, basis: Array, J: Array, whiten: Array | None = None) -> Array:
     """d(k's tangential error, rad)/d(u = M·k, rad/rad): (2, 3).
 
     A gyro that reports (I + M)·ω turns the pose reached after a turn ψ about k by the extra rotation
     E = A·W(ψ)·M·k (in G0), W(ψ) = ∫₀^ψ Rot(k, ψ') dψ' = sin ψ·I + (1 − cos ψ)·[k]× + (ψ − sin ψ)·k·kᵀ.
     Its tangential part depends only on ψ mod 360° (the path does not matter), its part along k only
     shifts the turn. The pose's residual moves by Pᵢᵀ·W(ψᵢ)·u, and the fit's least-squares solution
-    maps that onto k.
+    maps that onto k (``whiten``: the fit's L⁻¹, for a weighted fit).
     """
     K = _skew(k)
     kk = np.outer(k, k)
@@ -383,8 +468,25 @@ def _gyro_matrix_sensitivity(k: Array, psi: Array, basis: Array, J: Array) -> Ar
         P = rotation_about(k, float(p_i), degrees=False)
         rows.append(P.T @ W)
     D = np.vstack(rows)  # (3N, 3): residual change per unit u
+    if whiten is not None:
+        J, D = whiten @ J, whiten @ D
     step = np.linalg.pinv(J) @ D  # parameter change per unit u
     return step[3:5, :]
+
+
+#: Smallest accepted eigenvalue of the drift fit's column-normalised normal matrix. Turns that all go
+#: one way at a steady pace (0, 90, 180, 270, 360°, equal times) make the bias's drift exactly a
+#: tilt of the axis (time ∝ angle: Dᵢ ∝ W(ψᵢ)), which no fit can take apart.
+_MIN_DRIFT_EIGENVALUE = 1e-6
+
+
+def _check_drift_identifiable(J: Array) -> None:
+    Jn = J / np.linalg.norm(J, axis=0)
+    if float(np.linalg.eigvalsh(Jn.T @ Jn)[0]) < _MIN_DRIFT_EIGENVALUE:
+        raise CalibrationError(
+            "the poses cannot tell the gyro drift from a tilt of the z-axis (turns all one way at a steady pace "
+            "look like a tilted axis): turn back and forth, e.g. headings 0°, 90°, −90°, 180°, 0°, or pass "
+            "gyro_drift=False")
 
 
 def estimate_z_axis(
@@ -395,6 +497,10 @@ def estimate_z_axis(
     gyro_scale_ppm: float = 0.0,
     gyro_cross_axis_ppm: float = 0.0,
     pose_floor_deg: float = 0.0,
+    pose_windows_s: ArrayLike | None = None,
+    arw_deg_per_rt_h: float = 0.0,
+    planned_turns_deg: ArrayLike | None = None,
+    gyro_drift: bool = True,
 ) -> ZAxisEstimate:
     """The housing z-axis ``k`` in G from N ≥ 3 flat poses on the platform, with its uncertainty.
 
@@ -416,16 +522,34 @@ def estimate_z_axis(
     kept for the uncertainty, not for accuracy. The platform need not be
     level: only its flatness matters to k.
 
+    The drift between poses (issue 10). Theorem 1's model takes the poses as independent; an
+    integrated gyro is not: its orientation error is a random walk (ARW) plus the integral of the
+    bias left after start-up, both growing with the time since the reference. ``pose_windows_s``
+    ((N, 2) start and end of each capture, s, one clock, in capture order) switches on:
+
+    - with ``gyro_drift`` (default): a constant gyro bias b ⊥ k (2 nuisance parameters, rad/s in G):
+      pose i's mean is turned by A·Dᵢ·b (``_drift_maps``; the bias integrates in the body, which
+      the turns rotate), Ri = A·Rot(k, ψi)·Exp(Rot(k, ψi)ᵀ·Dᵢ·b). Needs N ≥ 4 and poses at three
+      headings or more; its part along k is a turn and stays in ψ. A known constant drift is removed
+      exactly (to first order in b). ``planned_turns_deg`` (N − 1): the turns' planned signs/sizes,
+      so a +270° turn is not taken for −90° (default: each turn the shortest way);
+    - with ``arw_deg_per_rt_h`` > 0: generalised least squares with the walk's covariance between
+      poses, ARW²·E[min(t, t')] over their windows (``_arw_shape``) plus the white pose noise
+      ``sigma_deg`` (or 0 when it is estimated) and ``pose_floor_deg`` on the diagonal. With
+      ``sigma_deg`` given this covariance is taken as known; with None its overall scale is
+      estimated from the whitened residuals (and widened by the F factor below).
+
     ``sigma_deg``: 1σ noise of each averaged pose orientation, degrees, per
     axis (≈ the standard error of each averaged Euler angle: sample std dev /
     √samples for white noise; the Euler angles of near-flat poses perturb the
     orientation about nearly orthogonal axes). If None it is estimated from
-    the residuals: ``sqrt(Σ‖ri‖² / dof)`` with ``dof = 2N − 4`` (only two
-    degrees of freedom at N = 3: then the uncertainty itself is rough).
+    the residuals: ``sqrt(Σ‖ri‖² / dof)`` with ``dof = 2N − 4`` (2N − 6 with the
+    drift; only two degrees of freedom at N = 3: then the uncertainty itself is rough).
 
-    Raises CalibrationError for fewer than 3 poses, non-finite input, a
+    Raises CalibrationError for fewer than 3 poses (4 with the drift), non-finite input, a
     non-positive ``sigma_deg``, turns that all stay below ``MIN_TURN_DEG`` of
-    each other, or a fitted k more than ``MAX_GYRO_TILT_DEG`` from the gyro z-axis.
+    each other, poses that cannot tell the drift from the axis, or a fitted k more than
+    ``MAX_GYRO_TILT_DEG`` from the gyro z-axis.
     ``gyro_scale_ppm`` / ``gyro_cross_axis_ppm``: the gyro's 1σ scale-factor and cross-axis errors
     (datasheet figures, ppm), which no fit of Euler sets can remove: the turns are about the apparent
     axis (I + M)·k. Their effect on k (``_gyro_matrix_sensitivity``) is added to the covariance.
@@ -438,14 +562,27 @@ def estimate_z_axis(
     It does not judge the residuals: call ``check_plausible`` for that.
     """
     for name, v in (("gyro_scale_ppm", gyro_scale_ppm), ("gyro_cross_axis_ppm", gyro_cross_axis_ppm),
-                    ("pose_floor_deg", pose_floor_deg)):
+                    ("pose_floor_deg", pose_floor_deg), ("arw_deg_per_rt_h", arw_deg_per_rt_h)):
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not (np.isfinite(v) and v >= 0.0):
-            raise CalibrationError(f"{name} must be a finite number ≥ 0 (ppm, 1σ), got {v!r}")
+            raise CalibrationError(f"{name} must be a finite number ≥ 0 (1σ), got {v!r}")
     p = _pose_array(poses)
     if sigma_deg is not None:
         if not (np.isfinite(sigma_deg) and sigma_deg > 0.0):
             raise CalibrationError(f"sigma_deg must be a positive number of degrees, got {sigma_deg!r}")
     n = len(p)
+    windows = None if pose_windows_s is None else _pose_windows(pose_windows_s, n)
+    if windows is None and arw_deg_per_rt_h > 0.0:
+        raise CalibrationError("arw_deg_per_rt_h needs pose_windows_s (the walk grows with the time between poses)")
+    drift = windows is not None and gyro_drift
+    if drift and n < 4:
+        raise CalibrationError(f"too few poses for the drift model: {n} given, at least 4 needed "
+                               "(or pass gyro_drift=False)")
+    planned = None
+    if planned_turns_deg is not None:
+        planned = np.deg2rad(np.asarray(planned_turns_deg, dtype=float))
+        if planned.shape != (n - 1,) or not np.all(np.isfinite(planned)):
+            raise CalibrationError(f"planned_turns_deg must be {n - 1} finite turns in degrees, "
+                                   f"got shape {planned.shape}")
     Rs = euler_to_matrix(p[:, 0], p[:, 1], p[:, 2])
 
     i, j = np.triu_indices(n, 1)
@@ -457,20 +594,53 @@ def estimate_z_axis(
             f"at least {MIN_TURN_DEG:g}° is needed (turn the sensor further; 90° steps are best)"
         )
 
+    # the poses' covariance in G0 (per axis, rad²): a shape C; the white part alone without windows
+    white = (0.0 if sigma_deg is None or arw_deg_per_rt_h == 0.0 else float(np.deg2rad(sigma_deg)) ** 2)
+    if arw_deg_per_rt_h > 0.0:
+        q = float(np.deg2rad(arw_deg_per_rt_h / 60.0)) ** 2  # rad²/s
+        C = q * _arw_shape(windows) + (white + float(np.deg2rad(pose_floor_deg)) ** 2) * np.eye(n)  # type: ignore[arg-type]
+    else:
+        C = np.eye(n)
+    gls = arw_deg_per_rt_h > 0.0
+
+    def whitener(A: Array, P: Array) -> Array:
+        """L⁻¹ of the residuals' covariance in the body frames, T·(C ⊗ I₃)·Tᵀ, T = diag((A·Pᵢ)ᵀ)."""
+        if not gls:
+            return np.eye(3 * n)
+        T = np.zeros((3 * n, 3 * n))
+        for m in range(n):
+            T[3 * m:3 * m + 3, 3 * m:3 * m + 3] = (A @ P[m]).T
+        V = T @ np.kron(C, np.eye(3)) @ T.T
+        return np.asarray(np.linalg.inv(np.linalg.cholesky(V)))
+
     k_eig = _eigen_axis(Rs)
     k = k_eig.copy()
     A = Rs[0].copy()
     psi = _turn_about(np.swapaxes(Rs[0], -1, -2) @ Rs, k)
     psi[0] = 0.0
     basis = _tangent_basis(k)
+    b = np.zeros(3)  # gyro bias, rad/s in G, ⊥ k
+
+    def maps_now() -> Array | None:
+        return _drift_maps(k, psi, windows, planned) if drift else None  # type: ignore[arg-type]
+
+    if drift:
+        _check_drift_identifiable(_jacobian(k, psi, basis, maps_now()))
+
     for _ in range(max_iterations):
-        r = _model_residuals(Rs, A, k, psi).reshape(-1)
-        J = _jacobian(k, psi, basis)
-        step, *_ = np.linalg.lstsq(J, r, rcond=None)
+        D = maps_now()
+        e = None if D is None else D @ b
+        r = _model_residuals(Rs, A, k, psi, e).reshape(-1)
+        J = _jacobian(k, psi, basis, D)
+        Li = whitener(A, rotation_about(k, psi, degrees=False))
+        step, *_ = np.linalg.lstsq(Li @ J, Li @ r, rcond=None)
         A = A @ _exp(step[0:3])
         k = k + basis.T @ step[3:5]
         k /= np.linalg.norm(k)
-        psi[1:] += step[5:]
+        psi[1:] += step[5:n + 4]
+        if drift:
+            b = b + basis.T @ step[n + 4:]
+            b -= (b @ k) * k
         basis = _tangent_basis(k)
         if float(np.max(np.abs(step))) < 1e-13:
             break
@@ -485,26 +655,33 @@ def estimate_z_axis(
             "is supported): the sensor was not lying flat, or the gyro is mounted on its side"
         )
 
-    res = _model_residuals(Rs, A, k, psi)
+    D = maps_now()
+    res = _model_residuals(Rs, A, k, psi, None if D is None else D @ b)
     per_pose = np.rad2deg(np.linalg.norm(res, axis=1))
-    dof = 2 * n - 4
-    rss = float(np.sum(res**2))
-    if sigma_deg is None:
-        sigma_pose = float(np.rad2deg(np.sqrt(rss / dof)))
-        estimated = True
+    dof = 2 * n - 4 - (2 if drift else 0)
+    J = _jacobian(k, psi, basis, D)
+    Li = whitener(A, rotation_about(k, psi, degrees=False))
+    Jw = Li @ J
+    normal = Jw.T @ Jw
+    if drift:
+        _check_drift_identifiable(J)
+    rss = float(np.sum((Li @ res.reshape(-1)) ** 2))
+    factor = float(np.sqrt(2.0 * _f2_quantile(0.95, dof)) / _R95) if sigma_deg is None else 1.0
+    inv_normal = np.linalg.inv(normal)[3:5, 3:5]
+    if gls:
+        scale = rss / dof if sigma_deg is None else 1.0  # C's scale, estimated or known
+        cov_noise = np.rad2deg(np.rad2deg(inv_normal)) * scale * factor**2
+        sigma_pose = float(np.rad2deg(np.sqrt(scale * np.mean(np.diag(C)))))
     else:
-        sigma_pose = float(sigma_deg)
-        estimated = False
-    J = _jacobian(k, psi, basis)
-    # Full rank once two poses are MIN_TURN_DEG apart (checked above).
-    factor = float(np.sqrt(2.0 * _f2_quantile(0.95, dof)) / _R95) if estimated else 1.0
-    cov_noise = np.linalg.inv(J.T @ J)[3:5, 3:5] * ((factor * sigma_pose) ** 2 + float(pose_floor_deg) ** 2)
+        # Full rank once two poses are MIN_TURN_DEG apart (checked above).
+        sigma_pose = float(np.rad2deg(np.sqrt(rss / dof))) if sigma_deg is None else float(sigma_deg)
+        cov_noise = inv_normal * ((factor * sigma_pose) ** 2 + float(pose_floor_deg) ** 2)
     cov_gyro = np.zeros((2, 2))
     if gyro_scale_ppm > 0.0 or gyro_cross_axis_ppm > 0.0:
         s_m = np.full((3, 3), 1e-6 * float(gyro_cross_axis_ppm))
         np.fill_diagonal(s_m, 1e-6 * float(gyro_scale_ppm))
         cov_u = np.diag((s_m**2) @ (k**2))  # u = M·k, M's entries independent
-        G = _gyro_matrix_sensitivity(k, psi, basis, J)
+        G = _gyro_matrix_sensitivity(k, psi, basis, J, Li)
         cov_gyro = np.rad2deg(np.rad2deg(G @ cov_u @ G.T))
     cov = cov_noise + cov_gyro
     return ZAxisEstimate(
@@ -517,12 +694,14 @@ def estimate_z_axis(
         n_poses=n,
         turn_angles_deg=wrap_deg(np.rad2deg(psi)),
         sigma_pose_deg=sigma_pose,
-        sigma_estimated=estimated,
+        sigma_estimated=sigma_deg is None,
         dof=dof,
         k_eig=k_eig,
         sigma_noise_deg=float(np.sqrt(np.trace(cov_noise) / 2.0)),
         sigma_gyro_deg=float(np.sqrt(np.trace(cov_gyro) / 2.0)),
         coverage_factor=factor,
+        gyro_drift_deg_per_h=np.rad2deg(b) * 3600.0 if drift else None,
+        arw_deg_per_rt_h=float(arw_deg_per_rt_h),
     )
 
 
