@@ -134,11 +134,16 @@ SHORT_VARIANTS = ("CCW 4×90° (recommended)", "CCW 16×90°, fast", "zigzag 0/9
 
 
 def _estimate(name: str, grade: str, poses: np.ndarray, windows: np.ndarray, turns: tuple[float, ...],
-              samples: int) -> ZAxisEstimate:
+              samples: int, matrix_sigma: np.ndarray) -> ZAxisEstimate:
+    """``matrix_sigma``: the intrinsic fit's 1σ of the gyro matrix, whose residual error the drift rows
+    state in σ as the gyro's scale/cross-axis ppm (RMS of its diagonal / off-diagonal entries)."""
     g = GRADES[grade]
     if name == "independent poses":
         return estimate_z_axis(poses)
-    kw: dict = {"pose_windows_s": windows, "planned_turns_deg": turns}
+    iu = np.triu_indices(3, 1)
+    kw: dict = {"pose_windows_s": windows, "planned_turns_deg": turns,
+                "gyro_scale_ppm": 1e6 * float(np.sqrt(np.mean(np.diag(matrix_sigma) ** 2))),
+                "gyro_cross_axis_ppm": 1e6 * float(np.sqrt(np.mean(matrix_sigma[iu] ** 2)))}
     if name == "drift":
         return estimate_z_axis(poses, **kw)
     kw["arw_deg_per_rt_h"] = g.arw_deg_per_rt_h
@@ -171,7 +176,7 @@ def z_variants(grade: str, trials: int, seed: int, variants: list[Variant],
             _, cor_p, win = five_poses(sen, cal.orientation_corrector(), turns, n, turn_s)
             for name in estimators:
                 try:
-                    est = _estimate(name, grade, cor_p, win, turns, n)
+                    est = _estimate(name, grade, cor_p, win, turns, n, cal.gyro_matrix_sigma)
                 except CalibrationError:  # turns all one way: the drift is a tilt of the axis (no row)
                     continue
                 err = angle_between_deg(est.k, U @ sen.k_true)
