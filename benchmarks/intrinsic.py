@@ -134,16 +134,14 @@ SHORT_VARIANTS = ("CCW 4×90° (recommended)", "CCW 16×90°, fast", "zigzag 0/9
 
 
 def _estimate(name: str, grade: str, poses: np.ndarray, windows: np.ndarray, turns: tuple[float, ...],
-              samples: int, matrix_sigma: np.ndarray) -> ZAxisEstimate:
+              samples: int, matrix_sigma: np.ndarray, turn_windows: np.ndarray) -> ZAxisEstimate:
     """``matrix_sigma``: the intrinsic fit's 1σ of the gyro matrix, whose residual error the drift rows
-    state in σ as the gyro's scale/cross-axis ppm (RMS of its diagonal / off-diagonal entries)."""
+    state in σ. ``turn_windows``: when each turn started and ended (the simulated technician's)."""
     g = GRADES[grade]
     if name == "independent poses":
         return estimate_z_axis(poses)
-    iu = np.triu_indices(3, 1)
-    kw: dict = {"pose_windows_s": windows, "planned_turns_deg": turns,
-                "gyro_scale_ppm": 1e6 * float(np.sqrt(np.mean(np.diag(matrix_sigma) ** 2))),
-                "gyro_cross_axis_ppm": 1e6 * float(np.sqrt(np.mean(matrix_sigma[iu] ** 2)))}
+    kw: dict = {"pose_windows_s": windows, "planned_turns_deg": turns, "turn_windows_s": turn_windows,
+                "gyro_matrix_sigma": matrix_sigma}
     if name == "drift":
         return estimate_z_axis(poses, **kw)
     kw["arw_deg_per_rt_h"] = g.arw_deg_per_rt_h
@@ -176,7 +174,8 @@ def z_variants(grade: str, trials: int, seed: int, variants: list[Variant],
             _, cor_p, win = five_poses(sen, cal.orientation_corrector(), turns, n, turn_s)
             for name in estimators:
                 try:
-                    est = _estimate(name, grade, cor_p, win, turns, n, cal.gyro_matrix_sigma)
+                    tw = np.stack([win[:-1, 1], win[:-1, 1] + turn_s], axis=1)
+                    est = _estimate(name, grade, cor_p, win, turns, n, cal.gyro_matrix_sigma, tw)
                 except CalibrationError:  # turns all one way: the drift is a tilt of the axis (no row)
                     continue
                 err = angle_between_deg(est.k, U @ sen.k_true)

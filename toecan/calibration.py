@@ -366,19 +366,24 @@ def _headings(psi: Array, planned_rad: Array | None) -> Array:
     return np.concatenate([[psi[0]], psi[0] + np.cumsum(d)])
 
 
-def _drift_maps(k: Array, psi: Array, windows: Array, planned_rad: Array | None) -> Array:
+def _drift_maps(k: Array, psi: Array, windows: Array, planned_rad: Array | None,
+                turn_windows: Array | None = None) -> Array:
     """(N, 3, 3) Dᵢ (s): a constant gyro bias b (rad/s, in G) leaves pose i's mean turned by A·Dᵢ·b in G0.
 
     Dᵢ = mean over capture window i of ∫_{s₀}^{t} Rot(k, ψ(t')) dt': the bias integrates in the body,
-    which the turns rotate. ψ is constant during a capture and changes at a constant rate between
-    captures (the turn's timing within the gap is not known; its error is second order in the gap).
+    which the turns rotate. ψ is constant outside the turns and changes at a constant rate during
+    them; ``turn_windows`` (N − 1, 2) says when each turn started and ended (default: the whole gap
+    between two captures; a turn that takes part of it leaves an error ∝ the rest of the gap).
     """
     h = _headings(psi, planned_rad)
     out = np.empty((len(psi), 3, 3))
     W = np.zeros((3, 3))
     for i in range(len(psi)):
         if i:
-            W = W + (windows[i, 0] - windows[i - 1, 1]) * _turn_mean(k, h[i - 1], h[i])
+            e0, s1 = windows[i - 1, 1], windows[i, 0]
+            a, b = (e0, s1) if turn_windows is None else (turn_windows[i - 1, 0], turn_windows[i - 1, 1])
+            W = W + ((a - e0) * rotation_about(k, h[i - 1], degrees=False) + (b - a) * _turn_mean(k, h[i - 1], h[i])
+                     + (s1 - b) * rotation_about(k, h[i], degrees=False))
         P = rotation_about(k, h[i], degrees=False)
         L = windows[i, 1] - windows[i, 0]
         out[i] = W + 0.5 * L * P
@@ -500,7 +505,9 @@ def estimate_z_axis(
     pose_windows_s: ArrayLike | None = None,
     arw_deg_per_rt_h: float = 0.0,
     planned_turns_deg: ArrayLike | None = None,
+    turn_windows_s: ArrayLike | None = None,
     gyro_drift: bool = True,
+    gyro_matrix_sigma: ArrayLike | None = None,
 ) -> ZAxisEstimate:
     """The housing z-axis ``k`` in G from N ≥ 3 flat poses on the platform, with its uncertainty.
 
@@ -532,7 +539,10 @@ def estimate_z_axis(
       the turns rotate), Ri = A·Rot(k, ψi)·Exp(Rot(k, ψi)ᵀ·Dᵢ·b). Needs N ≥ 4 and poses at three
       headings or more; its part along k is a turn and stays in ψ. A known constant drift is removed
       exactly (to first order in b). ``planned_turns_deg`` (N − 1): the turns' planned signs/sizes,
-      so a +270° turn is not taken for −90° (default: each turn the shortest way);
+      so a +270° turn is not taken for −90° (default: each turn the shortest way). ``turn_windows_s``
+      (N − 1, 2): when each turn started and ended, each within the gap between its two captures
+      (default: the whole gap, at a constant rate; a 1 s turn in a 1.5 s gap then leaves ~10% of
+      the drift's effect);
     - with ``arw_deg_per_rt_h`` > 0: generalised least squares with the walk's covariance between
       poses, ARW²·E[min(t, t')] over their windows (``_arw_shape``) plus the white pose noise
       ``sigma_deg`` (or 0 when it is estimated) and ``pose_floor_deg`` on the diagonal. With
@@ -553,6 +563,8 @@ def estimate_z_axis(
     ``gyro_scale_ppm`` / ``gyro_cross_axis_ppm``: the gyro's 1σ scale-factor and cross-axis errors
     (datasheet figures, ppm), which no fit of Euler sets can remove: the turns are about the apparent
     axis (I + M)·k. Their effect on k (``_gyro_matrix_sensitivity``) is added to the covariance.
+    ``gyro_matrix_sigma``: instead, the 1σ of each entry of M (3×3, e.g. the residual uncertainty an
+    intrinsic calibration states, ``IntrinsicCalibration.gyro_matrix_sigma``), entries independent.
     With ``sigma_deg`` None the pose-noise part is widened by √(2·F₂,dof(0.95))/2.45 (1.310 at five
     poses), so that 2.45σ still holds 95% of the errors with σ estimated from few residuals.
     ``pose_floor_deg``: a per-pose, per-axis error the residuals cannot show (e.g. the quantisation
@@ -583,6 +595,21 @@ def estimate_z_axis(
         if planned.shape != (n - 1,) or not np.all(np.isfinite(planned)):
             raise CalibrationError(f"planned_turns_deg must be {n - 1} finite turns in degrees, "
                                    f"got shape {planned.shape}")
+    turn_windows = None
+    if turn_windows_s is not None:
+        if windows is None:
+            raise CalibrationError("turn_windows_s needs pose_windows_s")
+        try:
+            turn_windows = np.asarray(turn_windows_s, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise CalibrationError(f"turn_windows_s must be an (N − 1, 2) array of times in s: {exc}") from None
+        if turn_windows.shape != (n - 1, 2) or not np.all(np.isfinite(turn_windows)):
+            raise CalibrationError(f"turn_windows_s must be {n - 1} finite (start, end) pairs in s, "
+                                   f"got shape {turn_windows.shape}")
+        if (np.any(turn_windows[:, 0] < windows[:-1, 1] - 1e-9) or np.any(turn_windows[:, 1] > windows[1:, 0] + 1e-9)
+                or np.any(turn_windows[:, 1] < turn_windows[:, 0])):
+            raise CalibrationError("each turn must start after the capture before it ends and end before "
+                                   "the capture after it starts (turn_windows_s)")
     Rs = euler_to_matrix(p[:, 0], p[:, 1], p[:, 2])
 
     i, j = np.triu_indices(n, 1)
@@ -622,7 +649,7 @@ def estimate_z_axis(
     b = np.zeros(3)  # gyro bias, rad/s in G, ⊥ k
 
     def maps_now() -> Array | None:
-        return _drift_maps(k, psi, windows, planned) if drift else None  # type: ignore[arg-type]
+        return _drift_maps(k, psi, windows, planned, turn_windows) if drift else None  # type: ignore[arg-type]
 
     if drift:
         _check_drift_identifiable(_jacobian(k, psi, basis, maps_now()))
@@ -677,9 +704,13 @@ def estimate_z_axis(
         sigma_pose = float(np.rad2deg(np.sqrt(rss / dof))) if sigma_deg is None else float(sigma_deg)
         cov_noise = inv_normal * ((factor * sigma_pose) ** 2 + float(pose_floor_deg) ** 2)
     cov_gyro = np.zeros((2, 2))
-    if gyro_scale_ppm > 0.0 or gyro_cross_axis_ppm > 0.0:
-        s_m = np.full((3, 3), 1e-6 * float(gyro_cross_axis_ppm))
-        np.fill_diagonal(s_m, 1e-6 * float(gyro_scale_ppm))
+    s_m = np.full((3, 3), 1e-6 * float(gyro_cross_axis_ppm))
+    np.fill_diagonal(s_m, 1e-6 * float(gyro_scale_ppm))
+    if gyro_matrix_sigma is not None:
+        s_m = np.asarray(gyro_matrix_sigma, dtype=float)
+        if s_m.shape != (3, 3) or not np.all(np.isfinite(s_m)) or np.any(s_m < 0.0):
+            raise CalibrationError(f"gyro_matrix_sigma must be a 3×3 array of finite 1σ ≥ 0, got shape {s_m.shape}")
+    if np.any(s_m > 0.0):
         cov_u = np.diag((s_m**2) @ (k**2))  # u = M·k, M's entries independent
         G = _gyro_matrix_sensitivity(k, psi, basis, J, Li)
         cov_gyro = np.rad2deg(np.rad2deg(G @ cov_u @ G.T))
