@@ -43,6 +43,8 @@ def test_the_whole_procedure_end_to_end(rig: Rig) -> None:
     for w in WHEELS:
         c = proc.calibrations[w]
         assert c.stored and len(c.poses) == 5
+        windows = np.array([p.capture_s for p in c.poses])  # timed, in order, not overlapping (drift model)
+        assert np.all(windows[:, 1] > windows[:, 0]) and np.all(windows[1:, 0] >= windows[:-1, 1])
         assert float(angle_between_deg(c.k, rig.sensor(w).k_true)) < 0.01
         assert c.theorem1_vs_estimate_deg is not None and c.theorem1_vs_estimate_deg < 0.05
         assert c.platform_tilt_deg is not None and c.platform_tilt_deg < 0.1

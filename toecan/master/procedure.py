@@ -119,7 +119,13 @@ _POLL_S = 0.02
 
 @dataclass(frozen=True)
 class PoseRecord:
-    """One captured pose as read from 0x2110+n: mean Euler set (deg), spread (deg), samples, accel (g)."""
+    """One captured pose as read from 0x2110+n: mean Euler set (deg), spread (deg), samples, accel (g).
+
+    ``capture_s``: (start, end) on the master's clock (s) bracketing the capture, CAPTURE written to
+    the state read back; the pose's samples lie within. What the z-axis drift model needs
+    (``calibration.estimate_z_axis``'s ``pose_windows_s``: the gyro's drift grows with the time since
+    the reference); None where the pose was not timed.
+    """
 
     index: int
     euler_deg: tuple[float, float, float]
@@ -127,6 +133,7 @@ class PoseRecord:
     samples: int
     accel_g: tuple[float, float, float] | None
     attempts: int
+    capture_s: tuple[float, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -636,7 +643,7 @@ class Procedure:
         track = self.ctx.engine.tracks[wheel]
         acc = self.ctx.engine.call(lambda: track.accel_mean(t0, t1))
         a = None if acc is None else (float(acc[0]), float(acc[1]), float(acc[2]))
-        return PoseRecord(index, e, std, n, a, attempts)  # type: ignore[arg-type]
+        return PoseRecord(index, e, std, n, a, attempts, (t0, t1))  # type: ignore[arg-type]
 
     def _evaluate(self, wheel: str, poses: list[PoseRecord]) -> CalibrationResult:
         cfg = self.ctx.config
