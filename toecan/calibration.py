@@ -7,7 +7,10 @@ is the reference. ``estimate_z_axis`` is the estimator toecan uses: every
 relative rotation between two flat poses on the platform is a rotation about
 the same body-fixed axis ``k``, so it fits that axis to the whole relative
 rotations of all poses, with an honest uncertainty and residuals that name a
-pose that was not flat.
+pose that was not flat. Given the capture times it also models the gyro's drift between the
+poses (issue 10): a constant bias as two nuisance parameters, and the angle random walk's
+covariance (generalised least squares); turns that go one way at a steady pace cannot tell the
+drift from a tilted axis, a procedure that turns back and forth can.
 
 From ``k`` the rest follows (the frames of the paper, README "Conventions"): ``sensor_frame`` completes
 the housing frame S in G, ``heading_deg`` and ``camber_deg`` turn gyro
