@@ -11,7 +11,9 @@ import numpy as np
 import pytest
 
 from toecan.calibration import CalibrationError, estimate_z_axis
+from toecan.estimators import window_estimate
 from toecan.geometry import angle_between_deg, euler_to_matrix, matrix_to_euler, rotation_about
+from toecan.sim import GRADES, SimulatedSensor
 
 K_TRUE = euler_to_matrix(1.5, -2.0, 2.5)[:, 2]
 A_REF = euler_to_matrix(20.0, 0.7, -0.4)  # the reference pose in G0
@@ -157,3 +159,26 @@ def test_the_drift_model_needs_four_poses() -> None:
     poses, windows = simulate((90.0, -180.0))
     with pytest.raises(CalibrationError, match="at least 4"):
         estimate_z_axis(poses, pose_windows_s=windows)
+
+
+@pytest.mark.parametrize("turns", [(90.0,) * 4, BACK_AND_FORTH, (30.0, -75.0, 215.0, -160.0, -110.0)])
+def test_a_gyro_matrix_error_is_a_tilt_of_the_axis_whatever_the_path(turns: tuple[float, ...]) -> None:
+    # What the intrinsic fit leaves of M, no platform procedure can see: on the simulator (its gyro
+    # integrates (I + M)·ω sample by sample, nothing else wrong) every path finds the apparent axis
+    # (I + M)·k with no residual, the drift model too.
+    M = np.array([[0.0, 2e-4, -3e-4], [1e-4, 0.0, 4e-4], [-2e-4, 1e-4, 5e-4]])
+    sen = SimulatedSensor(GRADES["ideal"], seed=3, scale_factor_matrix=M, quantize=False)
+    poses, windows = [], []
+    sen.advance(0.5)
+    for m in range(len(turns) + 1):
+        if m:
+            sen.turn(turns[m - 1], duration_s=1.0)
+            sen.read(150)
+        b = sen.read(100)
+        windows.append((b.t_s[0], b.t_s[-1]))
+        poses.append(window_estimate(b.t_s, b.euler_deg, b.accel_g).euler_mean_deg)
+    apparent = (np.eye(3) + M) @ sen.k_true
+    est = estimate_z_axis(np.array(poses), pose_windows_s=np.array(windows), planned_turns_deg=turns,
+                          gyro_drift=len(set(np.sign(turns))) > 1)
+    assert angle_between_deg(est.k, apparent) < 2e-5 and est.residual_deg < 2e-5
+    assert angle_between_deg(est.k, sen.k_true) > 0.02
