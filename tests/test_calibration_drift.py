@@ -7,6 +7,8 @@ in G0, each pose the mean of its capture window (first order: Exp(ē)·A·Rot(k,
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pytest
 
@@ -86,7 +88,7 @@ def test_the_turns_timing_within_the_gap_is_modelled() -> None:
     # assuming the whole gap, it leaves an error of the drift's order
     bias = np.array([3.0, -2.0, 1.0])
     poses, windows = simulate(BACK_AND_FORTH, bias, turn_s=1.0)
-    kw = {"pose_windows_s": windows, "planned_turns_deg": BACK_AND_FORTH}
+    kw: dict[str, Any] = {"pose_windows_s": windows, "planned_turns_deg": BACK_AND_FORTH}
     turns = np.stack([windows[:-1, 1] + DT / 2, windows[:-1, 1] + DT / 2 + 1.0], axis=1)
     told = angle_between_deg(estimate_z_axis(poses, turn_windows_s=turns, **kw).k, K_TRUE)
     whole_gap = angle_between_deg(estimate_z_axis(poses, **kw).k, K_TRUE)
@@ -115,7 +117,7 @@ def test_drift_and_arw_sigma_covers_95_percent_seeded() -> None:
         for known in (True, False):
             est = estimate_z_axis(poses, sigma_deg=white if known else None, pose_windows_s=windows,
                                   arw_deg_per_rt_h=0.09, planned_turns_deg=BACK_AND_FORTH)
-            inside[known].append(angle_between_deg(est.k, K_TRUE) <= 2.4477 * est.sigma_deg)
+            inside[known].append(bool(angle_between_deg(est.k, K_TRUE) <= 2.4477 * est.sigma_deg))
             if known:
                 sigmas.append(est.sigma_deg)
     assert 0.90 <= np.mean(inside[True]) <= 0.99
