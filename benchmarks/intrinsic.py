@@ -18,6 +18,11 @@ The intrinsic fit uses the node's own samples (``quantize=False``: before the PD
 INTEGER16). The "bus input" row of each grade fits on bus-resolution samples instead
 (what the simulated node receives from the simulator today).
 
+``--z-variants GRADE|all``: instead, z-axis procedures (one direction round, back and forth) ×
+z-axis estimators (``ESTIMATORS``: the poses independent, as before issue 10's drift work; the gyro
+drift modelled from the capture windows; with the ARW's covariance between poses), with the
+fraction of errors within the stated 2.45σ.
+
 Also: the fit's parameters against the truth (|z| = |error| / stated σ over the 18
 matrix and bias parameters; for honest σ about 95% fall within 1.96).
 
