@@ -702,11 +702,11 @@ class Procedure:
         fine = link.read_full_res(max(n, 2)) if self.ctx.config.full_resolution and n >= 2 else None
         if fine is not None:
             return PoseRecord(index, e, std, n, tuple(float(x) for x in fine.accel_mean_g),  # type: ignore[arg-type]
-                              attempts, accel_full_res=True)
+                              attempts, accel_full_res=True, capture_s=(t0, t1))
         track = self.ctx.engine.tracks[wheel]
         acc = self.ctx.engine.call(lambda: track.accel_mean(t0, t1))
         a = None if acc is None else (float(acc[0]), float(acc[1]), float(acc[2]))
-        return PoseRecord(index, e, std, n, a, attempts, (t0, t1))  # type: ignore[arg-type]
+        return PoseRecord(index, e, std, n, a, attempts, capture_s=(t0, t1))  # type: ignore[arg-type]
 
     def _evaluate(self, wheel: str, poses: list[PoseRecord]) -> CalibrationResult:
         cfg = self.ctx.config
