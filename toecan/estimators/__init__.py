@@ -13,6 +13,8 @@ the accuracy benchmark uses):
   an open-source phone-based aligner uses for a "settled" reading).
 - ``drift``: ``DriftEstimator``, the slope (°/s) of an angle while the sensor
   is still, with its uncertainty, combined over several still periods.
+- ``fullres``: ``FullResWindow``, a sensor's own mean of its window (object
+  0x2220), finer than the mean of its INTEGER16 PDO samples (``refine``).
 - ``runout``: ``RunoutCompensator``, two readings 180° of wheel rotation
   apart; mean = true value, half-difference = runout.
 - ``wheel``: ``WheelEstimator`` ties them to ``calibration.heading_deg`` /
@@ -39,6 +41,7 @@ from toecan.geometry_twins import Rot9, euler_rows, rotation_between_deg, rotati
 
 from .bank import WheelBank
 from .drift import DriftEstimator, DriftPeriod, fit_drift_period
+from .fullres import FullResWindow
 from .runout import RunoutCompensator
 from .samples import EstimatorError
 from .stationarity import StationarityDetector
@@ -54,6 +57,7 @@ __all__ = [
     "DriftPeriod",
     "fit_drift_period",
     "DriftEstimator",
+    "FullResWindow",
     "RunoutCompensator",
     "WheelEstimator",
     "WheelBank",
