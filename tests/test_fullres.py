@@ -201,3 +201,19 @@ def test_dump_names_and_scales_the_0x2220_transfers() -> None:
     assert rsp.startswith('SDO rsp FR upload 2220:06 "Full-resolution window.Mean yaw" = 12.3457 deg (raw 1234567)')
     acc = text(0x582, bytes([0x43, 0x20, 0x22, 0x0B]) + (999876).to_bytes(4, "little", signed=True), "1.004000")
     assert '"Full-resolution window.Mean acceleration z" = 0.999876 g (raw 999876)' in acc
+
+
+def test_the_node_latch_averages_across_the_yaw_seam_and_flags_faults() -> None:
+    from toecan.node import _FineBuffer, _latch
+
+    buf = _FineBuffer(8)
+    e = np.array([[179.99995, 1.0, 0.0], [-179.99995, 1.0, 0.0]] * 5)  # 10 rows into 8: the ring wraps
+    buf.extend(e, np.tile([0.0, 0.0, 1.0], (10, 1)), np.zeros(10, dtype=bool))
+    got = _latch(buf.last(8), 8, counter=7)
+    assert got.state == p.FullResState.LATCHED and got.count == 8 and got.counter == 7
+    assert abs(abs(got.euler[0]) - 18000000) <= 1 and got.euler[1] == 100000  # ±180° (not 0°), 1° and got.accel[2] == 1000000
+    buf.extend(np.array([[0.0, 1.0, 0.0]]), np.array([[0.0, 0.0, 1.0]]), np.array([True]))
+    assert _latch(buf.last(8), 8, 0).state == p.FullResState.FAULT
+    assert _latch(buf.last(20), 20, 0).state == p.FullResState.FAULT  # (8 held: fault and short, fault wins)
+    empty = _FineBuffer(4)
+    assert _latch(empty.last(4), 4, 0).state == p.FullResState.SHORT and _latch(empty.last(4), 4, 0).count == 0
