@@ -95,8 +95,8 @@ flags and feeds captures. One lock guards the node's state; frames are sent
 outside it. A node made with ``sample_thread=False`` has no thread of its
 own: its owner calls ``tick()`` (the sample thread's step) regularly — the
 simulated sensors' runner drives all its nodes from one thread, at a lower
-rate — and every SYNC (in OPERATIONAL) and every SDO request to 0x2000–0x2003,
-0x2100 or 0x2220 first reads the samples due by then, so TPDOs and those SDO answers
+rate — and every SYNC (in OPERATIONAL) and every SDO request to 0x2000–0x2003
+or 0x2100, and every download to 0x2220 (the LATCH), first reads the samples due by then, so TPDOs and those SDO answers
 carry the latest sample, ZERO takes the latest window, and a capture gets the
 same samples as with a thread of its own (it takes the first ``sub4`` samples
 stamped after the command, however they are read). Other SDO requests (the
@@ -414,9 +414,9 @@ _ST_STATIONARY, _ST_CAL_VALID, _ST_CAPTURE_BUSY, _ST_IMU_FAULT, _ST_SATURATED = 
 
 #: Objects whose SDO access reads the due samples first on a node without a sample thread.
 _SAMPLED_OBJECTS = frozenset(
-    (SensorObject.EULER, SensorObject.ACCEL, SensorObject.STATUS, SensorObject.COUNTER, SensorObject.CALIBRATION,
-     SensorObject.FULLRES)
+    (SensorObject.EULER, SensorObject.ACCEL, SensorObject.STATUS, SensorObject.COUNTER, SensorObject.CALIBRATION)
 )
+_FULLRES_INDEX = int(SensorObject.FULLRES)  # its downloads (the LATCH) read the due samples first, its uploads not
 
 
 class _FineBuffer:
@@ -869,7 +869,8 @@ class WheelSensorNode(LocalNode):
             if not self._nmt.sdo_allowed or not self._running:
                 return
             if (not self.sample_thread and len(data) == 8 and not self.sdo.expects_block_segment
-                    and _sdo_index(data) in _SAMPLED_OBJECTS):
+                    and ((index := _sdo_index(data)) in _SAMPLED_OBJECTS
+                         or (index == _FULLRES_INDEX and data[0] >> 5 == 1))):
                 self._sample()  # live values, stationarity, capture state and ZERO as of now
             self.sdo.on_request(can_id, data, timestamp)  # never raises: every failure is an abort
         except Exception:
