@@ -44,7 +44,7 @@ def test_the_demo_measures_the_vehicle_within_0_02_deg_and_reports_json_and_text
     assert result.within(0.02) and d["demo"]["within_0_02_deg"] is True
     # full resolution (issue 10, item 4): the readings are the sensors' own window means (0x2220), so the
     # navigation grade's errors stay well inside one INTEGER16 count (0.0055°); from the PDOs' counts the
-    # same run missed by up to 1.1 counts in toe and 27 in camber (MasterConfig(full_resolution=False))
+    # same run missed by up to 1.1 counts in toe (MasterConfig(full_resolution=False))
     lsb = EULER_DEG_PER_LSB
     for w in WHEELS:
         assert abs(d["errors"]["toe_deg"][w]) < 0.25 * lsb and abs(d["errors"]["camber_deg"][w]) < 0.25 * lsb, w
