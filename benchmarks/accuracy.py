@@ -20,22 +20,27 @@ samples (what the master computed before), and the all-samples estimate's
 own scatter about the true ARW beside it.
 
 Part 2, end-to-end toe and camber (``run_trials``): per trial a vehicle with random toe and camber
-and four sensors, each calibrated by the recommended procedure on a platform tilted 0.3°, zeroed in
+and four sensors, each first calibrated intrinsically (``intrinsic_calibration``: the faces procedure,
+fitted on the node's own samples, then applied as the node applies 0x2210, ``BenchNode``), then
+calibrated by the recommended procedure on a platform tilted 0.3°, zeroed in
 the fixture after a 30 s dwell (the reference is its last 2 s), carried to its wheel for the transfer
 time, mounted with 0.15° clamp runout, then 3.5 s still, rolled 180°, 3.5 s still (the two-point
 runout step; readings are the last 2 s of each). Camber from gravity (``--camber``). Errors of total
 toe (both axles), toe and camber against the truth, without drift correction, with the fitted drift,
 and with the fitted drift shrunk by the datasheet bias prior (the shipped method, "recommended" in
 the JSON). The floor beside each row is the same run with the deterministic errors off; coverage is
-the fraction of errors within the stated 95% bound. ``benchmarks/error_budget.py`` switches each error
-source on alone (``Scenario``).
+the fraction of errors within the stated 95% bound. The reference, the runout captures, the reading
+and the poses' accelerations are the nodes' full-resolution window means (object 0x2220), the poses
+their 1e-4° pose objects; the stream the estimators judge stillness and drift on is the INTEGER16 PDOs'
+(``--no-intrinsic`` / ``--pdo-readings``: without the intrinsic calibration / from the PDO means).
+``benchmarks/error_budget.py`` switches each error source on alone (``Scenario``).
 
     python benchmarks/accuracy.py [--trials N] [--toe-trials N] [--seed S] [--quick] [--json]
                                   [--transfers 5,20] [--grades a,b] [--fixture-s S] [--wheel-s S]
 
 Defaults (500 trials per row, transfers 5/20/60/180 s) take most of an hour on a loaded 2-core
-machine (``--trials 200 --toe-trials 40 --skip-long``: 19 min); ``--quick`` (40 trials, one transfer
-time) a few minutes.
+machine (``--trials 200 --toe-trials 80 --skip-long``: 52 min at load 20 with the intrinsic
+calibrations); ``--quick`` (40 trials, one transfer time) a few minutes.
 """
 
 from __future__ import annotations
@@ -469,12 +474,6 @@ def node_calibrate(node: BenchNode, grade: ImuGrade) -> tuple[np.ndarray, float,
         sp, sc = gyro_sigma_ppm(node.cal, grade)
         est = estimate_z_axis(poses, gyro_scale_ppm=sp, gyro_cross_axis_ppm=sc, pose_floor_deg=floor)
     return est.k, est.sigma_deg, poses, np.array(accels)
-
-
-def _calibrate(sen: SimulatedSensor, grade: ImuGrade) -> tuple[np.ndarray, float, np.ndarray, np.ndarray]:
-    accels: list = []
-    est = calibrate(sen, grade, HONEST["sigma"], accels)
-    return est.k, est.sigma_deg, sen._acc_poses, np.array(accels)  # type: ignore[attr-defined]
 
 
 def gravity_reference(poses: np.ndarray, accels: np.ndarray, k: np.ndarray, grade: ImuGrade,
