@@ -168,11 +168,13 @@ def main(argv: list[str] | None = None) -> int:
                     for d in drivers:
                         _wait(lambda: d.execute_script("return window.toecanBench && window.toecanBench.n > 5"), 30.0)
                         d.execute_script("window.toecanBench.lat = []; window.toecanBench.sync = [];"
-                                         "window.toecanBench.n = 0;")
-                    sent0, t0 = feed.readings_sent, time.monotonic()
+                                         "window.toecanBench.pub = []; window.toecanBench.n = 0;")
+                    sent0, t0, w0 = feed.readings_sent, time.monotonic(), time.time() * 1e3
                     viewed, rate2 = probe.measure(args.seconds)
+                    w1 = time.time() * 1e3
+                    time.sleep(2.0)  # the pages finish painting what was published in the window
                     pages = [d.execute_script("return window.toecanBench") for d in drivers]
-                    elapsed = time.monotonic() - t0
+                    elapsed = time.monotonic() - t0 - 2.0
                     sent = feed.readings_sent - sent0
                     open_pages = feed.pages
                 finally:
@@ -181,9 +183,12 @@ def main(argv: list[str] | None = None) -> int:
             feed.detach()
             alone2, rate3 = probe.measure(args.seconds)
 
-    screen = [x for p in pages for x in p["lat"]]
-    sync_screen = [x for p in pages for x in p["sync"]]
-    per_page = [p["n"] / elapsed for p in pages]
+    def window(p: dict[str, list[float]], key: str) -> list[float]:  # readings published within the window
+        return [x for x, pub in zip(p[key], p["pub"]) if w0 <= pub <= w1 and x is not None]
+
+    screen = [x for p in pages for x in window(p, "lat")]
+    sync_screen = [x for p in pages for x in window(p, "sync")]
+    per_page = [len(window(p, "lat")) / ((w1 - w0) / 1e3) for p in pages]
     print()
     print("1. the master's SYNC -> reading (target: no worse with viewers)")
     print(f"   no viewers        {_stats(alone1)}   readings {rate1:5.1f}/s")

@@ -210,12 +210,13 @@ def chromedriver(log: Callable[[str], None] = _stderr_log, allow_install: bool =
 
 
 def webdriver(width: int = 1280, height: int = 900, log: Callable[[str], None] = _stderr_log,
-              nice: int = 0) -> object:
+              nice: int | None = None) -> object:
     """A Selenium ``webdriver.Chrome`` on Debian's headless chromium and chromedriver (``quit()`` it after use).
 
     The window is ``width`` × ``height`` CSS pixels at scale 1; timers of a page in the background are not
     throttled (several pages at once, each measured). ``nice``: the driver and its browser run at that
-    niceness (a benchmark's pages stand in for tablets: their rendering is not the master's CPU).
+    niceness, and never above it (a benchmark's pages stand in for tablets: their rendering should not
+    take the master's CPU; as root they run as ``nobody`` then, see ``_lower_priority``).
     """
     from selenium import webdriver as sw
     from selenium.webdriver.chrome.service import Service
@@ -231,12 +232,28 @@ def webdriver(width: int = 1280, height: int = 900, log: Callable[[str], None] =
                 "--disable-backgrounding-occluded-windows", f"--window-size={width},{height}"):
         opts.add_argument(arg)
     try:
-        popen: dict[str, object] = {"preexec_fn": (lambda: os.nice(nice))} if nice else {}
-        d = sw.Chrome(options=opts, service=Service(executable_path=driver, popen_kw=popen))
+        popen: dict[str, object] = {}
+        env = None
+        if nice is not None:
+            niceness = nice
+            popen["preexec_fn"] = lambda: _lower_priority(niceness)
+            env = {**os.environ, "HOME": tempfile.gettempdir()}  # nobody's own home is not writable
+        d = sw.Chrome(options=opts, service=Service(executable_path=driver, popen_kw=popen, env=env))
     except Exception as exc:  # selenium's WebDriverException and OS errors alike: say what was run
         raise BrowserUnavailable(f"cannot start {driver} with {browser.path}: {exc}") from exc
     set_viewport(d, width, height)
     return d
+
+
+def _lower_priority(nice: int) -> None:
+    """In the driver's child before exec: niceness ``nice``, and as root also drop to ``nobody`` (Chromium raises
+    its compositor threads' priority, to nice -8, when it may: as root it may; as nobody it cannot)."""
+    if nice:
+        os.nice(nice)
+    if hasattr(os, "geteuid") and os.geteuid() == 0:
+        os.setgroups([])
+        os.setgid(65534)
+        os.setuid(65534)
 
 
 def set_viewport(driver: object, width: int, height: int) -> None:

@@ -7,7 +7,7 @@
   const params = new URLSearchParams(location.search);
   const hash = new URLSearchParams(location.hash.replace(/^#/, ""));
   const token = hash.get("token") || "";
-  const bench = params.has("bench") ? { lat: [], sync: [], n: 0 } : null;
+  const bench = params.has("bench") ? { lat: [], sync: [], pub: [], n: 0 } : null;
   window.toecanBench = bench;
   const $ = (id) => document.getElementById(id);
   const SVG_ATTRS = new Set(["fill", "transform", "data-status", "stroke", "stroke-dasharray", "visibility",
@@ -143,12 +143,14 @@
     const sigma = el("span", "g-sigma", "");
     head.append(label, value, sigma);
     const bar = el("div", "g-bar");
-    const band = el("div", "g-band"), nominal = el("div", "g-nominal"), marker = el("div", "g-marker");
-    bar.append(band, nominal, marker);
+    const band = el("div", "g-band"), nominal = el("div", "g-nominal"), slide = el("div", "g-slide");
+    const marker = el("div", "g-marker");
+    slide.appendChild(marker);  // the marker moves by a transform (no layout, the compositor's work)
+    bar.append(band, nominal, slide);
     const spec = el("div", "g-spec", "");
     root.append(head, bar, spec);
     parent.appendChild(root);
-    const parts = {root, label, value, sigma, band, nominal, marker, spec};
+    const parts = {root, label, value, sigma, band, nominal, slide, spec};
     gaugeEls[g.slot || g.id] = parts;
     return parts;
   }
@@ -178,7 +180,7 @@
     } else hide(p.band, true);
     if (g.nominal !== null) { hide(p.nominal, false); sty(p.nominal, "left", pct(g.nominal, lo, hi) + "%"); }
     else hide(p.nominal, true);
-    if (shown) sty(p.marker, "left", pct(g.value, lo, hi).toFixed(1) + "%");
+    if (shown) sty(p.slide, "transform", "translateX(" + pct(g.value, lo, hi).toFixed(1) + "%)");
   }
 
   function wheelBox(w) {
@@ -303,7 +305,8 @@
       requestAnimationFrame(() => {
         const now = Date.now();
         bench.lat.push(now - pub);
-        if (r.t_s) bench.sync.push(now - sync);
+        bench.pub.push(pub);
+        bench.sync.push(r.t_s ? now - sync : null);
         bench.n += 1;
       });
     }
