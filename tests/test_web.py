@@ -216,3 +216,19 @@ def test_bad_web_options_are_refused_before_anything_starts(argv: list[str], mes
 
     assert main(argv) == 2
     assert message in capsys.readouterr().err
+
+
+def test_without_the_web_extra_web_says_so_and_the_rest_still_works(monkeypatch: pytest.MonkeyPatch,
+                                                                      capsys: pytest.CaptureFixture[str]) -> None:
+    import sys
+
+    from toecan.cli import main
+
+    for name in [n for n in sys.modules if n == "toecan.web" or n.startswith("toecan.web.")]:
+        monkeypatch.delitem(sys.modules, name)
+    for name in [n for n in sys.modules if n.split(".")[0] in ("starlette", "uvicorn")] + ["starlette", "uvicorn"]:
+        monkeypatch.setitem(sys.modules, name, None)  # import starlette → ImportError, as without the extra
+    assert main(["master", "--web", "8080"]) == 2
+    assert "--web needs the web extra: pip install 'toecan[web]'" in capsys.readouterr().err
+    assert main(["master", "--duration", "1"]) == 2  # other checks still run without it (not an ImportError)
+    assert "--duration applies only with --live" in capsys.readouterr().err

@@ -29,9 +29,11 @@ def add_web_arguments(parser: argparse.ArgumentParser) -> None:
 
 def check_web_arguments(args: argparse.Namespace) -> None:
     """``UsageError`` for a bad ``--web``, an ``--operator web`` without it, a ``--web-linger`` without it."""
-    from toecan.web.server import parse_listen
-
     if args.web is not None:
+        try:
+            from toecan.web.server import parse_listen
+        except ImportError as exc:  # the web extra is not installed: say so before anything starts
+            raise UsageError(f"--web needs the web extra: pip install 'toecan[web]' ({exc})") from None
         try:
             parse_listen(args.web)
         except ValueError as exc:
