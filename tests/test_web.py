@@ -199,6 +199,15 @@ def test_the_server_guards_control_with_the_token_origin_and_host() -> None:
         assert _request(web.url + "report.json")[0] == 404  # no report before the end
         state = json.loads(_request(web.url + "api/state")[2])
         assert state["title"] == "a <b>title</b> from a file" and state["control"] is True
+        from toecan.report import AlignmentReport
+
+        feed.set_report(AlignmentReport(_reading().result, VehicleSpec.load("demo")))
+        status, headers, body = _request(web.url + "report.json")
+        assert status == 200 and headers["content-disposition"] == 'attachment; filename="toecan-report.json"'
+        assert json.loads(body)["verdict"]["after"]["status"] == "out"  # FR's toe
+        status, headers, body = _request(web.url + "report.html")
+        assert status == 200 and "sandbox" in headers["content-security-policy"] and "OUT OF TOLERANCE" in body
+        assert feed.state()["report"]["text"] == "OUT OF TOLERANCE" and feed.state()["final"]["type"] == "result"
 
 
 @pytest.mark.parametrize("argv,message", [
