@@ -30,7 +30,7 @@ from toecan.sim import GRADES, SimStateError, SimulatedSensor
 RATE_HZ = 100.0
 WINDOW = 100  # samples: a 1 s window, its mean 0.495 s behind its newest sample
 LAG_S = (WINDOW - 1) / (2 * RATE_HZ)
-TARGET_DEG = 0.02  # the accuracy target (camera aligners' ±0.02°, design.md)
+TARGET_DEG = 0.02  # the accuracy target (camera aligners reach ±0.02°: the product brief's bar)
 
 
 class _Run:
