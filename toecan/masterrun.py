@@ -16,6 +16,7 @@ its own way; nothing here prints.
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from collections.abc import Callable, Mapping
@@ -82,6 +83,29 @@ def sim_truth(master: AlignmentMaster) -> AlignmentResult | None:
         toe = {w: float(master.sdo_read(w, SimObject.WHEEL_TRUTH, WheelTruthSub.TOE, "f")) for w in WHEELS}
         camber = {w: float(master.sdo_read(w, SimObject.WHEEL_TRUTH, WheelTruthSub.CAMBER, "f")) for w in WHEELS}
         return truth_result(toe, camber)
+    except (MasterError, ValueError):
+        return None
+
+
+def sim_steering_truth(master: AlignmentMaster, truth: AlignmentResult, plan: Any) -> Any:
+    """The simulated front wheels' caster and SAI (0x5F06 sub1/sub2) as a ``SteeringResult``, or None."""
+    from toecan.alignment import Quantity
+    from toecan.protocol import SimObject, SteeringSub
+    from toecan.steeringresult import SteeringResult
+
+    try:
+        def q(x: float) -> Quantity:
+            return Quantity(float(x), 0.0, True)
+
+        caster = {w: q(master.sdo_read(w, SimObject.STEERING, SteeringSub.CASTER, "f")) for w in ("FL", "FR")}
+        sai = {w: q(master.sdo_read(w, SimObject.STEERING, SteeringSub.SAI, "f")) for w in ("FL", "FR")}
+        camber = {w: q(truth.camber_deg[w]) for w in ("FL", "FR")}
+        toot: dict[str, Quantity] = {}
+        if plan.measures_toe_out_on_turns:  # the sim's linkage: outer at toot_deg − toe-out when the inner is there
+            gap = float(master.sdo_read("FL", SimObject.STEERING, SteeringSub.TOE_OUT_ON_TURNS, "f"))
+            toot = {"left": q(plan.toot_deg - gap), "right": q(plan.toot_deg - gap)}
+        return SteeringResult.from_wheels(caster, sai, camber, toe_out_on_turns=toot, sweep_deg=plan.sweep_deg,
+                                          toot_inner_deg=plan.toot_deg if toot else math.nan)
     except (MasterError, ValueError):
         return None
 
@@ -202,10 +226,14 @@ def run_master(
         }
         if truth is not None:
             meta["truth_source"] = "simulated sensors' 0x5F01 (toe, camber)"
+        steering_truth = None
         if proc.caster is not None:
             meta["caster_sweep"] = proc.caster.to_dict()
+            if truth is not None:
+                steering_truth = sim_steering_truth(master, truth, proc.caster.plan)
         report = AlignmentReport(after=result, spec=spec, before=before, truth=truth, meta=meta, job=job,
-                                 steering=proc.caster.steering if proc.caster is not None else None)
+                                 steering=proc.caster.steering if proc.caster is not None else None,
+                                 steering_truth=steering_truth)
         return MasterRun(report, proc, truth, stats, counter)
     finally:
         device.stop()

@@ -53,6 +53,7 @@ from toecan.steeringresult import FRONT_WHEELS, SteeringResult
 
 from .config import CasterPlan
 from .errors import (
+    NodeLostError,
     NotCentredError,
     ProcedureError,
     SensorMovedError,
@@ -98,6 +99,7 @@ class SweepPose:
     accel_g: tuple[float, float, float]
     accel_sem_g: float
     t_s: float
+    anchor: tuple[bool, float] = (False, 0.0)  # (re-anchored, its heading offset): a change = lost meanwhile
 
 
 @dataclass(frozen=True)
@@ -270,10 +272,17 @@ def _capture(proc: Procedure, plan: CasterPlan, label: str, centre: Mapping[str,
                 (float(win.euler_mean_deg[0]), float(win.euler_mean_deg[1]), float(win.euler_mean_deg[2])),
                 float(math.hypot(float(np.max(win.sem_deg)), e_floor)),
                 (float(accel[0]), float(accel[1]), float(accel[2])),
-                float(math.hypot(float(np.max(win.accel_sem_g)), a_floor)), float(win.t_mean_s))
+                float(math.hypot(float(np.max(win.accel_sem_g)), a_floor)), float(win.t_mean_s),
+                (bool(tr.reanchored), float(tr.reanchor_offset_deg)))
         return out
 
     poses = eng.call(snap)
+    if centre is not None:
+        for w in WHEELS:  # lost and back since the centre pose: its heading continues on an assumption
+            if poses[w].anchor != centre[w].anchor:
+                raise NodeLostError(
+                    "sensor lost during the caster sweep (its heading was re-anchored assuming it did not move)",
+                    wheel=w, hint="check its power and cable, then repeat the caster sweep")
     proc._event(EventKind.PROGRESS, f"{label} pose captured: " + ", ".join(
         f"{w} {poses[w].steer_deg:+.2f}°" for w in FRONT_WHEELS), step=proc.step, pose=label,
         steer_deg={w: poses[w].steer_deg for w in FRONT_WHEELS}, epoch=reading.epoch)

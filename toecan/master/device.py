@@ -1089,7 +1089,7 @@ class MasterDevice:
                 self._prompts_in_step = 0
                 if step == "caster":  # the last sweep's results are not this vehicle's any more
                     self._steering = encode_steering(None)
-                if step != "measure":
+                if step not in ("measure", "caster"):  # the caster sweep keeps the readings live
                     self._measuring = False
                 if not self._running:
                     self._foreign_step = step
