@@ -132,3 +132,23 @@ def test_toe_out_on_turns_is_not_judged_when_the_sweep_did_not_measure_it() -> N
     paths = [c.path for c in VehicleSpec.load("demo").check_steering(ten)]
     assert "caster_deg.FL" in paths and not any(p.startswith("toe_out_on_turns_deg") for p in paths)
     assert "toe_out_on_turns_deg.left" in [c.path for c in VehicleSpec.load("demo").check_steering(example())]
+
+
+def test_the_sweeps_instructions_and_the_terminals_stop() -> None:
+    import io
+
+    from toecan.master import Instruction, TerminalOperator
+    from toecan.master.liftcontroller import PROMPT_CODES
+    from toecan.master.operator import Action
+    from toecan.protocol import PromptCode
+
+    assert Instruction(Action.STEER, ("FL",), 10.0).text.startswith("Turn the steering until FL is at 10° to the left")
+    assert "FR is at 20° to the right" in Instruction(Action.STEER, ("FR",), -20.0).text
+    assert Instruction(Action.STEER, ("FL", "FR"), 0.0).text.startswith("Turn the steering back to straight ahead")
+    assert [PROMPT_CODES[a] for a in (Action.LOCK_BRAKE, Action.LOCK_HEADS, Action.STEER, Action.UNLOCK_HEADS)] == [
+        PromptCode.LOCK_BRAKE, PromptCode.LOCK_HEAD, PromptCode.STEER, PromptCode.UNLOCK_HEAD]
+    out = io.StringIO()
+    term = TerminalOperator(input=io.StringIO(""), output=out)
+    term.steer_feedback("FL +7.2° (target +10°)", False)
+    term.steer_feedback("stop, you are there: FL +9.9°", True)
+    assert out.getvalue().splitlines() == ["    FL +7.2° (target +10°)", "    STOP: stop, you are there: FL +9.9°"]

@@ -603,6 +603,10 @@ class AlignmentReport:
         out.append(f"Units: {self._units_note(units, d_mm)}; toe-in +, camber top-out +, "
                    "thrust angle + = thrust line to the right; front toe against the thrust line, "
                    "rear toe against the geometric centreline")
+        if self.steering is not None:
+            out.append("Caster + = steering axis top rearward (against the thrust line), SAI + = top inboard, "
+                       f"included angle = SAI + camber; caster sweep ±{self.steering.sweep_deg:g}°, "
+                       f"method {self.steering.method}")
         out.append("")
         out.append(line({c: (headers[c], None) for c in cols}))
         out.append("  ".join("-" * width[c] for c in cols))
@@ -729,7 +733,10 @@ class AlignmentReport:
             f"<p>Units: {_esc(self._units_note(units, d_mm))}. Toe-in positive, camber positive when the wheel "
             "top leans outward, thrust angle positive when the thrust line points right (Ford sign). "
             "Front toe is drawn and written against the thrust line, rear toe against the geometric centreline "
-            "(the runway). 1σ: one standard deviation.</p>"
+            "(the runway). 1σ: one standard deviation."
+            + (" Caster is positive when the steering axis top leans rearward (against the thrust line), SAI when "
+               "it leans inboard; included angle = SAI + camber." if self.steering is not None else "")
+            + "</p>"
             '<h2>Top view</h2>'
             f'<div class="views">{"".join(views)}</div>'
             f"<p>Toe, camber and thrust angle are drawn ×{DRAW_FACTOR:g} (clamped at "

@@ -72,6 +72,8 @@ VEHICLE = {
     "toe_deg": {"FL": 0.11, "FR": 0.07, "RL": 0.16, "RR": 0.04},
     "camber_deg": {"FL": -0.62, "FR": -0.41, "RL": -1.13, "RR": -0.88},
     "runout_deg": {"FL": 0.12, "FR": 0.09, "RL": 0.18, "RR": 0.14},
+    "caster_deg": {"FL": 6.2, "FR": 5.7},
+    "sai_deg": {"FL": 12.9, "FR": 12.3},
 }
 TRUTH = truth_result(VEHICLE["toe_deg"], VEHICLE["camber_deg"])
 DBC = str(data_path("dbc/toecan.dbc"))
@@ -284,7 +286,7 @@ def procedure_run(vcan_channel: str, can_utils: CanUtils, tmp_path_factory: pyte
                                 options={"vehicle": vehicle, "grade": GRADE, "seed": SEED, "extra_args": SIM_ARGS},
                                 processes=group).start()
         assert sims.process is not None
-        master = group.start(master_argv(vcan_channel), name="toecan-master")
+        master = group.start(master_argv(vcan_channel, "--caster"), name="toecan-master")  # and the caster sweep
         status = master.wait(timeout_s=300)
         assert status == 0, group.describe()
         reports = json_objects(master)
@@ -310,6 +312,31 @@ def test_master_json_is_within_0_02_deg_of_the_vehicle_truth(procedure_run: Proc
     assert meta["bus"]["malformed_frames"] == 0 and meta["bus"]["unknown_ids"] == {}  # the probe came before it
     assert all(n["alive"] and n["calibrated"] and n["losses"] == 0 for n in meta["nodes"].values()), meta["nodes"]
     assert_no_traceback(procedure_run.master, procedure_run.sims)
+
+
+def test_the_caster_sweep_across_processes_reaches_the_json_and_tpdo4(procedure_run: ProcedureRun) -> None:
+    """The sweep (issue 15) run by the master's sim operator on the sensors of another process: caster, SAI and
+    included angle in the JSON beside the truth the sensors were given, and the same caster and SAI on the bus
+    (TPDO4 0x490, decoded by cantools from the candump record)."""
+    report = procedure_run.report
+    m, t = report["measured"], report["truth"]
+    for w in ("FL", "FR"):
+        assert t["caster_deg"][w] == pytest.approx(VEHICLE["caster_deg"][w], abs=1e-5)
+        assert t["sai_deg"][w] == pytest.approx(VEHICLE["sai_deg"][w], abs=1e-5)
+        for name in ("caster_deg", "sai_deg", "included_angle_deg"):
+            assert m["valid"][name][w] is True, (name, w)
+            assert m[name][w] == pytest.approx(t[name][w], abs=0.2), (name, w)  # accuracy: tests/test_demo.py
+    assert report["meta"]["caster_sweep"]["method"] == "camber_change"
+    with procedure_run.log.open("rb") as stdin:
+        out = subprocess.run([sys.executable, "-m", "cantools", "decode", "--single-line", DBC], stdin=stdin,
+                             capture_output=True, text=True, timeout=120, check=True).stdout
+    steering = [dict(part.split(": ") for part in mm["sig"].split(", "))
+                for mm in map(_LINE.match, out.splitlines()) if mm is not None and mm["msg"] == "Master_Steering"]
+    assert steering and steering[0]["CasterFL"] == "not available"  # before the sweep
+    last = steering[-1]
+    for w in ("FL", "FR"):
+        assert float(last[f"Caster{w}"].removesuffix(" deg")) == pytest.approx(m["caster_deg"][w], abs=6e-4)
+        assert float(last[f"Sai{w}"].removesuffix(" deg")) == pytest.approx(m["sai_deg"][w], abs=6e-4)
 
 
 def test_candump_log_decoded_by_cantools_carries_the_json_result(procedure_run: ProcedureRun) -> None:

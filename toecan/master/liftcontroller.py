@@ -28,7 +28,7 @@ The integrator's sequence (SDO to node 0x10)::
           state 2 (waiting): read 0x3001 sub4 (sequence); if new: read sub1 (code),
                  sub2 (wheels), sub3 (angle), sub6 (text); have it done; write sub4's value to 0x3001 sub5
                  (code 0x80, a redo offered: write 0x3000 sub1 = 0x12 to redo, or 0x10 to end)
-          state 3 (done): read the results 0x2000.. (or take TPDO1-3)
+          state 3 (done): read the results 0x2000.. (or take TPDO1-3); after CASTER (9) 0x3020.. (TPDO4)
           state 0x80 (error): read 0x3000 sub6 (code), sub7 (wheel), sub9 (text); write 0x3000 sub1 = 0x11
 """
 
