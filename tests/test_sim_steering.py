@@ -195,3 +195,24 @@ def test_vehicle_file_steering_keys():
         Vehicle.from_json({**base, "sai_deg": {"FL": 40.0, "FR": 12.0}})
     with pytest.raises(VehicleFileError, match="toe_out_on_turns_deg"):
         Vehicle.from_json({**base, "toe_out_on_turns_deg": "1.5"})
+
+
+def test_truth_against_the_thrust_line():
+    """A body-referenced axis seen from a thrust line turned by the thrust angle: what toecan reports,
+    and exactly what the estimator returns when given that thrust angle."""
+    from toecan.sim.knuckle import against_thrust_line
+
+    v = Vehicle.demo()
+    assert v.thrust_angle_deg == pytest.approx(0.02)
+    c, s = v.steering_truth("FL")
+    assert (c, s) == against_thrust_line("FL", 5.9, 12.8, 0.02)
+    # the thrust line points right of the body: FL's inboard (rightward) lean counts against its caster
+    assert c == pytest.approx(5.9 - 0.02 * math.tan(math.radians(12.8)), abs=1e-4)
+    assert against_thrust_line("FR", 5.9, 12.8, 0.0) == pytest.approx((5.9, 12.8))
+    sen, R_ref, frame = _mounted("FL", locked=True)
+    e, up = _sweep(sen, [0.0, 12.0, -12.0])
+    ax = steering_axis("FL", e, up, frame, R_ref, thrust_deg=0.25)
+    # the body stands 0.3° left of the runway, the thrust line 0.25° right of it: 0.55° right of the body
+    assert (ax.caster_deg, ax.sai_deg) == pytest.approx(against_thrust_line("FL", 5.9, 12.7, 0.55), abs=1e-7)
+    with pytest.raises(ValueError):
+        v.steering_truth("RL")

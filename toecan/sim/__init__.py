@@ -2,6 +2,8 @@
 
 - ``grades``: named IMU error figures (``ImuGrade``, ``GRADES``) with sources;
 - ``motion``: places (platform, fixture, wheel) and the smooth motions between them;
+- ``knuckle``: a front wheel turning about its steering axis (caster, SAI), the pendulum head free or
+  locked, the Ackermann relation (``rotate_about_steering_axis`` serves any motion about the axis);
 - ``world``: where a sensor's housing is and the technician's actions that move it (``World``);
 - ``imu``: the IMU's error model (``ImuModel``: misalignment, biases, ARW, scale factor, accelerometer,
   quantisation, faults);

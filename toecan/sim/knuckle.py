@@ -17,6 +17,8 @@ adjustment of toe) shares one model:
 - ``front_steer_deg(wheel, named_wheel, named_steer_deg, toe_out_on_turns_deg)``: the Ackermann relation
   ``cot(outer) − cot(inner) = K``, K such that the outer wheel is at ``20° − toe_out_on_turns`` when
   the inner one is at 20° (a steering linkage, not the ideal Ackermann: specifications quote the pair);
+- ``against_thrust_line(wheel, caster_deg, sai_deg, thrust_deg)``: a body-referenced caster and SAI as
+  toecan reports them, against the thrust line (``Vehicle.steering_truth`` gives the vehicle's);
 - ``head_offset_W(...)``: where the head sits from the axis, for the accelerometer's motion term (scrub
   offset at the ground, the axis's inclination up to the hub, the clamp's reach outboard).
 
@@ -31,7 +33,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from toecan.geometry import T_psi, T_theta, rotation_about
-from toecan.steering import TOOT_REFERENCE_DEG, axis_from_angles
+from toecan.steering import TOOT_REFERENCE_DEG, angles_from_axis, axis_from_angles
 
 __all__ = [
     "HEAD_OUTBOARD_M",
@@ -43,6 +45,7 @@ __all__ = [
     "knuckle_angle_deg",
     "front_steer_deg",
     "head_offset_W",
+    "against_thrust_line",
 ]
 
 Array = NDArray[np.float64]
@@ -56,6 +59,12 @@ HUB_HEIGHT_M = 0.315
 def steering_axis_W(wheel: str, caster_deg: float, sai_deg: float, vehicle_yaw_deg: float = 0.0) -> Array:
     """The unit steering axis in W: ``Rz(vehicle yaw)·axis_from_angles`` (caster, SAI against the body)."""
     return T_psi(vehicle_yaw_deg) @ axis_from_angles(wheel, caster_deg, sai_deg)
+
+
+def against_thrust_line(wheel: str, caster_deg: float, sai_deg: float, thrust_deg: float) -> tuple[float, float]:
+    """(caster, SAI) of a body-referenced axis in the thrust-line frame (the thrust line's heading is
+    ``−thrust_deg`` from the body's centreline, so the axis turns by ``+thrust_deg``)."""
+    return angles_from_axis(wheel, T_psi(thrust_deg) @ axis_from_angles(wheel, caster_deg, sai_deg))
 
 
 def pendulum_angle_deg(R_WS: ArrayLike) -> Array:

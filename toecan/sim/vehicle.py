@@ -215,6 +215,19 @@ class Vehicle:
                       scrub_offset_m=self.scrub_offset_mm[wheel] / 1000.0)
         return kw
 
+    @property
+    def thrust_angle_deg(self) -> float:
+        """The true thrust angle ``(toe_RL − toe_RR)/2`` (README conventions)."""
+        return (self.toe_deg["RL"] - self.toe_deg["RR"]) / 2.0
+
+    def steering_truth(self, wheel: str) -> tuple[float, float]:
+        """(caster_deg, sai_deg) of a front wheel as toecan reports them: against the thrust line."""
+        from toecan.sim.knuckle import against_thrust_line
+
+        if wheel not in FRONT_WHEELS:
+            raise ValueError(f"caster and SAI belong to the front wheels FL, FR, got {wheel!r}")
+        return against_thrust_line(wheel, self.caster_deg[wheel], self.sai_deg[wheel], self.thrust_angle_deg)
+
     def mount(self, sensor: "SimulatedSensor", wheel: str, *, duration_s: float = 3.0) -> None:
         """Clamp ``sensor`` on this vehicle's ``wheel``."""
         sensor.mount(**self.mount_kwargs(wheel), duration_s=duration_s)
