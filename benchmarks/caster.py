@@ -23,6 +23,7 @@ fraction of errors within the stated 1.96σ. A sweep the estimator refuses count
 
     python benchmarks/caster.py [--trials N] [--seed S] [--quick] [--json] [--json-out ROWS.json]
                                 [--grades a,b] [--swings 10,20]
+    python benchmarks/caster.py --tables ROWS.json      (the README's table from saved rows)
 
 ``--quick``: 30 trials per row (a few minutes on a loaded 2-core machine); the default 200.
 """
@@ -90,7 +91,8 @@ def _window(sensor: SimulatedSensor, grade_noise_g: float) -> tuple[np.ndarray, 
     sem_e = float(np.sqrt(np.mean(w.sem_deg**2)))
     sem_a = float(np.sqrt(np.mean(w.accel_std_g**2)) / math.sqrt(w.n))
     if sensor.quantize:
-        sem_e = math.hypot(sem_e, quantisation_bias_deg(sem_e * math.sqrt(w.n), EULER_DEG_PER_LSB))
+        # the window's spread is of the quantised samples: Sheppard's correction gives the sensor's own noise
+        sem_e = math.hypot(sem_e, quantisation_bias_deg(sem_e * math.sqrt(w.n), EULER_DEG_PER_LSB, observed=True))
         sem_a = math.hypot(sem_a, quantisation_bias_deg(grade_noise_g, ACCEL_G_PER_LSB))
     return w.euler_mean_deg, w.accel_mean_g, sem_e, sem_a, w.t_mean_s
 
@@ -150,7 +152,8 @@ def run(scenario: Scenario, trials: int, seed: int, swings: list[float]) -> dict
                 times.append(t)
             elapsed_h = (times[-1] - t_ref) / 3600.0
             heading_sigma = drift_dph * elapsed_h + grade.arw_deg_per_rt_h * math.sqrt(elapsed_h)
-            vertical_sigma = math.degrees(math.sqrt(float(np.trace(gref.cov_c_g2)) / 3.0))
+            across = np.eye(3) - np.outer(est.k, est.k)  # only the bias across the vertical tilts it
+            vertical_sigma = math.degrees(math.sqrt(float(np.trace(across @ gref.cov_c_g2 @ across)) / 2.0))
             for fname, (frame, yaw_sigma) in frames.items():
                 for method in METHODS:
                     try:
@@ -159,8 +162,7 @@ def run(scenario: Scenario, trials: int, seed: int, swings: list[float]) -> dict
                             euler_sem_deg=sem_e, accel_sem_g=sem_a, vertical_sigma_deg=vertical_sigma,
                             heading_sigma_deg=heading_sigma, frame_yaw_sigma_deg=yaw_sigma, pose_times_s=times,
                             gyro_bias_sigma_deg_per_h=drift_dph, gyro_scale_ppm=grade.scale_factor_ppm,
-                            gyro_cross_axis_ppm=grade.cross_axis_ppm, accel_scale_ppm=grade.accel_scale_ppm,
-                            accel_cross_axis_ppm=grade.accel_cross_axis_ppm)
+                            gyro_cross_axis_ppm=grade.cross_axis_ppm)  # the gravity reference absorbs M_a·k
                     except SteeringError:
                         for q in QUANTITIES:
                             cells[(swing, fname, method, q)].rejected += 1
@@ -205,6 +207,25 @@ def markdown(table: list[dict]) -> str:
     return "\n".join(out)
 
 
+def readme_table(table: list[dict]) -> str:
+    """The README's table (``--tables``): per quantity, grade and swing, both methods with the side-face frame
+    (p95 / floor p95 / coverage), and the shipped method with the paper's frame."""
+    idx = {(r["quantity"], r["grade"], r["swing_deg"], r["frame"], r["method"]): r for r in table}
+    out = ["| quantity | grade | swing | direct p95 ° | floor ° | within 1.96σ | camber change p95 ° | floor ° | "
+           "within 1.96σ | camber change, paper frame p95 ° | target ° |",
+           "|---|---|---|---|---|---|---|---|---|---|---|"]
+    keys = sorted({(r["quantity"], r["grade"], r["swing_deg"]) for r in table},
+                  key=lambda k: (QUANTITIES.index(k[0]), list(GRADES).index(k[1]), k[2]))
+    for q, g, sw in keys:
+        d, c = idx[(q, g, sw, "side faces", "direct")], idx[(q, g, sw, "side faces", "camber_change")]
+        p = idx[(q, g, sw, "paper", "camber_change")]
+        rej = f" ({d['rejected']} of {d['trials']} refused)" if d["rejected"] else ""
+        t = "" if d["target_deg"] is None else f"≤ {d['target_deg']:g}"
+        out.append(f"| {q} | {g} | ±{sw:g}° | {d['p95_deg']:.4f} | {d['floor_p95_deg']:.4f} | {d['coverage_95']:.2f}{rej} | "
+                   f"{c['p95_deg']:.4f} | {c['floor_p95_deg']:.4f} | {c['coverage_95']:.2f} | {p['p95_deg']:.3f} | {t} |")
+    return "\n".join(out)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--trials", type=int, default=200, help="trials per grade and swing (default 200)")
@@ -214,7 +235,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--swings", default="10,20", help="comma-separated swings (deg each way)")
     ap.add_argument("--json", action="store_true", help='print one JSON object {"rows": [...]} and nothing else')
     ap.add_argument("--json-out", metavar="ROWS.json", default=None, help="also write the --json rows to a file")
+    ap.add_argument("--tables", metavar="ROWS.json", default=None,
+                    help="print the README's table from a --json/--json-out file and exit")
     args = ap.parse_args(argv)
+    if args.tables:
+        try:
+            with open(args.tables, encoding="utf-8") as f:
+                saved = list(json.load(f)["rows"])
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            ap.error(f"{args.tables}: not a --json output ({exc})")
+        print(readme_table(saved))
+        return 0
     trials = 30 if args.quick else args.trials
     if trials < 1:
         ap.error("--trials must be ≥ 1")

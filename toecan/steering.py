@@ -20,8 +20,9 @@ API (what the master's caster step consumes)::
                      at_inner_deg=20.0) -> ToeOutOnTurns
     january_caster_deg(camber_inner_deg, camber_outer_deg, swing_deg) -> deg   SAE 850219's approximation
     january_sai_deg(rise_inner_deg, rise_outer_deg, swing_deg) -> deg
-    SteeringError (a ToecanError, ValueError); constants SHIPPED_METHOD, MIN_SWING_DEG,
-    DEFAULT_MAX_RESIDUAL_DEG, TOOT_REFERENCE_DEG, MAX_TOOT_GAP_DEG.
+    ackermann_outer_deg(inner_deg, k) -> deg     cot(outer) − cot(inner) = k
+    SteeringError (a ToecanError, ValueError); constants SHIPPED_METHOD, METHODS, MIN_SWING_DEG,
+    DEFAULT_MAX_RESIDUAL_DEG, MIN_PLAUSIBLE_SAI_DEG, TOOT_REFERENCE_DEG, MAX_TOOT_GAP_DEG.
 
 Inputs per front wheel: the still poses of one sweep with the **head locked** to the wheel (the
 product's procedure: the pendulum head hangs level at straight ahead, the technician locks it, the
@@ -89,10 +90,13 @@ The free head's camber, and with it January's caster, would still be right.
 Uncertainty: the pose noise (``euler_sem_deg`` per axis of each mean Euler set, ``accel_sem_g`` per
 axis of each mean accelerometer vector, floors such as quantisation included by the caller) through
 the fit's normal matrix; the vertical (direct: its noise over N poses and ``vertical_sigma_deg``), the
-thrust-line direction (``heading_sigma_deg``), the housing x-axis about k (``frame_yaw_sigma_deg``), a constant gyro bias over the sweep
-(``gyro_bias_sigma_deg_per_h`` with ``pose_times_s``), and the gyro's and accelerometer's
-scale-factor/cross-axis matrices (ppm, 1σ per entry), each propagated by re-solving with the source
-perturbed (first order, independent sources).
+thrust-line direction (``heading_sigma_deg``), the housing x-axis about k (``frame_yaw_sigma_deg``), a
+constant gyro bias over the sweep (``gyro_bias_sigma_deg_per_h`` with ``pose_times_s``), and the gyro's
+and accelerometer's scale-factor/cross-axis matrices (ppm, 1σ per entry; leave the accelerometer's at 0
+when ``up_G`` is corrected by a gravity reference fitted with the head upright, whose bias absorbs the
+matrix's ``M_a·k``: what is left, ``M_a·(up − k)``, is ppm of a few degrees), each by assembling the poses
+with the source perturbed and passing the change through the fit's first-order response (independent
+sources; a test holds it to a full re-fit).
 """
 
 from __future__ import annotations
