@@ -65,8 +65,9 @@ def test_the_demo_measures_the_vehicle_within_0_02_deg_and_reports_json_and_text
             assert m["valid"][name][w] is True and 0 < m["sigma"][name][w] < 0.2
             assert m[name][w] == pytest.approx(t[name][w], abs=0.05), (name, w)  # navigation: 0.05°
             assert d["errors"][name][w] == pytest.approx(m[name][w] - t[name][w], abs=1e-4)
-    assert t["caster_deg"] == pytest.approx(dict(veh.caster_deg)) and t["sai_deg"] == pytest.approx(dict(veh.sai_deg))
-    assert t["included_angle_deg"]["FL"] == pytest.approx(veh.sai_deg["FL"] + veh.camber_deg["FL"])
+    for w in ("FL", "FR"):  # against the thrust line, as toecan reports them
+        assert (t["caster_deg"][w], t["sai_deg"][w]) == pytest.approx(veh.steering_truth(w), abs=1e-5)
+    assert t["included_angle_deg"]["FL"] == pytest.approx(t["sai_deg"]["FL"] + veh.camber_deg["FL"], abs=1e-5)
     assert m["cross_caster_deg"] == pytest.approx(m["caster_deg"]["FL"] - m["caster_deg"]["FR"], abs=1e-4)
     assert m["valid"]["toe_out_on_turns_deg"] == {"left": False, "right": False}  # a 10° sweep does not reach 20°
     assert d["demo"]["caster_target_deg"] == 0.05 and d["demo"]["caster_within_target"] is True

@@ -19,7 +19,6 @@ from test_master_device import DBC, NA, Technician, rig
 from test_master_rig import Rig
 from toecan import protocol as p
 from toecan.master import (
-    CalibrationPlan,
     CasterPlan,
     Instruction,
     MasterConfig,
@@ -158,7 +157,10 @@ class SweepTechnician(Technician):
             for w in ("FL", "FR"):
                 self.sensors[w].sdo[0x5F00][1].raw = code
             self._wait(("FL", "FR"))
-            time.sleep(0.3)  # the live steer angle of the latest samples
+            # the PLC watches 0x3027 sub5 until it says "stop, you are there" (the live steer angle lags the bus)
+            deadline = time.monotonic() + 10.0
+            while self.plc.sdo(0x3027, 5) != 1 and time.monotonic() < deadline:  # type: ignore[attr-defined]
+                time.sleep(0.05)
             live = self.plc.sdo(0x3027, 3 if named == 1 else 4)  # type: ignore[attr-defined]
             self.at_target.append((angle_deg, live, self.plc.sdo(0x3027, 5)))  # type: ignore[attr-defined]
             return
@@ -174,10 +176,8 @@ class SweepTechnician(Technician):
 
 def test_a_lift_controller_drives_the_caster_sweep_by_sdo() -> None:
     db = cantools.database.load_file(DBC)
-    # short windows and captures (the demo's accuracy is asserted elsewhere); 10 heartbeat periods before a
-    # wheel is lost: a loaded 2-core machine stalls processes for up to a second
-    config = MasterConfig.quick(calibration=CalibrationPlan(samples_per_capture=20), window_s=0.5, settle_s=0.5,
-                                fixture_dwell_s=2.5, lost_after_periods=10.0)
+    # 10 heartbeat periods before a wheel is lost: a loaded 2-core machine stalls processes for up to a second
+    config = MasterConfig.quick(lost_after_periods=10.0)
     with rig(config) as r:
         plc = r.plc
         assert plc.sdo(0x3020, 1) == NA and plc.sdo(0x3026, 0) == 0 and plc.sdo(0x3027, 8) == 0

@@ -91,14 +91,16 @@ def errors_deg(measured: AlignmentResult, truth: AlignmentResult) -> dict[str, A
 def steering_truth(vehicle: Any, sweep_deg: float = 10.0, toot_deg: float = 20.0) -> SteeringResult:
     """The simulated vehicle's caster, SAI, included angle (SAI + camber) and toe-out on turns, σ 0.
 
-    Toe-out on turns is the outer wheel at ``toot_deg − toe_out_on_turns_deg`` (the sim's Ackermann
+    Caster and SAI as toecan reports them: against the thrust line (``Vehicle.steering_truth``; the
+    vehicle file gives them against the body). Toe-out on turns is the outer wheel at ``toot_deg − toe_out_on_turns_deg`` (the sim's Ackermann
     relation is fitted to that pair), given only when the sweep reaches ``toot_deg``.
     """
     def q(x: float) -> Quantity:
         return Quantity(float(x), 0.0, True)
 
-    caster = {w: q(vehicle.caster_deg[w]) for w in FRONT_WHEELS}
-    sai = {w: q(vehicle.sai_deg[w]) for w in FRONT_WHEELS}
+    axes = {w: vehicle.steering_truth(w) for w in FRONT_WHEELS}
+    caster = {w: q(axes[w][0]) for w in FRONT_WHEELS}
+    sai = {w: q(axes[w][1]) for w in FRONT_WHEELS}
     camber = {w: q(vehicle.camber_deg[w]) for w in FRONT_WHEELS}
     toot: dict[str, Quantity] = {}
     if sweep_deg >= toot_deg:

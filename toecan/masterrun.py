@@ -88,17 +88,22 @@ def sim_truth(master: AlignmentMaster) -> AlignmentResult | None:
 
 
 def sim_steering_truth(master: AlignmentMaster, truth: AlignmentResult, plan: Any) -> Any:
-    """The simulated front wheels' caster and SAI (0x5F06 sub1/sub2) as a ``SteeringResult``, or None."""
+    """The simulated front wheels' caster and SAI (0x5F06 sub1/sub2, against the body) as toecan reports
+    them, against the thrust line of ``truth``, as a ``SteeringResult``; None when unreadable."""
     from toecan.alignment import Quantity
     from toecan.protocol import SimObject, SteeringSub
+    from toecan.sim.knuckle import against_thrust_line
     from toecan.steeringresult import SteeringResult
 
     try:
         def q(x: float) -> Quantity:
             return Quantity(float(x), 0.0, True)
 
-        caster = {w: q(master.sdo_read(w, SimObject.STEERING, SteeringSub.CASTER, "f")) for w in ("FL", "FR")}
-        sai = {w: q(master.sdo_read(w, SimObject.STEERING, SteeringSub.SAI, "f")) for w in ("FL", "FR")}
+        body = {w: (float(master.sdo_read(w, SimObject.STEERING, SteeringSub.CASTER, "f")),
+                    float(master.sdo_read(w, SimObject.STEERING, SteeringSub.SAI, "f"))) for w in ("FL", "FR")}
+        axes = {w: against_thrust_line(w, *body[w], truth.thrust_angle_deg) for w in ("FL", "FR")}
+        caster = {w: q(axes[w][0]) for w in ("FL", "FR")}
+        sai = {w: q(axes[w][1]) for w in ("FL", "FR")}
         camber = {w: q(truth.camber_deg[w]) for w in ("FL", "FR")}
         toot: dict[str, Quantity] = {}
         if plan.measures_toe_out_on_turns:  # the sim's linkage: outer at toot_deg − toe-out when the inner is there

@@ -320,9 +320,11 @@ def test_the_caster_sweep_across_processes_reaches_the_json_and_tpdo4(procedure_
     (TPDO4 0x490, decoded by cantools from the candump record)."""
     report = procedure_run.report
     m, t = report["measured"], report["truth"]
-    for w in ("FL", "FR"):
-        assert t["caster_deg"][w] == pytest.approx(VEHICLE["caster_deg"][w], abs=1e-5)
-        assert t["sai_deg"][w] == pytest.approx(VEHICLE["sai_deg"][w], abs=1e-5)
+    from toecan.sim import Vehicle
+
+    vehicle = Vehicle.from_json(VEHICLE)
+    for w in ("FL", "FR"):  # the sensors' truth, against the thrust line as toecan reports it
+        assert (t["caster_deg"][w], t["sai_deg"][w]) == pytest.approx(vehicle.steering_truth(w), abs=1e-4)
         for name in ("caster_deg", "sai_deg", "included_angle_deg"):
             assert m["valid"][name][w] is True, (name, w)
             assert m[name][w] == pytest.approx(t[name][w], abs=0.2), (name, w)  # accuracy: tests/test_demo.py
