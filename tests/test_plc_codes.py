@@ -122,6 +122,8 @@ def test_master_refuses_a_sync_rate_over_the_share_and_names_the_rate_that_fits(
     (["--operator", "lift-controller", "--json"], "--json does not apply"),
     (["--operator", "lift-controller", "--plc-heartbeat-ms", "500"], "needs --plc-node-id"),
     (["--operator", "lift-controller", "--bus-share", "0.3"], "only with --bitrate"),
+    (["--operator", "lift-controller", "--caster"], "--caster does not apply"),  # the PLC's command 9, 0x3027 sub6
+    (["--operator", "sim", "--caster", "30"], "--caster must be 5..25° each way, got 30"),
 ])
 def test_service_options_are_checked_before_the_bus_is_opened(argv: list[str], text: str,
                                                               capsys: pytest.CaptureFixture[str]) -> None:

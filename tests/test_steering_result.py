@@ -152,3 +152,16 @@ def test_the_sweeps_instructions_and_the_terminals_stop() -> None:
     term.steer_feedback("FL +7.2° (target +10°)", False)
     term.steer_feedback("stop, you are there: FL +9.9°", True)
     assert out.getvalue().splitlines() == ["    FL +7.2° (target +10°)", "    STOP: stop, you are there: FL +9.9°"]
+
+
+def test_a_caster_plan_refuses_what_the_sweep_cannot_do() -> None:
+    from toecan.master import CasterPlan, ConfigError, MasterConfig
+
+    assert CasterPlan().method == "camber_change" and not CasterPlan().measures_toe_out_on_turns
+    assert CasterPlan(sweep_deg=20.0).measures_toe_out_on_turns
+    for bad, text in (({"sweep_deg": 30.0}, "sweep_deg must be 5..25"), ({"method": "gauge"}, "method must be"),
+                      ({"max_short_deg": 12.0}, "must be below sweep_deg"), ({"rest_timeout_s": 0.0}, "must be >")):
+        with pytest.raises(ConfigError, match=text):
+            CasterPlan(**bad)  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match="caster must be a CasterPlan"):
+        MasterConfig(caster={"sweep_deg": 10})  # type: ignore[arg-type]
