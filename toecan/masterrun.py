@@ -115,13 +115,15 @@ def sim_steering_truth(master: AlignmentMaster, truth: AlignmentResult, plan: An
         return None
 
 
-def last_bus_result(device: Any, timeout_s: float) -> Any:
-    """Wait until a "measuring" result set went out, stop the device, return the last set it sent (or None)."""
+def last_bus_result(device: Any, timeout_s: float, steering: bool = False) -> Any:
+    """Wait until a "measuring" result set went out (``steering``: one with the caster sweep's results in
+    0x3020-0x3026, TPDO4), stop the device, return the last set it sent (or None)."""
     from toecan.protocol import MasterObject, ValidityFlag
 
     def measuring(s: Any) -> bool:
         return bool(s.synced and s.reading is not None
-                    and s.raw[(MasterObject.VALIDITY, 0)] & ValidityFlag.MEASURING)
+                    and s.raw[(MasterObject.VALIDITY, 0)] & ValidityFlag.MEASURING
+                    and (not steering or s.raw[(MasterObject.STEERING_VALIDITY, 0)]))
 
     deadline = time.monotonic() + timeout_s
     while not measuring(device.last_result_set) and time.monotonic() < deadline:
@@ -210,7 +212,8 @@ def run_master(
             if latest is not None and latest.valid:
                 result = latest.result
         # three transmission periods of the default result TPDOs (every 10th SYNC)
-        published = last_bus_result(device, 30.0 / cfg.sync_hz if cfg.sync_hz else 3.0)
+        published = last_bus_result(device, 30.0 / cfg.sync_hz if cfg.sync_hz else 3.0,
+                                    steering=proc.caster is not None)
         counter = None
         if published is not None and published.reading.valid:
             result = published.reading.result
