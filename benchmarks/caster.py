@@ -154,6 +154,11 @@ def run(scenario: Scenario, trials: int, seed: int, swings: list[float]) -> dict
             heading_sigma = drift_dph * elapsed_h + grade.arw_deg_per_rt_h * math.sqrt(elapsed_h)
             across = np.eye(3) - np.outer(est.k, est.k)  # only the bias across the vertical tilts it
             vertical_sigma = math.degrees(math.sqrt(float(np.trace(across @ gref.cov_c_g2 @ across)) / 2.0))
+            # the accelerometer's matrix: it scales the camber change's tilt changes; the direct method's
+            # absolute vertical has its M_a·k absorbed by the gravity reference's bias (steering docstring)
+            accel_matrix = {"camber_change": {"accel_scale_ppm": grade.accel_scale_ppm,
+                                              "accel_cross_axis_ppm": grade.accel_cross_axis_ppm},
+                            "direct": {}}
             for fname, (frame, yaw_sigma) in frames.items():
                 for method in METHODS:
                     try:
@@ -162,7 +167,7 @@ def run(scenario: Scenario, trials: int, seed: int, swings: list[float]) -> dict
                             euler_sem_deg=sem_e, accel_sem_g=sem_a, vertical_sigma_deg=vertical_sigma,
                             heading_sigma_deg=heading_sigma, frame_yaw_sigma_deg=yaw_sigma, pose_times_s=times,
                             gyro_bias_sigma_deg_per_h=drift_dph, gyro_scale_ppm=grade.scale_factor_ppm,
-                            gyro_cross_axis_ppm=grade.cross_axis_ppm)  # the gravity reference absorbs M_a·k
+                            gyro_cross_axis_ppm=grade.cross_axis_ppm, **accel_matrix[method])
                     except SteeringError:
                         for q in QUANTITIES:
                             cells[(swing, fname, method, q)].rejected += 1

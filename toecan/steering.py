@@ -92,11 +92,12 @@ axis of each mean accelerometer vector, floors such as quantisation included by 
 the fit's normal matrix; the vertical (direct: its noise over N poses and ``vertical_sigma_deg``), the
 thrust-line direction (``heading_sigma_deg``), the housing x-axis about k (``frame_yaw_sigma_deg``), a
 constant gyro bias over the sweep (``gyro_bias_sigma_deg_per_h`` with ``pose_times_s``), and the gyro's
-and accelerometer's scale-factor/cross-axis matrices (ppm, 1σ per entry; leave the accelerometer's at 0
-when ``up_G`` is corrected by a gravity reference fitted with the head upright, whose bias absorbs the
-matrix's ``M_a·k``: what is left, ``M_a·(up − k)``, is ppm of a few degrees), each by assembling the poses
-with the source perturbed and passing the change through the fit's first-order response (independent
-sources; a test holds it to a full re-fit).
+and accelerometer's scale-factor/cross-axis matrices (ppm, 1σ per entry). The camber change needs the
+accelerometer's: M_a scales its tilt changes (1 % of 2° of camber change is 0.06° of caster). For the
+direct method leave them at 0 when ``up_G`` is corrected by a gravity reference fitted with the head
+upright: its bias absorbs ``M_a·k``, and ``M_a·(up − k)`` is ppm of a degree. Each source is
+propagated by assembling the poses with the source perturbed and passing the change through the fit's
+first-order response (independent sources; a test holds it to a full re-fit).
 """
 
 from __future__ import annotations
