@@ -326,7 +326,9 @@ def run_demo(
                                  calibration=CalibrationPlan(samples_per_capture=200), window_s=2.0,
                                  # the housing x-axis about k as the z-axis calibration leaves it: the gyro's
                                  # yaw misalignment (the grade's 1σ), which caster's σ must own
-                                 caster=CasterPlan(frame_yaw_sigma_deg=g.misalignment_deg))
+                                 caster=CasterPlan(frame_yaw_sigma_deg=g.misalignment_deg,
+                                                   accel_scale_ppm=g.accel_scale_ppm,
+                                                   accel_cross_axis_ppm=g.accel_cross_axis_ppm))
     vspec = VehicleSpec.load(spec) if isinstance(spec, str) else spec
     ch = channel or f"toecan-demo-{os.getpid()}-{next(_channels)}"
     motions = {"turn": 1.0, "transfer": 1.5, "mount": 2.0, "roll": 2.0, **(motion_s or {})}

@@ -16,7 +16,7 @@ The product's procedure (``CasterPlan``, the math in ``toecan.steering``):
    optional ``steer_feedback``) and "stop, you are there" once the wheel is
    within ``stop_window_deg`` of the target. After each turn the wheels come
    to rest and the pose is captured.
-4. The heads unlocked again; caster and SAI per front wheel from the poses
+4. The heads unlocked again, the readings valid again; caster and SAI per front wheel from the poses
    (``toecan.steering.steering_axis``, the plan's method), included angle,
    cross caster/SAI and, when the sweep reached 20°, toe-out on turns
    (``toecan.steeringresult.SteeringResult``).
@@ -165,6 +165,9 @@ def run_sweep(proc: Procedure, plan: CasterPlan) -> CasterResult:
                     raise
         if plan.lock_heads:
             proc._perform(Action.UNLOCK_HEADS, FRONT_WHEELS, 0.0, 99)
+        # the step ends with the readings live again (a freed head swings down to hang level)
+        proc._progress("waiting for valid readings after the sweep")
+        proc._wait(WHEELS, lambda lw: lw.valid, "valid readings after the caster sweep", check)
     except BaseException:
         _state(proc, phase=SweepPhase.FAILED, at_target=False)
         raise
@@ -361,7 +364,11 @@ def _estimate(proc: Procedure, plan: CasterPlan, poses: Mapping[str, list[SweepP
                 heading_sigma_deg=thrust_sigma, frame_yaw_sigma_deg=plan.frame_yaw_sigma_deg,
                 pose_times_s=[p.t_s for p in ps],
                 gyro_bias_sigma_deg_per_h=cfg.bias_prior_deg_per_h or 0.0, gyro_scale_ppm=cfg.gyro_scale_ppm or 0.0,
-                gyro_cross_axis_ppm=cfg.gyro_cross_axis_ppm or 0.0)
+                gyro_cross_axis_ppm=cfg.gyro_cross_axis_ppm or 0.0,
+                # the accelerometer's matrix scales the camber change's tilts; the direct method's vertical is
+                # gravity-referenced (toecan.steering: leave them at 0 there)
+                accel_scale_ppm=plan.accel_scale_ppm if plan.method == "camber_change" else 0.0,
+                accel_cross_axis_ppm=plan.accel_cross_axis_ppm if plan.method == "camber_change" else 0.0)
         except SteeringError as exc:
             text = str(exc)
             if "too small" in text:

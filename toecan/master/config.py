@@ -108,7 +108,10 @@ class CasterPlan:
     ``frame_yaw_sigma_deg``: 1σ of the housing x-axis about k as the z-axis
     calibration leaves it (``sensor_frame`` takes the gyro's x: its yaw
     misalignment in the housing, which turns the thrust-line frame and mixes
-    ε·tan SAI into caster; ``toecan.steering``), for an honest σ.
+    ε·tan SAI into caster; ``toecan.steering``), for an honest σ;
+    ``accel_scale_ppm``/``accel_cross_axis_ppm``: the accelerometer's
+    datasheet scale-factor and cross-axis errors (1σ), which scale the
+    camber-change method's tilt changes.
     """
 
     sweep_deg: float = 10.0
@@ -122,6 +125,8 @@ class CasterPlan:
     feedback_s: float = 0.1
     frame_yaw_sigma_deg: float = 0.0
     rest_timeout_s: float | None = None
+    accel_scale_ppm: float = 0.0
+    accel_cross_axis_ppm: float = 0.0
 
     def __post_init__(self) -> None:
         sweep = _positive("sweep_deg", self.sweep_deg)
@@ -134,7 +139,8 @@ class CasterPlan:
         for name in ("stop_window_deg", "max_short_deg", "centre_limit_deg", "rear_limit_deg", "toot_deg",
                      "feedback_s"):
             _positive(name, getattr(self, name))
-        _positive("frame_yaw_sigma_deg", self.frame_yaw_sigma_deg, allow_zero=True)
+        for name in ("frame_yaw_sigma_deg", "accel_scale_ppm", "accel_cross_axis_ppm"):
+            _positive(name, getattr(self, name), allow_zero=True)
         if self.rest_timeout_s is not None:
             _positive("rest_timeout_s", self.rest_timeout_s)
         if self.max_short_deg >= sweep:

@@ -1100,8 +1100,7 @@ class MasterDevice:
                 last = self.master.procedure.last_caster
                 if ev.kind is EventKind.STEP_DONE and step == "caster" and last is not None:
                     self._steering = encode_steering(last.steering)
-                    if not self._transmitting():
-                        self._latch(synced=False)
+                    self._latch(synced=False)  # in the objects before the command reads "done"; TPDO4 at the next set
                 if not self._running:
                     self._foreign_step = None
                 self._progress_text = ev.message
