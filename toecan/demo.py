@@ -129,14 +129,16 @@ def errors_deg(measured: AlignmentResult, truth: AlignmentResult) -> dict[str, A
 def steering_truth(vehicle: Any, sweep_deg: float = 10.0, toot_deg: float = 20.0) -> SteeringResult:
     """The simulated vehicle's caster, SAI, included angle (SAI + camber) and toe-out on turns, σ 0.
 
-    Toe-out on turns is the outer wheel at ``toot_deg − toe_out_on_turns_deg`` (the sim's Ackermann
+    Caster and SAI as toecan reports them: against the thrust line (``Vehicle.steering_truth``; the
+    vehicle file gives them against the body). Toe-out on turns is the outer wheel at ``toot_deg − toe_out_on_turns_deg`` (the sim's Ackermann
     relation is fitted to that pair), given only when the sweep reaches ``toot_deg``.
     """
     def q(x: float) -> Quantity:
         return Quantity(float(x), 0.0, True)
 
-    caster = {w: q(vehicle.caster_deg[w]) for w in FRONT_WHEELS}
-    sai = {w: q(vehicle.sai_deg[w]) for w in FRONT_WHEELS}
+    axes = {w: vehicle.steering_truth(w) for w in FRONT_WHEELS}
+    caster = {w: q(axes[w][0]) for w in FRONT_WHEELS}
+    sai = {w: q(axes[w][1]) for w in FRONT_WHEELS}
     camber = {w: q(vehicle.camber_deg[w]) for w in FRONT_WHEELS}
     toot: dict[str, Quantity] = {}
     if sweep_deg >= toot_deg:
@@ -373,7 +375,9 @@ def run_demo(
                                  calibration=CalibrationPlan(samples_per_capture=200), window_s=2.0,
                                  # the housing x-axis about k as the z-axis calibration leaves it: the gyro's
                                  # yaw misalignment (the grade's 1σ), which caster's σ must own
-                                 caster=CasterPlan(frame_yaw_sigma_deg=g.misalignment_deg))
+                                 caster=CasterPlan(frame_yaw_sigma_deg=g.misalignment_deg,
+                                                   accel_scale_ppm=g.accel_scale_ppm,
+                                                   accel_cross_axis_ppm=g.accel_cross_axis_ppm))
     vspec = VehicleSpec.load(spec) if isinstance(spec, str) else spec
     if adjust is not None and adjust not in WHEELS:
         raise ValueError(f"adjust must be one of {', '.join(WHEELS)} or None, got {adjust!r}")

@@ -16,6 +16,7 @@ its own way; nothing here prints.
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from collections.abc import Callable, Mapping
@@ -86,13 +87,43 @@ def sim_truth(master: AlignmentMaster) -> AlignmentResult | None:
         return None
 
 
-def last_bus_result(device: Any, timeout_s: float) -> Any:
-    """Wait until a "measuring" result set went out, stop the device, return the last set it sent (or None)."""
+def sim_steering_truth(master: AlignmentMaster, truth: AlignmentResult, plan: Any) -> Any:
+    """The simulated front wheels' caster and SAI (0x5F06 sub1/sub2, against the body) as toecan reports
+    them, against the thrust line of ``truth``, as a ``SteeringResult``; None when unreadable."""
+    from toecan.alignment import Quantity
+    from toecan.protocol import SimObject, SteeringSub
+    from toecan.sim.knuckle import against_thrust_line
+    from toecan.steeringresult import SteeringResult
+
+    try:
+        def q(x: float) -> Quantity:
+            return Quantity(float(x), 0.0, True)
+
+        body = {w: (float(master.sdo_read(w, SimObject.STEERING, SteeringSub.CASTER, "f")),
+                    float(master.sdo_read(w, SimObject.STEERING, SteeringSub.SAI, "f"))) for w in ("FL", "FR")}
+        axes = {w: against_thrust_line(w, *body[w], truth.thrust_angle_deg) for w in ("FL", "FR")}
+        caster = {w: q(axes[w][0]) for w in ("FL", "FR")}
+        sai = {w: q(axes[w][1]) for w in ("FL", "FR")}
+        camber = {w: q(truth.camber_deg[w]) for w in ("FL", "FR")}
+        toot: dict[str, Quantity] = {}
+        if plan.measures_toe_out_on_turns:  # the sim's linkage: outer at toot_deg − toe-out when the inner is there
+            gap = float(master.sdo_read("FL", SimObject.STEERING, SteeringSub.TOE_OUT_ON_TURNS, "f"))
+            toot = {"left": q(plan.toot_deg - gap), "right": q(plan.toot_deg - gap)}
+        return SteeringResult.from_wheels(caster, sai, camber, toe_out_on_turns=toot, sweep_deg=plan.sweep_deg,
+                                          toot_inner_deg=plan.toot_deg if toot else math.nan)
+    except (MasterError, ValueError):
+        return None
+
+
+def last_bus_result(device: Any, timeout_s: float, steering: bool = False) -> Any:
+    """Wait until a "measuring" result set went out (``steering``: one with the caster sweep's results in
+    0x3020-0x3026, TPDO4), stop the device, return the last set it sent (or None)."""
     from toecan.protocol import MasterObject, ValidityFlag
 
     def measuring(s: Any) -> bool:
         return bool(s.synced and s.reading is not None
-                    and s.raw[(MasterObject.VALIDITY, 0)] & ValidityFlag.MEASURING)
+                    and s.raw[(MasterObject.VALIDITY, 0)] & ValidityFlag.MEASURING
+                    and (not steering or s.raw[(MasterObject.STEERING_VALIDITY, 0)]))
 
     deadline = time.monotonic() + timeout_s
     while not measuring(device.last_result_set) and time.monotonic() < deadline:
@@ -204,7 +235,8 @@ def run_master(
             if latest is not None and latest.valid:
                 result = latest.result
         # three transmission periods of the default result TPDOs (every 10th SYNC)
-        published = last_bus_result(device, 30.0 / cfg.sync_hz if cfg.sync_hz else 3.0)
+        published = last_bus_result(device, 30.0 / cfg.sync_hz if cfg.sync_hz else 3.0,
+                                    steering=proc.caster is not None)
         counter = None
         if published is not None and published.reading.valid:
             result = published.reading.result
@@ -227,10 +259,14 @@ def run_master(
             meta["intrinsic"] = {w: r.brief() for w, r in intrinsic_results.items()}
         if truth is not None:
             meta["truth_source"] = "simulated sensors' 0x5F01 (toe, camber)"
+        steering_truth = None
         if proc.caster is not None:
             meta["caster_sweep"] = proc.caster.to_dict()
+            if truth is not None:
+                steering_truth = sim_steering_truth(master, truth, proc.caster.plan)
         report = AlignmentReport(after=result, spec=spec, before=before, truth=truth, meta=meta, job=job,
-                                 steering=proc.caster.steering if proc.caster is not None else None)
+                                 steering=proc.caster.steering if proc.caster is not None else None,
+                                 steering_truth=steering_truth)
         return MasterRun(report, proc, truth, stats, counter)
     finally:
         device.stop()

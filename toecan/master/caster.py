@@ -16,7 +16,7 @@ The product's procedure (``CasterPlan``, the math in ``toecan.steering``):
    optional ``steer_feedback``) and "stop, you are there" once the wheel is
    within ``stop_window_deg`` of the target. After each turn the wheels come
    to rest and the pose is captured.
-4. The heads unlocked again; caster and SAI per front wheel from the poses
+4. The heads unlocked again, the readings valid again; caster and SAI per front wheel from the poses
    (``toecan.steering.steering_axis``, the plan's method), included angle,
    cross caster/SAI and, when the sweep reached 20°, toe-out on turns
    (``toecan.steeringresult.SteeringResult``).
@@ -53,6 +53,7 @@ from toecan.steeringresult import FRONT_WHEELS, SteeringResult
 
 from .config import CasterPlan
 from .errors import (
+    NodeLostError,
     NotCentredError,
     ProcedureError,
     SensorMovedError,
@@ -98,6 +99,7 @@ class SweepPose:
     accel_g: tuple[float, float, float]
     accel_sem_g: float
     t_s: float
+    anchor: tuple[bool, float] = (False, 0.0)  # (re-anchored, its heading offset): a change = lost meanwhile
 
 
 @dataclass(frozen=True)
@@ -163,6 +165,9 @@ def run_sweep(proc: Procedure, plan: CasterPlan) -> CasterResult:
                     raise
         if plan.lock_heads:
             proc._perform(Action.UNLOCK_HEADS, FRONT_WHEELS, 0.0, 99)
+        # the step ends with the readings live again (a freed head swings down to hang level)
+        proc._progress("waiting for valid readings after the sweep")
+        proc._wait(WHEELS, lambda lw: lw.valid, "valid readings after the caster sweep", check)
     except BaseException:
         _state(proc, phase=SweepPhase.FAILED, at_target=False)
         raise
@@ -270,10 +275,17 @@ def _capture(proc: Procedure, plan: CasterPlan, label: str, centre: Mapping[str,
                 (float(win.euler_mean_deg[0]), float(win.euler_mean_deg[1]), float(win.euler_mean_deg[2])),
                 float(math.hypot(float(np.max(win.sem_deg)), e_floor)),
                 (float(accel[0]), float(accel[1]), float(accel[2])),
-                float(math.hypot(float(np.max(win.accel_sem_g)), a_floor)), float(win.t_mean_s))
+                float(math.hypot(float(np.max(win.accel_sem_g)), a_floor)), float(win.t_mean_s),
+                (bool(tr.reanchored), float(tr.reanchor_offset_deg)))
         return out
 
     poses = eng.call(snap)
+    if centre is not None:
+        for w in WHEELS:  # lost and back since the centre pose: its heading continues on an assumption
+            if poses[w].anchor != centre[w].anchor:
+                raise NodeLostError(
+                    "sensor lost during the caster sweep (its heading was re-anchored assuming it did not move)",
+                    wheel=w, hint="check its power and cable, then repeat the caster sweep")
     proc._event(EventKind.PROGRESS, f"{label} pose captured: " + ", ".join(
         f"{w} {poses[w].steer_deg:+.2f}°" for w in FRONT_WHEELS), step=proc.step, pose=label,
         steer_deg={w: poses[w].steer_deg for w in FRONT_WHEELS}, epoch=reading.epoch)
@@ -352,7 +364,11 @@ def _estimate(proc: Procedure, plan: CasterPlan, poses: Mapping[str, list[SweepP
                 heading_sigma_deg=thrust_sigma, frame_yaw_sigma_deg=plan.frame_yaw_sigma_deg,
                 pose_times_s=[p.t_s for p in ps],
                 gyro_bias_sigma_deg_per_h=cfg.bias_prior_deg_per_h or 0.0, gyro_scale_ppm=cfg.gyro_scale_ppm or 0.0,
-                gyro_cross_axis_ppm=cfg.gyro_cross_axis_ppm or 0.0)
+                gyro_cross_axis_ppm=cfg.gyro_cross_axis_ppm or 0.0,
+                # the accelerometer's matrix scales the camber change's tilts; the direct method's vertical is
+                # gravity-referenced (toecan.steering: leave them at 0 there)
+                accel_scale_ppm=plan.accel_scale_ppm if plan.method == "camber_change" else 0.0,
+                accel_cross_axis_ppm=plan.accel_cross_axis_ppm if plan.method == "camber_change" else 0.0)
         except SteeringError as exc:
             text = str(exc)
             if "too small" in text:

@@ -1091,7 +1091,7 @@ class MasterDevice:
                 self._prompts_in_step = 0
                 if step == "caster":  # the last sweep's results are not this vehicle's any more
                     self._steering = encode_steering(None)
-                if step != "measure":
+                if step not in ("measure", "caster"):  # the caster sweep keeps the readings live
                     self._measuring = False
                 if not self._running:
                     self._foreign_step = step
@@ -1102,8 +1102,7 @@ class MasterDevice:
                 last = self.master.procedure.last_caster
                 if ev.kind is EventKind.STEP_DONE and step == "caster" and last is not None:
                     self._steering = encode_steering(last.steering)
-                    if not self._transmitting():
-                        self._latch(synced=False)
+                    self._latch(synced=False)  # in the objects before the command reads "done"; TPDO4 at the next set
                 if not self._running:
                     self._foreign_step = None
                 self._progress_text = ev.message
