@@ -147,7 +147,10 @@ def test_a_whole_procedure_is_clicked_through_in_the_browser(rig: Rig) -> None:
     assert rig.error is None, f"the procedure failed: {rig.error}"
     assert clicked[0] == "Start the procedure" and kinds[0] == "start"
     performed = rig.session.web_operator.performed  # type: ignore[attr-defined]
-    assert {i.action for i in performed} == set(Action), "every kind of instruction was answered on the page"
+    # every kind of instruction the procedure gives (the intrinsic calibration, the caster sweep and the live
+    # adjustment are steps of their own, not run here)
+    procedure = {Action.PLACE_ON_PLATFORM, Action.TURN, Action.PLACE_IN_FIXTURE, Action.MOUNT, Action.ROLL_WHEEL}
+    assert {i.action for i in performed} == procedure, "every kind of instruction was answered on the page"
     assert [f"{i.text}." for i in performed] == [c for c, k in zip(clicked, kinds) if k == "perform"], \
         "each instruction was the terminal's text, clicked once"
     _wait(lambda: not d.find_element("id", "result").get_attribute("hidden"), "the verdict on the page")

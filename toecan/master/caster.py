@@ -131,7 +131,7 @@ class CasterResult:
             "sweep_deg": self.plan.sweep_deg,
             "heads_locked": self.plan.lock_heads,
             "wheels": {w: {"steer_deg": [round(p.steer_deg, 3) for p in self.poses[w]],
-                           "residual_deg": float(getattr(self.axes[w], "residual_deg", math.nan))}
+                           "residual_deg": round(float(getattr(self.axes[w], "residual_deg", math.nan)), 5)}
                        for w in FRONT_WHEELS if w in self.axes},
             "rear_change_deg": {w: round(v, 4) for w, v in self.rear_change_deg.items()},
             "duration_s": round(self.duration_s, 1),

@@ -62,6 +62,7 @@ PROMPT_CODES: dict[Action, PromptCode] = {
     Action.LOCK_BRAKE: PromptCode.LOCK_BRAKE,
     Action.LOCK_HEADS: PromptCode.LOCK_HEAD,
     Action.UNLOCK_HEADS: PromptCode.UNLOCK_HEAD,
+    Action.ADJUST_TOE: PromptCode.ADJUST_TOE,
 }
 #: The prompt text of a redo offer: the slip, then what RETRY does.
 RETRY_TEXT = "{error} -- RETRY (0x3000 sub1 = 0x12) redoes {what}, ABORT (0x10) ends"

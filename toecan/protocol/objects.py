@@ -673,6 +673,7 @@ class PromptCode(enum.IntEnum):
     STEER = 13  # turn the steering until the wheel of sub2 is at sub3 deg (+ = left)
     LOCK_HEAD = 14  # the sensor heads locked to their clamps for the caster sweep
     UNLOCK_HEAD = 15  # the heads free again (pendulum)
+    ADJUST_TOE = 16  # turn the tie rod of the wheel in sub2 until its live toe is in the band (sub3: deg to go; sub6 the band)
     LOCK_BRAKE = 0x18  # the brake pedal depressor (no simulated action: the simulated wheels do not roll)
     RETRY_OFFERED = 0x80  # not an action: a recoverable slip (text in sub6); RETRY (0x3000 sub1 = 0x12) redoes it
 
