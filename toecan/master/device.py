@@ -795,6 +795,11 @@ class MasterDevice:
 
     def _read(self, index: int, sub: int) -> int | float | str | None:
         """The application's value of an object (None: the stored parameter or EDS default)."""
+        if index in _STEERING_OBJECTS:  # the last sweep's, at once (TPDO4 carries them from the next set on)
+            steering = self._steering
+            if index == MasterObject.STEERING_VALIDITY:
+                return steering[(index, 0)]
+            return steering[(index, sub)] if sub else None
         if index in _RESULT_OBJECTS:
             s = self._set
             if index == MasterObject.RESULT_COUNTER:
@@ -1101,8 +1106,12 @@ class MasterDevice:
                     self._measuring = True
                 last = self.master.procedure.last_caster
                 if ev.kind is EventKind.STEP_DONE and step == "caster" and last is not None:
+                    # in the objects (0x3020-0x3026) before the command reads "done"; TPDO4 carries them from the
+                    # next set on. A set is latched here only where no TPDO sends the sets (each set on the bus
+                    # has the next counter: a lift controller counts them)
                     self._steering = encode_steering(last.steering)
-                    self._latch(synced=False)  # in the objects before the command reads "done"; TPDO4 at the next set
+                    if not self._transmitting():
+                        self._latch(synced=False)
                 if not self._running:
                     self._foreign_step = None
                 self._progress_text = ev.message
