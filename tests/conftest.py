@@ -43,6 +43,26 @@ def demo_run() -> DemoRun:
     return DemoRun(result, lines, live, job)
 
 
+# The suite runs in parallel with pytest-xdist (the test extra installs it): most end-to-end tests wait on
+# simulated time (sensors at 100 Hz, a technician's motions), so even 2 cores run 3 workers' worth of them.
+# Set here rather than in pyproject's addopts so that `-p no:xdist` (or a plain pytest without it) still
+# runs the suite as one process; `-n N` / `-n 0` on the command line choose for themselves. --dist loadgroup
+# keeps each xdist_group on one worker (the vcan tests: one User-Mode Linux boot; see below for the rest).
+XDIST_WORKERS = 3
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_cmdline_main(config: pytest.Config) -> None:
+    option = config.option
+    if (not config.pluginmanager.hasplugin("xdist") or hasattr(config, "workerinput")
+            or getattr(option, "numprocesses", 0) is not None or option.collectonly or option.usepdb):
+        return
+    option.numprocesses = XDIST_WORKERS
+    if option.dist == "no":
+        option.dist = "loadgroup"
+    option.tx = ["popen"] * XDIST_WORKERS  # what xdist's own pytest_cmdline_main makes of -n
+
+
 # mypy's cold run (no .mypy_cache in a fresh clone) takes 15 s to over a minute of one core. It does not
 # depend on anything the tests do, so when test_lint's mypy test is selected it starts in the background as
 # soon as collection ends, beside the tests that mostly wait on simulated time, and the test collects its
@@ -54,6 +74,10 @@ def pytest_collection_finish(session: pytest.Session) -> None:
     import subprocess
     import sys
 
+    # Under pytest-xdist every worker collects test_mypy_is_clean but only one runs it, and which one is not
+    # known yet: there the test runs mypy itself (beside the other workers' tests).
+    if hasattr(session.config, "workerinput"):
+        return
     if any(item.nodeid.endswith("test_lint.py::test_mypy_is_clean") for item in session.items):
         session.config._toecan_mypy = subprocess.Popen(  # type: ignore[attr-defined]
             [sys.executable, "-m", *MYPY_ARGS], cwd=Path(__file__).resolve().parent.parent,
@@ -65,3 +89,28 @@ def pytest_sessionfinish(session: pytest.Session) -> None:
     if proc is not None and proc.poll() is None:
         proc.kill()
         proc.communicate()
+
+
+# pytest-xdist (`-n 3 --dist loadgroup` from pyproject's addopts): a module- or session-scoped fixture is set up
+# once in every worker that runs a test using it. The expensive ones (demo_run: a whole demo; the module fixtures
+# that run a procedure or start a browser) would run up to once per worker, so the tests sharing one stay
+# together in one xdist group (one worker). Tests that already have a group (vcan: the harness's) keep it.
+SHARED_SCOPES = ("module", "package", "session")
+#: Cheap shared fixtures (pytest's own, the harness's): no reason to keep their tests together.
+CHEAP_SHARED = {"repo_root", "vcan_channel", "can_utils", "tmp_path_factory", "tmpdir_factory", "pytestconfig",
+                "worker_id", "testrun_uid", "record_testsuite_property"}
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    if not hasattr(config, "workerinput"):
+        return
+    for item in items:
+        if item.get_closest_marker("xdist_group") is not None:
+            continue
+        info = getattr(item, "_fixtureinfo", None)
+        defs = info.name2fixturedefs if info is not None else {}
+        shared = {name: fixturedefs[-1].scope for name, fixturedefs in defs.items()
+                  if name not in CHEAP_SHARED and fixturedefs and fixturedefs[-1].scope in SHARED_SCOPES}
+        if shared:
+            where = item.path.name + ":" if "module" in shared.values() or "package" in shared.values() else ""
+            item.add_marker(pytest.mark.xdist_group(where + ",".join(sorted(shared))))

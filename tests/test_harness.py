@@ -670,6 +670,146 @@ def test_a_real_inner_report_survives_the_round_trip(
     )
 
 
+# -- under pytest-xdist (real worker processes: the fakes live in the inner conftest) -----------------
+
+XDIST_CONFTEST = f"""
+import json, os
+from pathlib import Path
+from toecan.testing import uml, vcan
+from toecan.testing.uml import UmlKernel, UmlResult
+from toecan.testing.vcan import VcanEnvironment, VcanUnavailable
+
+ROOT = Path(__file__).resolve().parent
+WORKER = os.environ.get("PYTEST_XDIST_WORKER", "controller")
+
+
+def detect(mode, **kw):
+    (ROOT / f"detect-{{WORKER}}").write_text(mode)
+    if os.environ.get("FAKE_NO_VCAN") == "1":
+        raise VcanUnavailable("No vcan: linux.uml not found (user-mode-linux), said worker " + WORKER)
+    return VcanEnvironment("uml", "vcan0", kernel=UmlKernel("/fake/linux.uml", {UML_VERSION!r}))
+
+
+def run_in_uml(argv, *, log_dir, **kw):
+    argv = list(argv)
+    (ROOT / f"boot-{{WORKER}}").write_text(json.dumps(argv))
+    report_path = Path(argv[argv.index("--toecan-report-to") + 1])
+    with report_path.open("a") as f:
+        for arg in argv:
+            if "::" not in arg:
+                continue
+            path, _, rest = arg.partition("::")
+            nodeid = f"{{Path(path).relative_to(ROOT)}}::{{rest}}"
+            for when in ("setup", "call", "teardown"):
+                report = {{"$report_type": "TestReport", "nodeid": nodeid, "location": [path, 1, rest],
+                          "keywords": {{}}, "outcome": "passed", "longrepr": None, "when": when,
+                          "user_properties": [], "sections": [], "duration": 0.01, "start": 0.0, "stop": 0.01}}
+                f.write(json.dumps({{"event": "report", "nodeid": nodeid, "report": report}}) + "\\n")
+    log = Path(log_dir)
+    (log / "console.log").write_text("")
+    (log / "output.log").write_text("inner pytest output\\n")
+    return UmlResult(0, None, False, 1.0, log / "output.log", log / "console.log", log, 0)
+
+
+vcan.detect = detect
+uml.run_in_uml = run_in_uml
+"""
+
+XDIST_TESTS = """
+import os, pathlib, pytest
+
+@pytest.mark.vcan
+def test_vcan_one():
+    pass
+
+def test_host_a():
+    pathlib.Path(f"host-a-{os.environ['PYTEST_XDIST_WORKER']}").write_text("")
+
+@pytest.mark.vcan
+def test_vcan_two():
+    pass
+
+def test_host_b():
+    pass
+
+def test_host_c():
+    pass
+"""
+
+
+def _not_in_a_worker(monkeypatch: pytest.MonkeyPatch) -> None:
+    """This test may itself run in an xdist worker: its inner runs must not take its worker's name."""
+    for name in ("PYTEST_XDIST_WORKER", "PYTEST_XDIST_WORKER_COUNT", "PYTEST_XDIST_TESTRUNUID"):
+        monkeypatch.delenv(name, raising=False)
+
+
+def _xdist_run(pytester: pytest.Pytester, *args: str, conftest: str = XDIST_CONFTEST) -> pytest.RunResult:
+    pytester.makeconftest(conftest)
+    pytester.makepyfile(test_inner=XDIST_TESTS)
+    return pytester.runpytest_subprocess("-p", "no:cacheprovider", "-n", "3", "--dist", "loadgroup", "-rA", *args)
+
+
+def test_under_xdist_one_worker_boots_uml_once_for_all_vcan_tests(
+    pytester: pytest.Pytester, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    _not_in_a_worker(monkeypatch)
+    result = _xdist_run(pytester)
+    result.assert_outcomes(passed=5)
+    root = pytester.path
+    boots = sorted(p.name for p in root.glob("boot-*"))
+    assert len(boots) == 1 and boots[0].startswith("boot-gw"), boots  # one boot, in a worker
+    assert sorted(p.name for p in root.glob("detect-*")) == [boots[0].replace("boot", "detect")]  # only there
+    argv = json.loads((root / boots[0]).read_text())
+    assert [a.split("::")[-1] for a in argv if "::" in a] == ["test_vcan_one", "test_vcan_two"]
+    assert argv[argv.index("no:xdist") - 1] == "-p"  # the inner run inside UML is one process
+    worker = boots[0].removeprefix("boot-")
+    # the worker's summary line reaches the controller's terminal
+    summary = "toecan: 2 vcan tests ran in User-Mode Linux (1.0 s, 2 passed, 0 not); UML logs: removed (all passed)"
+    assert f"{summary} [{worker}]" in result.stdout.lines
+    result.stdout.fnmatch_lines(["*PASSED test_inner.py::test_vcan_one*", "*PASSED test_inner.py::test_vcan_two*"])
+
+
+def test_under_xdist_no_vcan_fails_the_vcan_tests_with_the_story(
+    pytester: pytest.Pytester, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    _not_in_a_worker(monkeypatch)
+    monkeypatch.setenv("FAKE_NO_VCAN", "1")
+    result = _xdist_run(pytester, "--vcan-mode=uml")
+    result.assert_outcomes(passed=3, failed=2)
+    result.stdout.fnmatch_lines(["*No vcan: linux.uml not found (user-mode-linux), said worker gw*"])
+    assert len(list(pytester.path.glob("detect-*"))) == 1 and not list(pytester.path.glob("boot-*"))
+
+
+def test_vcan_items_get_the_xdist_group_only_in_a_worker(
+    pytester: pytest.Pytester, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Without xdist (-p no:xdist) the run is the single-process one: no group marker, vcan items last;
+    in every worker the vcan items come first, in their group."""
+    _not_in_a_worker(monkeypatch)
+    conftest = XDIST_CONFTEST + """
+import pytest
+
+@pytest.hookimpl(wrapper=True)
+def pytest_collection_finish(session):  # the final order (in a worker: the one it sends the controller)
+    yield
+    (ROOT / f"order-{WORKER}").write_text(" ".join(
+        i.name + ("@" + i.get_closest_marker("xdist_group").args[0] if i.get_closest_marker("xdist_group") else "")
+        for i in session.items))
+"""
+    pytester.makeconftest(conftest)
+    pytester.makepyfile(test_inner=XDIST_TESTS.replace("os.environ['PYTEST_XDIST_WORKER']", "'main'"))
+    result = pytester.runpytest_subprocess("-p", "no:cacheprovider", "-p", "no:xdist")
+    result.assert_outcomes(passed=5)
+    assert (pytester.path / "order-controller").read_text().split() == [
+        "test_host_a", "test_host_b", "test_host_c", "test_vcan_one", "test_vcan_two"]
+    result = _xdist_run(pytester, conftest=conftest)
+    result.assert_outcomes(passed=5)
+    orders = {p.name: p.read_text().split() for p in pytester.path.glob("order-gw*")}
+    assert sorted(orders) == ["order-gw0", "order-gw1", "order-gw2"]  # every worker collects the whole session
+    for order in orders.values():
+        assert order == ["test_vcan_one@vcan", "test_vcan_two@vcan", "test_host_a", "test_host_b", "test_host_c"]
+
+
 def test_using_vcan_channel_marks_a_test_vcan(pytester: pytest.Pytester) -> None:
     pytester.makepyfile(
         test_fixture="""

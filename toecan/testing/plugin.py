@@ -40,6 +40,9 @@ if TYPE_CHECKING:
 HARNESS = "toecan-vcan-harness"
 MARKER = "vcan"
 DEFAULT_UML_TIMEOUT_S = 600.0
+#: pytest-xdist group of every vcan item (``--dist loadgroup``: one worker, one UML boot).
+XDIST_GROUP = "vcan"
+WORKEROUTPUT_KEY = "toecan_vcan_lines"
 
 #: Host variables passed into UML besides the ones the harness sets (the inside is bare by design).
 PASSED_ENV = (
@@ -95,6 +98,11 @@ def pytest_configure(config: pytest.Config) -> None:
     config.pluginmanager.register(VcanHarness(config), HARNESS)
 
 
+def _in_xdist_worker(config: pytest.Config) -> bool:
+    """A pytest-xdist worker (each collects the whole session; the controller hands it some items)."""
+    return hasattr(config, "workerinput")
+
+
 def _is_vcan(item: pytest.Item) -> bool:
     return item.get_closest_marker(MARKER) is not None
 
@@ -113,6 +121,8 @@ class VcanHarness:
         self._cancel = threading.Event()
         self._pending_lines: list[str] = []
         self._lines_lock = threading.Lock()
+        self._worker_lines: list[str] = []
+        self._from_workers: list[str] = []
 
     # -- decision ---------------------------------------------------------
     def mode(self) -> str:
@@ -150,6 +160,9 @@ class VcanHarness:
                 self._pending_lines.append(line)
             return
         self._flush_lines()
+        if _in_xdist_worker(self.config):  # a worker's terminal goes nowhere: the controller prints these
+            self._worker_lines.append(line)
+            return
         reporter = self.config.pluginmanager.get_plugin("terminalreporter")
         if reporter is not None:
             # In -q mode the progress dots leave the line open and ensure_newline() does not see it.
@@ -184,9 +197,14 @@ class VcanHarness:
     # -- hooks --------------------------------------------------------------
     @pytest.hookimpl(trylast=True)
     def pytest_collection_finish(self, session: pytest.Session) -> None:
-        """Move the vcan items last and start their environment (and UML batch) beside the host tests."""
+        """Move the vcan items last and start their environment (and UML batch) beside the host tests.
+
+        In a pytest-xdist worker the vcan items are already first (see :meth:`_vcan_first`) and the batch
+        runs in the foreground of the one worker that gets them, when the first of them comes up."""
         vcan_items = [i for i in session.items if _is_vcan(i)]
         if not vcan_items or session.config.option.collectonly or os.environ.get("TOECAN_IN_UML") == "1":
+            return
+        if _in_xdist_worker(self.config):
             return
         session.items[:] = [i for i in session.items if not _is_vcan(i)] + vcan_items
         if self.config.getoption("uml_foreground"):
@@ -200,11 +218,21 @@ class VcanHarness:
         if self._pending_lines:
             self._flush_lines()
 
-    @pytest.hookimpl(tryfirst=True)  # before -m deselects by marker
-    def pytest_collection_modifyitems(self, items: list[pytest.Item]) -> None:
+    @pytest.hookimpl(wrapper=True)  # marks before -m deselects by marker; orders after it
+    def pytest_collection_modifyitems(self, items: list[pytest.Item]) -> Generator[None, None, None]:
+        in_worker = _in_xdist_worker(self.config)
         for item in items:
             if "vcan_channel" in getattr(item, "fixturenames", ()) and not _is_vcan(item):
                 item.add_marker(MARKER)
+            if in_worker and _is_vcan(item):
+                # --dist loadgroup hands one group to one worker: one UML boot for all vcan tests
+                item.add_marker(pytest.mark.xdist_group(XDIST_GROUP))
+        yield
+        if in_worker and os.environ.get("TOECAN_IN_UML") != "1":
+            # Under pytest-xdist the vcan items come first: the worker that gets them boots UML at once while
+            # the other workers run the host tests. The controller schedules in the order the workers
+            # collected, which xdist sends before pytest_collection_finish's trylast hooks would reorder.
+            items[:] = [i for i in items if _is_vcan(i)] + [i for i in items if not _is_vcan(i)]
 
     @pytest.hookimpl(tryfirst=True)
     def pytest_runtest_protocol(self, item: pytest.Item, nextitem: pytest.Item | None) -> bool | None:
@@ -243,6 +271,28 @@ class VcanHarness:
         self._flush_lines()
         if self._batch is not None:
             terminalreporter.write_line(self._batch.summary())
+        for line in self._from_workers:
+            terminalreporter.write_line(line)
+
+    # -- pytest-xdist: a worker's lines reach the controller's terminal through workeroutput --
+    @pytest.hookimpl(tryfirst=True)  # before xdist's worker sends workeroutput in its own sessionfinish
+    def pytest_sessionfinish(self, session: pytest.Session) -> None:
+        output = getattr(self.config, "workeroutput", None)
+        if output is None:
+            return
+        self._flush_lines()
+        lines = list(self._worker_lines)
+        if self._batch is not None:
+            lines.append(self._batch.summary())
+        if lines:
+            output[WORKEROUTPUT_KEY] = lines
+
+    @pytest.hookimpl(optionalhook=True)
+    def pytest_testnodedown(self, node: object, error: object) -> None:
+        output = getattr(node, "workeroutput", None) or {}
+        worker = getattr(node, "gateway", None)
+        name = getattr(worker, "id", "worker")
+        self._from_workers += [f"{line} [{name}]" for line in output.get(WORKEROUTPUT_KEY, [])]
 
     def pytest_unconfigure(self) -> None:
         if self._background is not None:  # the run ended (-x, ^C) before any vcan test came up
@@ -321,7 +371,8 @@ class UmlBatch:
         config = self.config
         option = config.option
         argv = [sys.executable, "-m", "pytest", "--toecan-report-to", str(report_path)]
-        argv += ["-p", "no:cacheprovider", "--color=no", "-o", "addopts=", "-rfE"]
+        # one process inside (-p no:xdist: a project may turn pytest-xdist on from a conftest, not only addopts)
+        argv += ["-p", "no:cacheprovider", "-p", "no:xdist", "--color=no", "-o", "addopts=", "-rfE"]
         argv += ["--rootdir", str(config.rootpath)]
         if config.inipath is not None:
             argv += ["-c", str(config.inipath)]
