@@ -54,13 +54,26 @@ XDIST_WORKERS = 3
 @pytest.hookimpl(tryfirst=True)
 def pytest_cmdline_main(config: pytest.Config) -> None:
     option = config.option
-    if (not config.pluginmanager.hasplugin("xdist") or hasattr(config, "workerinput")
+    workerinput = getattr(config, "workerinput", None)
+    if workerinput is not None:
+        # A worker parses the command line again (without what this hook set in the controller), and only
+        # with loadgroup does it send the controller the items' xdist groups: without them the vcan tests
+        # would spread over the workers, each booting User-Mode Linux.
+        if workerinput.get("toecan_dist") == "loadgroup":
+            option.loadgroup = True
+        return
+    if (not config.pluginmanager.hasplugin("xdist")
             or getattr(option, "numprocesses", 0) is not None or option.collectonly or option.usepdb):
         return
     option.numprocesses = XDIST_WORKERS
     if option.dist == "no":
         option.dist = "loadgroup"
     option.tx = ["popen"] * XDIST_WORKERS  # what xdist's own pytest_cmdline_main makes of -n
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_configure_node(node: Any) -> None:  # pytest-xdist, in the controller: what each worker is given
+    node.workerinput["toecan_dist"] = node.config.option.dist
 
 
 # mypy's cold run (no .mypy_cache in a fresh clone) takes 15 s to over a minute of one core. It does not
