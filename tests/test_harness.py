@@ -780,6 +780,30 @@ def test_under_xdist_no_vcan_fails_the_vcan_tests_with_the_story(
     assert len(list(pytester.path.glob("detect-*"))) == 1 and not list(pytester.path.glob("boot-*"))
 
 
+def test_the_suites_own_xdist_defaults_keep_the_vcan_group_on_one_worker(
+    pytester: pytest.Pytester, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """No -n given: tests/conftest.py's defaults (-n 3, loadgroup, passed on to the workers, which parse the
+    command line again without them) still give one boot in one worker."""
+    _not_in_a_worker(monkeypatch)
+    suite = Path(__file__).resolve().parent / "conftest.py"
+    conftest = XDIST_CONFTEST + f"""
+import importlib.util, sys
+_spec = importlib.util.spec_from_file_location("toecan_suite_conftest", {str(suite)!r})
+_suite = sys.modules["toecan_suite_conftest"] = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(_suite)
+pytest_cmdline_main = _suite.pytest_cmdline_main
+pytest_configure_node = _suite.pytest_configure_node
+"""
+    pytester.makeconftest(conftest)
+    pytester.makepyfile(test_inner=XDIST_TESTS)
+    result = pytester.runpytest_subprocess("-p", "no:cacheprovider")
+    result.assert_outcomes(passed=5)
+    result.stdout.fnmatch_lines(["*3 workers *5 items*"])
+    assert len(list(pytester.path.glob("boot-gw*"))) == 1
+    assert len(list(pytester.path.glob("detect-*"))) == 1
+
+
 def test_vcan_items_get_the_xdist_group_only_in_a_worker(
     pytester: pytest.Pytester, monkeypatch: pytest.MonkeyPatch
 ) -> None:
