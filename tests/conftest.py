@@ -62,8 +62,11 @@ def pytest_cmdline_main(config: pytest.Config) -> None:
         if workerinput.get("toecan_dist") == "loadgroup":
             option.loadgroup = True
         return
-    if (not config.pluginmanager.hasplugin("xdist")
-            or getattr(option, "numprocesses", 0) is not None or option.collectonly or option.usepdb):
+    if not config.pluginmanager.hasplugin("xdist") or option.collectonly or option.usepdb:
+        return
+    if option.numprocesses is not None:  # -n N: N workers, still loadgroup (xdist's own default, load, would
+        if option.numprocesses and option.dist == "no":  # spread the vcan tests: one UML boot per worker)
+            option.dist = "loadgroup"  # this runs before xdist's own tryfirst hook (a conftest registers later)
         return
     option.numprocesses = XDIST_WORKERS
     if option.dist == "no":

@@ -797,11 +797,14 @@ pytest_configure_node = _suite.pytest_configure_node
 """
     pytester.makeconftest(conftest)
     pytester.makepyfile(test_inner=XDIST_TESTS)
-    result = pytester.runpytest_subprocess("-p", "no:cacheprovider")
-    result.assert_outcomes(passed=5)
-    result.stdout.fnmatch_lines(["*3 workers *5 items*"])
-    assert len(list(pytester.path.glob("boot-gw*"))) == 1
-    assert len(list(pytester.path.glob("detect-*"))) == 1
+    for args, workers in (((), 3), (("-n", "2"), 2)):  # -n N alone: still loadgroup
+        for old in [*pytester.path.glob("boot-*"), *pytester.path.glob("detect-*")]:
+            old.unlink()
+        result = pytester.runpytest_subprocess("-p", "no:cacheprovider", *args)
+        result.assert_outcomes(passed=5)
+        result.stdout.fnmatch_lines([f"*{workers} workers *5 items*"])
+        assert len(list(pytester.path.glob("boot-gw*"))) == 1, args
+        assert len(list(pytester.path.glob("detect-*"))) == 1, args
 
 
 def test_vcan_items_get_the_xdist_group_only_in_a_worker(
