@@ -783,8 +783,8 @@ def test_under_xdist_no_vcan_fails_the_vcan_tests_with_the_story(
 def test_the_suites_own_xdist_defaults_keep_the_vcan_group_on_one_worker(
     pytester: pytest.Pytester, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """No -n given: tests/conftest.py's defaults (-n 3, loadgroup, passed on to the workers, which parse the
-    command line again without them) still give one boot in one worker."""
+    """-n N without --dist: tests/conftest.py makes it loadgroup and passes that on to the workers (which parse
+    the command line again without it): one boot in one worker."""
     _not_in_a_worker(monkeypatch)
     suite = Path(__file__).resolve().parent / "conftest.py"
     conftest = XDIST_CONFTEST + f"""
@@ -797,7 +797,7 @@ pytest_configure_node = _suite.pytest_configure_node
 """
     pytester.makeconftest(conftest)
     pytester.makepyfile(test_inner=XDIST_TESTS)
-    for args, workers in (((), 3), (("-n", "2"), 2)):  # -n N alone: still loadgroup
+    for args, workers in ((("-n", "3"), 3), (("-n", "2"), 2)):  # -n N alone: still loadgroup
         for old in [*pytester.path.glob("boot-*"), *pytester.path.glob("detect-*")]:
             old.unlink()
         result = pytester.runpytest_subprocess("-p", "no:cacheprovider", *args)
