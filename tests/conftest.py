@@ -48,9 +48,9 @@ def demo_run() -> DemoRun:
 # Set here rather than in pyproject's addopts so that `-p no:xdist` (or a plain pytest without it) still
 # runs the suite as one process; `-n N` / `-n 0` on the command line choose for themselves. --dist loadgroup
 # keeps each xdist_group on one worker (the vcan tests: one User-Mode Linux boot; see below for the rest).
-#: 0: off by default for now (the 3-worker runs were not green: timing-sensitive end-to-end tests failed
-#: under the parallel load); `pytest -n 3` opts in (loadgroup follows). Set 3 to make it the default.
-XDIST_WORKERS = 0
+#: 3 workers by default (9½ min against 19½ in one process on the loaded 2-core machine; -n 2 took 12½);
+#: `-n 0` or `-p no:xdist` runs the suite in one process.
+XDIST_WORKERS = 3
 
 
 @pytest.hookimpl(tryfirst=True)
