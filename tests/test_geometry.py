@@ -105,3 +105,21 @@ def test_angle_between_small() -> None:
     u = np.array([1.0, 0.0, 0.0])
     v = np.array([np.cos(np.deg2rad(1e-6)), np.sin(np.deg2rad(1e-6)), 0.0])
     assert angle_between_deg(u, v) == pytest.approx(1e-6, rel=1e-6)
+
+
+def test_the_so3_tools_of_the_axis_fits_agree_with_each_other() -> None:
+    from toecan.geometry import right_jacobian, skew, so3_exp, so3_log, tangent_basis
+
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        w = rng.normal(size=3) * 0.8
+        R = so3_exp(w)
+        assert np.allclose(R @ R.T, np.eye(3), atol=1e-12) and np.allclose(so3_log(R), w, atol=1e-9)
+        v = rng.normal(size=3)
+        assert np.allclose(skew(w) @ v, np.cross(w, v))
+        d = rng.normal(size=3) * 1e-6  # Exp(w + d) ≈ Exp(w)·Exp(J_r(w)·d) to first order
+        assert np.allclose(so3_exp(w + d), R @ so3_exp(right_jacobian(w) @ d), atol=1e-11)
+        k = w / np.linalg.norm(w)
+        B = tangent_basis(k)
+        assert np.allclose(B @ B.T, np.eye(2), atol=1e-12) and np.allclose(B @ k, 0.0, atol=1e-12)
+        assert np.allclose(np.cross(k, B[0]), B[1])

@@ -34,7 +34,18 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .errors import ToecanError
-from .geometry import angle_between_deg, axis_angle, euler_to_matrix, rotation_about, wrap_deg
+from .geometry import (
+    angle_between_deg,
+    axis_angle,
+    euler_to_matrix,
+    right_jacobian,
+    rotation_about,
+    skew,
+    so3_exp,
+    so3_log,
+    tangent_basis,
+    wrap_deg,
+)
 
 __all__ = [
     "CalibrationError",
@@ -266,40 +277,9 @@ class ZAxisEstimate:
     arw_deg_per_rt_h: float = 0.0
 
 
-def _skew(v: Array) -> Array:
-    x, y, z = v
-    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
 
 
-def _exp(w: NDArray[np.floating]) -> Array:
-    """Rotation matrix of the rotation vector w (radians)."""
-    angle = float(np.linalg.norm(w))
-    if angle < 1e-300:
-        return np.eye(3)
-    return rotation_about(w / angle, angle, degrees=False)
 
-
-def _log(R: Array) -> Array:
-    """Rotation vectors (radians) of rotation matrices (..., 3, 3)."""
-    axis, angle = axis_angle(R, degrees=False)
-    return axis * np.asarray(angle)[..., None]
-
-
-def _right_jacobian(theta: Array) -> Array:
-    """J_r of SO(3): Exp(θ + δ) ≈ Exp(θ)·Exp(J_r(θ)·δ)."""
-    t = float(np.linalg.norm(theta))
-    K = _skew(theta)
-    if t < 1e-6:
-        return np.eye(3) - 0.5 * K + (K @ K) / 6.0
-    return np.eye(3) - (1.0 - np.cos(t)) / t**2 * K + (t - np.sin(t)) / t**3 * (K @ K)
-
-
-def _tangent_basis(k: Array) -> Array:
-    helper = np.array([1.0, 0.0, 0.0]) if abs(k[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    b1 = helper - (helper @ k) * k
-    b1 /= np.linalg.norm(b1)
-    b2 = np.cross(k, b1)
-    return np.stack([b1, b2])
 
 
 def _turn_about(Q: Array, k: Array) -> Array:
@@ -329,8 +309,8 @@ def _model_residuals(Rs: Array, A: Array, k: Array, psi: Array, drift: Array | N
     P = rotation_about(k, psi, degrees=False)
     model = A @ P
     if drift is not None:
-        model = model @ np.stack([_exp(np.swapaxes(P, -1, -2)[i] @ drift[i]) for i in range(len(P))])
-    return _log(np.swapaxes(model, -1, -2) @ Rs)
+        model = model @ np.stack([so3_exp(np.swapaxes(P, -1, -2)[i] @ drift[i]) for i in range(len(P))])
+    return so3_log(np.swapaxes(model, -1, -2) @ Rs)
 
 
 def _pose_windows(value: ArrayLike, n: int) -> Array:
@@ -359,7 +339,7 @@ def _turn_mean(k: Array, a: float, b: float) -> Array:
     if abs(d) < 1e-9:
         return rotation_about(k, a, degrees=False)
     kk = np.outer(k, k)
-    return kk + ((np.sin(b) - np.sin(a)) * (np.eye(3) - kk) + (np.cos(a) - np.cos(b)) * _skew(k)) / d
+    return kk + ((np.sin(b) - np.sin(a)) * (np.eye(3) - kk) + (np.cos(a) - np.cos(b)) * skew(k)) / d
 
 
 def _headings(psi: Array, planned_rad: Array | None) -> Array:
@@ -421,7 +401,7 @@ def _jacobian(k: Array, psi: Array, basis: Array, maps: Array | None = None) -> 
     for i in range(n):
         rows = slice(3 * i, 3 * i + 3)
         J[rows, 0:3] = P[i].T
-        J[rows, 3:5] = psi[i] * _right_jacobian(psi[i] * k) @ B
+        J[rows, 3:5] = psi[i] * right_jacobian(psi[i] * k) @ B
         if i > 0:
             J[rows, 4 + i] = k
         if maps is not None:
@@ -469,7 +449,7 @@ def _gyro_matrix_sensitivity(k: Array, psi: Array, basis: Array, J: Array, white
     shifts the turn. The pose's residual moves by Pᵢᵀ·W(ψᵢ)·u, and the fit's least-squares solution
     maps that onto k (``whiten``: the fit's L⁻¹, for a weighted fit).
     """
-    K = _skew(k)
+    K = skew(k)
     kk = np.outer(k, k)
     rows = []
     for p_i in psi:
@@ -649,7 +629,7 @@ def estimate_z_axis(
     A = Rs[0].copy()
     psi = _turn_about(np.swapaxes(Rs[0], -1, -2) @ Rs, k)
     psi[0] = 0.0
-    basis = _tangent_basis(k)
+    basis = tangent_basis(k)
     b = np.zeros(3)  # gyro bias, rad/s in G, ⊥ k
 
     def maps_now() -> Array | None:
@@ -665,20 +645,20 @@ def estimate_z_axis(
         J = _jacobian(k, psi, basis, D)
         Li = whitener(A, rotation_about(k, psi, degrees=False))
         step, *_ = np.linalg.lstsq(Li @ J, Li @ r, rcond=None)
-        A = A @ _exp(step[0:3])
+        A = A @ so3_exp(step[0:3])
         k = k + basis.T @ step[3:5]
         k /= np.linalg.norm(k)
         psi[1:] += step[5:n + 4]
         if drift:
             b = b + basis.T @ step[n + 4:]
             b -= (b @ k) * k
-        basis = _tangent_basis(k)
+        basis = tangent_basis(k)
         if float(np.max(np.abs(step))) < 1e-13:
             break
     if k[2] < 0.0:  # the fit never flips k, but keep the documented sign regardless
         k = -k
         psi = -psi
-        basis = _tangent_basis(k)
+        basis = tangent_basis(k)
     tilt = float(angle_between_deg(k, [0.0, 0.0, 1.0]))
     if tilt > MAX_GYRO_TILT_DEG:
         raise CalibrationError(
@@ -953,7 +933,7 @@ def fit_gravity_reference(
     Rs = euler_to_matrix(p[:, 0], p[:, 1], p[:, 2])
     normal = np.mean(Rs @ kv, axis=0)  # the platform normal in G0
     normal /= np.linalg.norm(normal)
-    B = _tangent_basis(normal).T  # (3, 2): v = B·w
+    B = tangent_basis(normal).T  # (3, 2): v = B·w
     rows = np.zeros((3 * n, 5))
     for i in range(n):
         rows[3 * i:3 * i + 3, 0:3] = np.eye(3)

@@ -29,6 +29,11 @@ __all__ = [
     "axis_angle",
     "angle_between_deg",
     "unit",
+    "skew",
+    "so3_exp",
+    "so3_log",
+    "right_jacobian",
+    "tangent_basis",
 ]
 
 Array = NDArray[np.float64]
@@ -185,3 +190,43 @@ def angle_between_deg(u: ArrayLike, v: ArrayLike) -> Array:
     cross = np.linalg.norm(np.cross(u, v), axis=-1)
     dot = np.sum(u * v, axis=-1)
     return np.rad2deg(np.arctan2(cross, dot))
+
+
+# -- SO(3) tools of the axis fits (calibration.estimate_z_axis, steering.steering_axis) -------------------
+
+
+def skew(v: Array) -> Array:
+    """[v]×: the matrix of the cross product v × ·."""
+    x, y, z = v
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+
+
+def so3_exp(w: NDArray[np.floating]) -> Array:
+    """Rotation matrix of the rotation vector w (radians)."""
+    angle = float(np.linalg.norm(w))
+    if angle < 1e-300:
+        return np.eye(3)
+    return rotation_about(w / angle, angle, degrees=False)
+
+
+def so3_log(R: Array) -> Array:
+    """Rotation vectors (radians) of rotation matrices (..., 3, 3)."""
+    axis, angle = axis_angle(R, degrees=False)
+    return axis * np.asarray(angle)[..., None]
+
+
+def right_jacobian(theta: Array) -> Array:
+    """J_r of SO(3): Exp(θ + δ) ≈ Exp(θ)·Exp(J_r(θ)·δ)."""
+    t = float(np.linalg.norm(theta))
+    K = skew(theta)
+    if t < 1e-6:
+        return np.eye(3) - 0.5 * K + (K @ K) / 6.0
+    return np.eye(3) - (1.0 - np.cos(t)) / t**2 * K + (t - np.sin(t)) / t**3 * (K @ K)
+
+
+def tangent_basis(k: Array) -> Array:
+    """Two unit vectors that span the plane ⊥ the unit vector k (rows), b2 = k × b1."""
+    helper = np.array([1.0, 0.0, 0.0]) if abs(k[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    b1 = helper - (helper @ k) * k
+    b1 /= np.linalg.norm(b1)
+    return np.stack([b1, np.cross(k, b1)])

@@ -111,7 +111,19 @@ from numpy.typing import ArrayLike, NDArray
 
 from .calibration import SensorFrame
 from .errors import ToecanError
-from .geometry import T_phi, T_psi, T_theta, axis_angle, euler_to_matrix, rotation_about, wrap_deg
+from .geometry import (
+    T_phi,
+    T_psi,
+    T_theta,
+    euler_to_matrix,
+    right_jacobian,
+    rotation_about,
+    skew,
+    so3_exp,
+    so3_log,
+    tangent_basis,
+    wrap_deg,
+)
 
 __all__ = [
     "SteeringError",
@@ -327,36 +339,9 @@ class ToeOutOnTurns:
 # ------------------------------------------------------------------ the fit
 
 
-def _skew(v: Array) -> Array:
-    x, y, z = v
-    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
 
 
-def _log(R: Array) -> Array:
-    axis, angle = axis_angle(R, degrees=False)
-    return axis * np.asarray(angle)[..., None]
 
-
-def _exp(w: NDArray[np.floating]) -> Array:
-    angle = float(np.linalg.norm(w))
-    if angle < 1e-300:
-        return np.eye(3)
-    return rotation_about(w / angle, angle, degrees=False)
-
-
-def _right_jacobian(theta: Array) -> Array:
-    t = float(np.linalg.norm(theta))
-    K = _skew(theta)
-    if t < 1e-6:
-        return np.eye(3) - 0.5 * K + (K @ K) / 6.0
-    return np.eye(3) - (1.0 - np.cos(t)) / t**2 * K + (t - np.sin(t)) / t**3 * (K @ K)
-
-
-def _tangent_basis(k: Array) -> Array:
-    helper = np.array([1.0, 0.0, 0.0]) if abs(k[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    b1 = helper - (helper @ k) * k
-    b1 /= np.linalg.norm(b1)
-    return np.stack([b1, np.cross(k, b1)])
 
 
 def _fit_axis(Rs: Array, W: Array, iterations: int = 30) -> tuple[Array, Array, Array, Array, Array]:
@@ -385,7 +370,7 @@ def _fit_axis(Rs: Array, W: Array, iterations: int = 30) -> tuple[Array, Array, 
 
     def residuals(A: Array, k: Array, psi: Array) -> Array:
         P = rotation_about(k, psi, degrees=False)
-        return _log(np.swapaxes(A @ P, -1, -2) @ Rs)
+        return so3_log(np.swapaxes(A @ P, -1, -2) @ Rs)
 
     def jacobian(k: Array, psi: Array, basis: Array) -> Array:
         P = rotation_about(k, psi, degrees=False)
@@ -393,7 +378,7 @@ def _fit_axis(Rs: Array, W: Array, iterations: int = 30) -> tuple[Array, Array, 
         for m in range(n):
             rows = slice(3 * m, 3 * m + 3)
             J[rows, 0:3] = P[m].T
-            J[rows, 3:5] = psi[m] * _right_jacobian(psi[m] * k) @ basis.T
+            J[rows, 3:5] = psi[m] * right_jacobian(psi[m] * k) @ basis.T
             if m > 0:
                 J[rows, 4 + m] = k
         return J
@@ -402,23 +387,23 @@ def _fit_axis(Rs: Array, W: Array, iterations: int = 30) -> tuple[Array, Array, 
         xs = x.reshape(n, 3, -1)
         return np.einsum("nji,njp->nip", L, xs).reshape(x.shape)
 
-    basis = _tangent_basis(k)
+    basis = tangent_basis(k)
     for _ in range(iterations):
         r = residuals(A, k, psi).reshape(-1)
         J = jacobian(k, psi, basis)
         step, *_ = np.linalg.lstsq(whiten(J), whiten(r), rcond=None)
-        A = A @ _exp(step[0:3])
+        A = A @ so3_exp(step[0:3])
         k = k + basis.T @ step[3:5]
         k /= np.linalg.norm(k)
         psi[1:] += step[5:]
-        basis = _tangent_basis(k)
+        basis = tangent_basis(k)
         if float(np.max(np.abs(step))) < 1e-14:
             break
     res = residuals(A, k, psi)
     Jw = whiten(jacobian(k, psi, basis))
     N_inv = np.linalg.pinv(Jw.T @ Jw)
     # a = A·k; A → A·Exp(δa), k → k + Bᵀ·δk: δ(a) = A·(−[k]×·δa + Bᵀ·δk)
-    G = A @ np.hstack([-_skew(k), basis.T])
+    G = A @ np.hstack([-skew(k), basis.T])
     cov_a = G @ N_inv[0:5, 0:5] @ G.T
     # a pose perturbation ε moves the residual by +ε, so the step by pinv(Jw)·whiten(ε)
     P_w = (N_inv @ Jw.T)[0:5]  # (5, 3n) on whitened residuals
@@ -471,7 +456,7 @@ def _assemble(method: str, E: Array, up_G: Array, frame: SensorFrame, runway: Ar
     up_G0 = np.mean(E @ up_unit[:, :, None], axis=0)[:, 0]
     R_G0V = thrust_frame(up_G0, runway, thrust_deg)
     if frame_tilt_rad is not None:  # a perturbed V (for the vertical's and the heading's σ)
-        R_G0V = R_G0V @ _exp(frame_tilt_rad)
+        R_G0V = R_G0V @ so3_exp(frame_tilt_rad)
     R_VG0 = R_G0V.T
     R_GS = frame.R_GS
     if method == "direct":
@@ -608,7 +593,7 @@ def steering_axis(
     def add(Rs_p: Array, sigma: float) -> None:
         """Add the variance of a source that turns the assembled poses into ``Rs_p`` per ``1/sigma`` of it."""
         nonlocal var
-        d = np.degrees(sol.gain @ _log(np.swapaxes(sol.Rs, -1, -2) @ Rs_p).reshape(-1)) * sigma
+        d = np.degrees(sol.gain @ so3_log(np.swapaxes(sol.Rs, -1, -2) @ Rs_p).reshape(-1)) * sigma
         var = var + np.outer(d, d)
 
     eps = 1e-4  # rad: small against the angles, large against round-off
@@ -635,19 +620,19 @@ def steering_axis(
         for axis in range(3):
             w = np.zeros(3)
             w[axis] = rate
-            E_p = np.stack([E[m] @ _exp(w * dt[m]) for m in range(n)])
+            E_p = np.stack([E[m] @ so3_exp(w * dt[m]) for m in range(n)])
             add(assemble(E_=E_p), b_sig / rate)
     # the gyro's matrix M: a turn ψ about k reads as Exp(ψ·(I + M)·k) from pose 0
     g_sc, g_cr = 1e-6 * figures["gyro_scale_ppm"], 1e-6 * figures["gyro_cross_axis_ppm"]
     a_sc, a_cr = 1e-6 * figures["accel_scale_ppm"], 1e-6 * figures["accel_cross_axis_ppm"]
-    rel = [_log(E[0].T @ E[m]) for m in range(n)]
+    rel = [so3_log(E[0].T @ E[m]) for m in range(n)]
     for row in range(3):
         for col in range(3):
             M = np.zeros((3, 3))
             M[row, col] = eps
             sg = g_sc if row == col else g_cr
             if sg > 0.0:
-                E_p = np.stack([E[0] @ _exp((np.eye(3) + M) @ rel[m]) for m in range(n)])
+                E_p = np.stack([E[0] @ so3_exp((np.eye(3) + M) @ rel[m]) for m in range(n)])
                 add(assemble(E_=E_p), sg / eps)
             sa = a_sc if row == col else a_cr
             if sa > 0.0:
