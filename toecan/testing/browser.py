@@ -80,6 +80,47 @@ def _tail(text: str, n: int = 15) -> str:
     return "\n".join(text.rstrip().splitlines()[-n:])
 
 
+def _apt_install(package: str, what: str, purpose: str, tried: list[str], log: Callable[[str], None],
+                 allow_install: bool, *, update_first: bool) -> bool:
+    """Install Debian's ``package`` with apt-get where allowed and possible; False where it was not tried.
+
+    Each attempt and each reason not to try goes into ``tried`` (the error the caller raises says them).
+    ``update_first``: refresh the package lists before installing (the browser's first install); else only
+    when the install fails (the lists may be missing or old).
+    """
+    if not allow_install or os.environ.get(ENV_NO_INSTALL) == "1":
+        tried.append(f"installing: disabled ({ENV_NO_INSTALL}=1)")
+        return False
+    if hasattr(os, "geteuid") and os.geteuid() != 0:
+        tried.append(f"installing {package} with apt-get: needs root, and this is not root")
+        return False
+    if not shutil.which("apt-get"):
+        tried.append("installing: apt-get not found (not a Debian/Ubuntu system)")
+        return False
+    log(f"toecan: no {what} on PATH; installing the Debian package {package} with apt-get for {purpose}")
+    lock = ["-o", "DPkg::Lock::Timeout=300"]
+    install = ["apt-get", *lock, "install", "-y", "--no-install-recommends", package]
+
+    def update() -> int:
+        rc, out = _run(["apt-get", *lock, "update"], 600)
+        tried.append(f"apt-get update: exit {rc}" + (f"\n{_tail(out)}" if rc else ""))
+        return rc
+
+    if update_first:
+        if update() != 0:
+            return True
+        rc, out = _run(install, 1200)
+    else:
+        rc, out = _run(install, 1200)
+        if rc != 0:
+            update()
+            rc, out = _run(install, 1200)
+    tried.append(f"apt-get install -y {package}: exit {rc}" + (f"\n{_tail(out)}" if rc else ""))
+    if rc == 0:
+        log(f"toecan: installed {package}")
+    return True
+
+
 def chromium(log: Callable[[str], None] = _stderr_log, allow_install: bool = True) -> Chromium:
     """The headless Chromium to use, installed with apt-get first if missing and allowed (once per process)."""
     global _found
@@ -93,24 +134,8 @@ def chromium(log: Callable[[str], None] = _stderr_log, allow_install: bool = Tru
                 tried.append(f"{ENV_CHROMIUM}={os.environ[ENV_CHROMIUM]}: not an executable file")
             else:
                 tried.append(f"none of {', '.join(CHROMIUM_NAMES)} on PATH")
-            if not allow_install or os.environ.get(ENV_NO_INSTALL) == "1":
-                tried.append(f"installing: disabled ({ENV_NO_INSTALL}=1)")
-            elif hasattr(os, "geteuid") and os.geteuid() != 0:
-                tried.append(f"installing {CHROMIUM_PACKAGE} with apt-get: needs root, and this is not root")
-            elif not shutil.which("apt-get"):
-                tried.append("installing: apt-get not found (not a Debian/Ubuntu system)")
-            else:
-                log(f"toecan: no Chromium on PATH; installing the Debian package {CHROMIUM_PACKAGE} with apt-get "
-                    "for the HTML report's browser test")
-                lock = ["-o", "DPkg::Lock::Timeout=300"]
-                rc, out = _run(["apt-get", *lock, "update"], 600)
-                tried.append(f"apt-get update: exit {rc}" + (f"\n{_tail(out)}" if rc else ""))
-                if rc == 0:
-                    rc, out = _run(["apt-get", *lock, "install", "-y", "--no-install-recommends", CHROMIUM_PACKAGE],
-                                   1200)
-                    tried.append(f"apt-get install -y {CHROMIUM_PACKAGE}: exit {rc}" + (f"\n{_tail(out)}" if rc else ""))
-                    if rc == 0:
-                        log(f"toecan: installed {CHROMIUM_PACKAGE}")
+            if _apt_install(CHROMIUM_PACKAGE, "Chromium", "the HTML report's browser test", tried, log,
+                            allow_install, update_first=True):
                 path = _find()
         if path is None:
             raise BrowserUnavailable("no headless Chromium for the HTML report test:\n  " + "\n  ".join(tried)
@@ -183,23 +208,8 @@ def chromedriver(log: Callable[[str], None] = _stderr_log, allow_install: bool =
         if path is None:
             tried.append(f"none of {', '.join(DRIVER_NAMES)} on PATH" if not os.environ.get(ENV_DRIVER)
                          else f"{ENV_DRIVER}={os.environ[ENV_DRIVER]}: not an executable file")
-            if not allow_install or os.environ.get(ENV_NO_INSTALL) == "1":
-                tried.append(f"installing: disabled ({ENV_NO_INSTALL}=1)")
-            elif hasattr(os, "geteuid") and os.geteuid() != 0:
-                tried.append(f"installing {DRIVER_PACKAGE} with apt-get: needs root, and this is not root")
-            elif not shutil.which("apt-get"):
-                tried.append("installing: apt-get not found (not a Debian/Ubuntu system)")
-            else:
-                log(f"toecan: no chromedriver on PATH; installing the Debian package {DRIVER_PACKAGE} with apt-get "
-                    "for the live page's browser tests")
-                lock = ["-o", "DPkg::Lock::Timeout=300"]
-                rc, out = _run(["apt-get", *lock, "install", "-y", "--no-install-recommends", DRIVER_PACKAGE], 1200)
-                if rc != 0:  # the package lists may be missing or old
-                    rc, out = _run(["apt-get", *lock, "update"], 600)
-                    tried.append(f"apt-get update: exit {rc}" + (f"\n{_tail(out)}" if rc else ""))
-                    rc, out = _run(["apt-get", *lock, "install", "-y", "--no-install-recommends", DRIVER_PACKAGE],
-                                   1200)
-                tried.append(f"apt-get install -y {DRIVER_PACKAGE}: exit {rc}" + (f"\n{_tail(out)}" if rc else ""))
+            if _apt_install(DRIVER_PACKAGE, "chromedriver", "the live page's browser tests", tried, log,
+                            allow_install, update_first=False):
                 path = _find_driver()
         if path is None:
             raise BrowserUnavailable("no chromedriver for the live page's browser tests:\n  " + "\n  ".join(tried)
