@@ -804,7 +804,7 @@ class MasterDevice:
             s = self._set
             if index == MasterObject.RESULT_COUNTER:
                 return s.counter
-            if index in (MasterObject.VALIDITY, MasterObject.STEERING_VALIDITY):
+            if index == MasterObject.VALIDITY:
                 return s.raw[(index, 0)]
             return s.raw[(index, sub)] if sub else None
         if index == MasterObject.PROCEDURE:
