@@ -177,25 +177,17 @@ def run(args: argparse.Namespace) -> int:
             code = _fail(f"the procedure failed: {exc}", EXIT_FAILURE)
             if web is not None:
                 web.fail(f"the procedure failed: {exc}")
-                _linger(web, args, linger)
+                linger(web, args, "demo")
             return code
         status.clear()
         code = _print(args, result, out)
         if web is not None:
             web.finish(result.report)
-            _linger(web, args, linger)
+            linger(web, args, "demo")
         return code
     finally:
         if web is not None:
             web.close()
-
-
-def _linger(web: Any, args: argparse.Namespace, linger: Any) -> None:
-    try:
-        with stop_on_signals():
-            linger(web, args, "demo")
-    except (KeyboardInterrupt, Interrupted):
-        pass
 
 
 def _print(args: argparse.Namespace, result: Any, out: PipeGuard) -> int:

@@ -72,6 +72,7 @@ from toecan.cli.common import (
     parse_node_ids,
     stop_on_signals,
 )
+from toecan.cli.webargs import linger
 
 __all__ = ["register", "run"]
 
@@ -376,13 +377,7 @@ def run(args: argparse.Namespace) -> int:
         status = _report(args, run_, out, jsonl, emit_json)
         if web is not None:
             web.finish(run_.report)
-            try:
-                with stop_on_signals():
-                    from toecan.cli.webargs import linger
-
-                    linger(web, args, "master")
-            except (KeyboardInterrupt, Interrupted):
-                pass
+            linger(web, args, "master")
         return status
     finally:
         if web is not None:
@@ -394,13 +389,7 @@ def _fail_web(web: Any, args: argparse.Namespace, message: str) -> int:
     status = _fail(message, EXIT_FAILURE)
     if web is not None:
         web.fail(message)
-        try:
-            with stop_on_signals():
-                from toecan.cli.webargs import linger
-
-                linger(web, args, "master")
-        except (KeyboardInterrupt, Interrupted):
-            pass
+        linger(web, args, "master")
     return status
 
 

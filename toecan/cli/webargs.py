@@ -12,7 +12,7 @@ import argparse
 import sys
 from typing import Any
 
-from toecan.cli.common import UsageError, check_number
+from toecan.cli.common import Interrupted, UsageError, check_number, stop_on_signals
 
 __all__ = ["add_web_arguments", "check_web_arguments", "web_session_from_args", "units_from_args"]
 
@@ -69,9 +69,13 @@ def web_session_from_args(args: argparse.Namespace, spec: Any, prog: str, title:
 
 
 def linger(session: Any, args: argparse.Namespace, prog: str) -> None:
-    """After the run: keep the page up for ``--web-linger`` seconds, or until interrupted."""
+    """After the run: keep the page up for ``--web-linger`` seconds, or until interrupted (Ctrl-C, SIGTERM)."""
     if session is None:
         return
     if args.web_linger is None:
         print(f"toecan {prog}: the page stays on {session.server.url} until Ctrl-C", file=sys.stderr, flush=True)
-    session.linger(args.web_linger)
+    try:
+        with stop_on_signals():
+            session.linger(args.web_linger)
+    except (KeyboardInterrupt, Interrupted):
+        pass
