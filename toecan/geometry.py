@@ -7,10 +7,13 @@ the matrix whose columns are G's axes written in G0.
 
 Everything here is vectorised: an Euler array of shape (..., 3) gives matrices
 of shape (..., 3, 3) and back. Angles are degrees unless ``degrees=False``.
-No CAN, no I/O.
+The one exception is ``relative_euler_deg``: one Euler set in plain floats,
+for code that handles a sample at a time at the IMU rate. No CAN, no I/O.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -21,6 +24,7 @@ __all__ = [
     "T_phi",
     "euler_to_matrix",
     "matrix_to_euler",
+    "relative_euler_deg",
     "wrap_deg",
     "circular_mean_deg",
     "mean_rotation",
@@ -95,6 +99,36 @@ def matrix_to_euler(R: ArrayLike, degrees: bool = True) -> Array:
     roll = np.where(locked, 0.0, np.arctan2(r21, r22))
     out = np.stack([yaw, pitch, roll], axis=-1)
     return np.rad2deg(out) if degrees else out
+
+
+def relative_euler_deg(G0: Array | None, yaw: float, pitch: float, roll: float) -> tuple[float, float, float]:
+    """``matrix_to_euler(G0.T @ euler_to_matrix(yaw, pitch, roll))`` of one Euler set (deg), in plain floats.
+
+    Eq. (1) both ways for a single sample: numpy's cost per call (a few µs
+    each, a dozen calls) is what a node handling one sample per SYNC pays,
+    while the arithmetic is 40 multiplications. ``G0`` None: the set itself.
+    """
+    if G0 is None:
+        return yaw, pitch, roll
+    p, t, f = math.radians(yaw), math.radians(pitch), math.radians(roll)
+    cp, sp, ct, st, cf, sf = math.cos(p), math.sin(p), math.cos(t), math.sin(t), math.cos(f), math.sin(f)
+    # the columns of R = Tψ·Tθ·Tφ that matrix_to_euler reads
+    r0 = (cp * ct, sp * ct, -st)
+    r1 = (cp * st * sf - sp * cf, sp * st * sf + cp * cf, ct * sf)
+    r2 = (cp * st * cf + sp * sf, sp * st * cf - cp * sf, ct * cf)
+    (g00, g01, g02), (g10, g11, g12), (g20, g21, g22) = G0.tolist()  # rows of G0: the columns of G0ᵀ
+    m00 = g00 * r0[0] + g10 * r0[1] + g20 * r0[2]
+    m10 = g01 * r0[0] + g11 * r0[1] + g21 * r0[2]
+    m20 = g02 * r0[0] + g12 * r0[1] + g22 * r0[2]
+    cos_pitch = math.hypot(m00, m10)
+    pitch_out = math.degrees(math.atan2(-m20, cos_pitch))
+    if cos_pitch < 1e-12:  # gimbal lock: as matrix_to_euler, roll 0
+        m01 = g00 * r1[0] + g10 * r1[1] + g20 * r1[2]
+        m11 = g01 * r1[0] + g11 * r1[1] + g21 * r1[2]
+        return math.degrees(math.atan2(-m01, m11)), pitch_out, 0.0
+    m21 = g02 * r1[0] + g12 * r1[1] + g22 * r1[2]
+    m22 = g02 * r2[0] + g12 * r2[1] + g22 * r2[2]
+    return math.degrees(math.atan2(m10, m00)), pitch_out, math.degrees(math.atan2(m21, m22))
 
 
 def wrap_deg(angle: ArrayLike) -> Array:

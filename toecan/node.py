@@ -121,11 +121,12 @@ from __future__ import annotations
 import datetime
 import logging
 import math
+import operator
 import struct
 import threading
 import time
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Protocol, Sequence, runtime_checkable
 
@@ -138,7 +139,7 @@ from numpy.typing import NDArray
 from toecan import storerestore
 from toecan.commparams import check_sync_cob_id, check_tpdo_cob_id, count_sync
 from toecan.emcy import EmcyProducer
-from toecan.geometry import euler_to_matrix, matrix_to_euler, mean_euler, mean_rotation, wrap_deg
+from toecan.geometry import euler_to_matrix, matrix_to_euler, mean_euler, mean_rotation, relative_euler_deg, wrap_deg
 from toecan.heartbeat import HeartbeatProducer
 from toecan.nmt import SDO_STATES, NmtSlave
 from toecan.nvm import NodeNvm, NvmError, NvmLoad, NvmStatus
@@ -179,6 +180,7 @@ from toecan.sdoserver import SdoServer, decode_number, od_entry
 
 __all__ = [
     "Samples",
+    "SampleRow",
     "SampleSource",
     "Pose",
     "ImuFaultReason",
@@ -235,9 +237,19 @@ class Samples(Protocol):
     def fault(self) -> Any: ...  # (n,) bool: the IMU flags the sample as bad
 
 
+#: One sample in plain floats: (t_s, yaw, pitch, roll, ax, ay, az, fault), units as in ``Samples``.
+SampleRow = tuple[float, float, float, float, float, float, float, bool]
+
+
 @runtime_checkable
 class SampleSource(Protocol):
-    """What feeds a node: the IMU simulator or a hardware driver."""
+    """What feeds a node: the IMU simulator or a hardware driver.
+
+    A source may also offer ``read_rows_until(t_s) -> list[SampleRow]``, the
+    same samples as plain rows; the node then uses it. At the SYNC rate a
+    read is mostly one sample, and numpy's cost per call on a (1, 3) array
+    was most of what the node spent per SYNC.
+    """
 
     rate_hz: float
 
@@ -281,29 +293,44 @@ class _Condition:
     info: int  # manufacturer byte 0
 
 
+_EULER_INDEX, _ACCEL_INDEX, _COUNTER_INDEX = int(SensorObject.EULER), int(SensorObject.ACCEL), int(SensorObject.COUNTER)
+_STATUS_INDEX = int(SensorObject.STATUS)
+#: The process image as ``_answer_sync`` hands it to a TPDO: (yaw, pitch, roll, ax, ay, az, counter, status).
+_LIVE_SLOTS = {(_EULER_INDEX, 1): 0, (_EULER_INDEX, 2): 1, (_EULER_INDEX, 3): 2,
+               (_ACCEL_INDEX, 1): 3, (_ACCEL_INDEX, 2): 4, (_ACCEL_INDEX, 3): 5,
+               (_COUNTER_INDEX, 0): 6, (_STATUS_INDEX, 0): 7}
+
+
 @dataclass
 class _Tpdo:
+    """A TPDO as its communication and mapping parameters define it (rebuilt when one of them changes)."""
+
     number: int  # 1, 2
     cob_raw: int  # 0x1800+n-1 sub1 as written (bits 31/30 included)
     transmission_type: int
     mapping: list[objectdictionary.ODVariable]
     sync_count: int = 0
+    hooked: frozenset[int] = frozenset()  # object indices served by hooks (their values are not the process image's)
     pack: struct.Struct | None = None  # all mapped values at once (None: a type struct cannot pack)
+    # Where every mapped value sits in the process image tuple (``_LIVE_SLOTS``), when all of them do
+    # and struct packs them: the payload is then one itemgetter and one pack per SYNC.
+    live: Callable[[tuple[int, ...]], tuple[int, ...]] | None = None
+    needs_status: bool = False
+    valid: bool = field(init=False)
+    cob_id: int = field(init=False)
 
     def __post_init__(self) -> None:
+        self.valid = not self.cob_raw & _COB_INVALID
+        self.cob_id = self.cob_raw & 0x7FF
         types = objectdictionary.ODVariable.STRUCT_TYPES
         if self.mapping and all(v.data_type in types for v in self.mapping):
             # data_type is Optional to mypy; the all() above found each one in types
             self.pack = struct.Struct("<" + "".join(types[v.data_type].format.lstrip("<")  # type: ignore[index]
                                                     for v in self.mapping))
-
-    @property
-    def valid(self) -> bool:
-        return not self.cob_raw & _COB_INVALID
-
-    @property
-    def cob_id(self) -> int:
-        return self.cob_raw & 0x7FF
+        slots = [_LIVE_SLOTS.get((v.index, v.subindex)) for v in self.mapping if v.index not in self.hooked]
+        if self.pack is not None and len(slots) == len(self.mapping) >= 2 and None not in slots:
+            self.live = operator.itemgetter(*slots)
+        self.needs_status = any(v.index == _STATUS_INDEX for v in self.mapping)
 
 
 @dataclass
@@ -320,106 +347,77 @@ class _Capture:
 
 
 class _Window:
-    """The last ``size`` Euler sets (n, 3) in a fixed array: appending a sample costs one copy, not a list.
+    """The last ``size`` Euler sets, and (``extremes``) each angle's running maximum and minimum.
 
-    It also keeps each column's largest and smallest value and how many rows
-    hold it, in plain floats, while a sample at a time comes in (the outputs
-    are quantised to counts, so ties are the rule): ``widest()`` then costs no
-    array pass at the SYNC rate. Only when the last row holding an extreme
-    leaves (or a block comes in) are they computed from the array again.
+    The rows are a ring of plain tuples and the extremes monotonic queues of
+    (row number, value), so a sample costs a few float comparisons and
+    ``widest()`` nothing, whatever the samples do: this runs at the SYNC
+    rate, where numpy's cost per call on a (1, 3) array was the node's cost.
     """
 
-    def __init__(self, size: int) -> None:
+    def __init__(self, size: int, extremes: bool = True) -> None:
         self.size = size
-        self._buf = np.zeros((size, 3))
-        self._count = 0
-        self._next = 0
-        self._ext: tuple[list[float], list[int], list[float], list[int]] | None = None  # hi, n hi, lo, n lo
+        self._extremes = extremes
+        self.clear()
 
     def __len__(self) -> int:
-        return self._count
+        return len(self._rows)
 
     @property
     def full(self) -> bool:
-        return self._count == self.size
+        return len(self._rows) == self.size
 
     def clear(self) -> None:
-        self._count = self._next = 0
-        self._ext = None
+        self._rows: list[Sequence[float]] = []
+        self._next = 0  # where the next row goes once the ring is full
+        self._seq = 0  # rows appended since the last clear
+        # per angle: row numbers and values, the values decreasing (hi) or increasing (lo) from the front
+        self._hi: tuple[deque[tuple[int, float]], ...] = (deque(), deque(), deque())
+        self._lo: tuple[deque[tuple[int, float]], ...] = (deque(), deque(), deque())
 
     def extend(self, rows: Array) -> None:
-        n = rows.shape[0]
-        if n <= 8 and (n == 1 or self._ext is not None):  # a few samples (SYNCs answered together): one by one
-            for row in rows:
-                self._extend_one(row)
-            return
-        self._ext = None
-        if n >= self.size:
-            self._buf[:] = rows[n - self.size:]
-            self._count, self._next = self.size, 0
-            return
-        end = self._next + n
-        if end <= self.size:
-            self._buf[self._next:end] = rows
-        else:
-            k = self.size - self._next
-            self._buf[self._next:] = rows[:k]
-            self._buf[: n - k] = rows[k:]
-        self._next = end % self.size
-        self._count = min(self.size, self._count + n)
+        block = rows[-self.size:].tolist() if rows.shape[0] else []
+        for row in block:
+            self.append(row)
 
-    def _extend_one(self, row: Array) -> None:
-        i, ext = self._next, self._ext
-        if ext is not None:
-            hi, nhi, lo, nlo = ext
-            old = self._buf[i].tolist() if self._count == self.size else None
-            for k, v in enumerate(row.tolist()):
-                if old is not None:
-                    o = old[k]
-                    if o == hi[k]:
-                        nhi[k] -= 1
-                    if o == lo[k]:
-                        nlo[k] -= 1
-                if v > hi[k]:
-                    hi[k], nhi[k] = v, 1
-                elif v == hi[k]:
-                    nhi[k] += 1
-                elif not nhi[k]:
-                    ext = None  # the last row at the maximum left and the new one is below it
-                    break
-                if v < lo[k]:
-                    lo[k], nlo[k] = v, 1
-                elif v == lo[k]:
-                    nlo[k] += 1
-                elif not nlo[k]:
-                    ext = None
-                    break
-            self._ext = ext
-        self._buf[i] = row
-        self._next = (i + 1) % self.size
-        if self._count < self.size:
-            self._count += 1
+    def append(self, row: Sequence[float]) -> None:
+        """One Euler set (plain floats)."""
+        rows, seq = self._rows, self._seq
+        self._seq = seq + 1
+        if len(rows) < self.size:
+            rows.append(row)
+        else:
+            rows[self._next] = row
+            self._next = (self._next + 1) % self.size
+        if not self._extremes:
+            return
+        gone = seq - self.size  # the row that left the window now (if any)
+        for k in (0, 1, 2):
+            v = row[k]
+            hi, lo = self._hi[k], self._lo[k]
+            while hi and hi[-1][1] <= v:
+                hi.pop()
+            hi.append((seq, v))
+            if hi[0][0] <= gone:
+                hi.popleft()
+            while lo and lo[-1][1] >= v:
+                lo.pop()
+            lo.append((seq, v))
+            if lo[0][0] <= gone:
+                lo.popleft()
 
     def widest(self) -> float:
-        """The largest raw peak-to-peak spread of a column (0 when empty); no seam handling (see ``_within``)."""
-        ext = self._ext
-        if ext is None:
-            if not self._count:
-                return 0.0
-            a = self.array()
-            hi, lo = a.max(axis=0), a.min(axis=0)
-            ext = (hi.tolist(), (a == hi).sum(axis=0).tolist(), lo.tolist(), (a == lo).sum(axis=0).tolist())
-            self._ext = ext
-        hi, _, lo, _ = ext
-        return max(hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2])
+        """The largest raw peak-to-peak spread of an angle (0 when empty); no seam handling (see ``_within``)."""
+        if not self._rows:
+            return 0.0
+        hi, lo = self._hi, self._lo
+        return max(hi[0][0][1] - lo[0][0][1], hi[1][0][1] - lo[1][0][1], hi[2][0][1] - lo[2][0][1])
 
     def array(self) -> Array:
-        """The rows held, in no particular order (what the window is used for does not depend on it)."""
-        return self._buf if self.full else self._buf[: self._count]
+        """The rows held (n, 3), in no particular order (what the window is used for does not depend on it)."""
+        return np.array(self._rows, dtype=float).reshape(-1, 3)
 
 
-_EULER_INDEX, _ACCEL_INDEX, _COUNTER_INDEX = int(SensorObject.EULER), int(SensorObject.ACCEL), int(SensorObject.COUNTER)
-_STATUS_INDEX = int(SensorObject.STATUS)
 # the status bits as plain ints: IntFlag arithmetic costs microseconds per operation, at the SYNC rate
 _ST_STATIONARY, _ST_CAL_VALID, _ST_CAPTURE_BUSY, _ST_IMU_FAULT, _ST_SATURATED = (
     int(StatusFlag.STATIONARY), int(StatusFlag.CALIBRATION_VALID), int(StatusFlag.CAPTURE_BUSY),
@@ -435,34 +433,35 @@ _FULLRES_INDEX = int(SensorObject.FULLRES)  # its downloads (the LATCH) read the
 
 class _FineBuffer:
     """The node's last ``size`` output samples at full resolution (Euler set, acceleration, fault flag) in
-    a ring: one row written per sample, read only by a LATCH (0x2220)."""
+    a ring of plain tuples: one written per sample, read only by a LATCH (0x2220)."""
 
     def __init__(self, size: int) -> None:
-        self._buf = np.zeros((size, 7))
-        self._count = 0
-        self._next = 0
+        self.size = size
+        self.clear()
 
     def clear(self) -> None:
-        self._count = self._next = 0
+        self._rows: list[tuple[float, ...]] = []
+        self._next = 0
 
     def extend(self, euler: Array, accel: Array, fault: NDArray[np.bool_]) -> None:
-        size, n = self._buf.shape[0], euler.shape[0]
-        if n >= size:
-            euler, accel, fault, n = euler[-size:], accel[-size:], fault[-size:], size
-        i = self._next
-        k = min(n, size - i)
-        b = self._buf
-        b[i:i + k, 0:3], b[i:i + k, 3:6], b[i:i + k, 6] = euler[:k], accel[:k], fault[:k]
-        if k < n:
-            b[:n - k, 0:3], b[:n - k, 3:6], b[:n - k, 6] = euler[k:], accel[k:], fault[k:]
-        self._next = (i + n) % size
-        self._count = min(size, self._count + n)
+        n = min(euler.shape[0], self.size)
+        for e, a, f in zip(euler[-n:].tolist(), accel[-n:].tolist(), fault[-n:].tolist()):
+            self.append(e, a, f)
+
+    def append(self, euler: Sequence[float], accel: Sequence[float], fault: bool) -> None:
+        """One sample (plain floats)."""
+        row = (euler[0], euler[1], euler[2], accel[0], accel[1], accel[2], 1.0 if fault else 0.0)
+        if len(self._rows) < self.size:
+            self._rows.append(row)
+        else:
+            self._rows[self._next] = row
+            self._next = (self._next + 1) % self.size
 
     def last(self, n: int) -> Array:
-        """The last min(n, held) rows, oldest first."""
-        n = min(n, self._count)
-        idx = (self._next - n + np.arange(n)) % self._buf.shape[0]
-        return self._buf[idx]
+        """The last min(n, held) rows (n, 7), oldest first."""
+        rows = self._rows if len(self._rows) < self.size else self._rows[self._next:] + self._rows[:self._next]
+        n = min(n, len(rows))
+        return np.array(rows[len(rows) - n:], dtype=float).reshape(-1, 7)
 
 
 @dataclass(frozen=True)
@@ -503,6 +502,17 @@ def _latch(rows: Array, wanted: int, counter: int) -> _Latched:
     )
 
 
+_NO_T, _NO, _NO_F = np.zeros(0), np.zeros((0, 3)), np.zeros(0, dtype=bool)
+
+
+def _rows_to_arrays(rows: Sequence[SampleRow]) -> tuple[Array, Array, Array, NDArray[np.bool_]]:
+    """``SampleRow``s as the arrays ``_ingest`` takes: t (n,), Euler (n, 3), acceleration (n, 3), fault (n,)."""
+    if not rows:
+        return _NO_T, _NO, _NO, _NO_F
+    a = np.array([r[:7] for r in rows], dtype=float)
+    return a[:, 0], a[:, 1:4], a[:, 4:7], np.array([bool(r[7]) for r in rows])
+
+
 def _sdo_index(request: bytes | bytearray) -> int | None:
     """The object index of an SDO initiate (upload, download, block) request; None for a segment or abort."""
     ccs = request[0] >> 5
@@ -522,7 +532,12 @@ def _euler_counts(euler_deg: Sequence[float] | Array) -> tuple[int, int, int]:
     ±180° goes out as ±32767 (the nearer of the two, half a count to one
     count off), never as −32768.
     """
-    e = euler_deg.tolist() if isinstance(euler_deg, np.ndarray) else [float(x) for x in euler_deg]  # plain floats
+    if isinstance(euler_deg, np.ndarray):
+        e = euler_deg.tolist()
+    elif type(euler_deg) is tuple:
+        e = euler_deg  # (plain floats from the one-sample path)
+    else:
+        e = [float(x) for x in euler_deg]
     yaw, pitch, roll = round(e[0] / EULER_DEG_PER_LSB), round(e[1] / EULER_DEG_PER_LSB), round(e[2] / EULER_DEG_PER_LSB)
     yaw = yaw - 65536 if yaw >= 32768 else yaw
     roll = roll - 65536 if roll >= 32768 else roll
@@ -544,14 +559,14 @@ def _accel_counts(accel_g: Sequence[float]) -> tuple[tuple[int, int, int], bool]
     return (x, y, z), clipped
 
 
-def _within(window: _Window, ref: Array, limit_deg: float) -> bool:
+def _within(window: _Window, ref: Sequence[float] | Array, limit_deg: float) -> bool:
     """``all(_spread_deg(window.array(), ref) <= limit_deg)``, from the window's running extremes unless an
     angle's raw spread reaches 180° (only then can the ±180° seam matter: below it the wrap changes no
     difference)."""
     widest = window.widest()
     if widest < 180.0:
         return widest <= limit_deg
-    return bool(np.all(_spread_deg(window.array(), ref) <= limit_deg))
+    return bool(np.all(_spread_deg(window.array(), np.asarray(ref, dtype=float)) <= limit_deg))
 
 
 def _spread_deg(euler: Array, ref: Array | None = None) -> Array:
@@ -619,6 +634,7 @@ class WheelSensorNode(LocalNode):
         if not 0 <= int(serial_number) <= 0xFFFFFFFF:
             raise ValueError(f"serial number must fit UNSIGNED32, got {serial_number!r}")
         self.source = source
+        self._read_rows: Callable[[float], list[SampleRow]] | None = getattr(source, "read_rows_until", None)
         self.serial_number = int(serial_number)
         self.nvm = NodeNvm(node_id, state_dir)
         self._clock = clock
@@ -752,6 +768,9 @@ class WheelSensorNode(LocalNode):
             self._read_hooks[index] = read
         if write is not None:
             self._write_hooks[index] = write
+        if read is not None and self._tpdos:
+            with self._lock:
+                self._refresh_comm()  # a TPDO mapping ``index`` reads it through the hook from now on
 
     # ================================================================== NMT
     def reset_node(self) -> None:
@@ -819,9 +838,8 @@ class WheelSensorNode(LocalNode):
             comm, mapping = StdObject.TPDO1_COMM + n - 1, StdObject.TPDO1_MAPPING + n - 1
             if comm not in self.object_dictionary:
                 continue
-            tpdos.append(
-                _Tpdo(n, int(self._param(comm, 1)), int(self._param(comm, 2)), self._mapping(mapping), old.get(n, 0))
-            )
+            tpdos.append(_Tpdo(n, int(self._param(comm, 1)), int(self._param(comm, 2)), self._mapping(mapping),
+                               old.get(n, 0), frozenset(self._read_hooks)))
         self._tpdos = tpdos
 
     def _unsubscribe_sync(self) -> None:
@@ -869,9 +887,10 @@ class WheelSensorNode(LocalNode):
                 if not due:
                     return
                 self._counter = (self._counter + 1) & 0xFF
-                status: list[int] = []  # computed once per SYNC, when a TPDO maps it
+                status = self._status() if any(pdo.needs_status for pdo in due) else 0
+                image = (*self._euler, *self._accel, self._counter, status)
                 for pdo in due:
-                    frames.append((pdo.cob_id, self._tpdo_payload(pdo, status)))
+                    frames.append((pdo.cob_id, self._tpdo_payload(pdo, image)))
             self._send(frames)
         except Exception:
             log.exception("%s: SYNC handling failed", self.name)
@@ -979,30 +998,18 @@ class WheelSensorNode(LocalNode):
                                   FullResSub.STD_DEV: f.std, FullResSub.ACCEL_STD_DEV: f.accel_std}
         return values.get(sub)
 
-    def _tpdo_payload(self, pdo: _Tpdo, status: list[int]) -> bytes:
+    def _tpdo_payload(self, pdo: _Tpdo, image: tuple[int, ...]) -> bytes:
         """The bytes of a TPDO: every mapped value packed by one struct (this runs at the SYNC rate).
 
-        The live objects come straight from the process image (what ``_read_value`` would return);
-        ``status`` caches the status byte for the SYNC's other TPDO.
+        The live objects come from ``image`` (``_LIVE_SLOTS``: what ``_read_value`` would return, the
+        status computed once for the SYNC's TPDOs); any other object is read as an SDO upload would.
         """
+        if pdo.live is not None:
+            return pdo.pack.pack(*pdo.live(image))  # type: ignore[union-attr]  # live implies pack
         values: list[Any] = []
-        hooks = self._read_hooks
         for v in pdo.mapping:
-            index, sub = v.index, v.subindex
-            if index in hooks:
-                values.append(self._pdo_value(v))
-            elif index == _EULER_INDEX and 1 <= sub <= 3:
-                values.append(self._euler[sub - 1])
-            elif index == _ACCEL_INDEX and 1 <= sub <= 3:
-                values.append(self._accel[sub - 1])
-            elif index == _COUNTER_INDEX:
-                values.append(self._counter)
-            elif index == _STATUS_INDEX:
-                if not status:
-                    status.append(self._status())
-                values.append(status[0])
-            else:
-                values.append(self._pdo_value(v))
+            slot = _LIVE_SLOTS.get((v.index, v.subindex))
+            values.append(image[slot] if slot is not None and v.index not in pdo.hooked else self._pdo_value(v))
         if pdo.pack is not None:
             try:
                 return pdo.pack.pack(*values)
@@ -1342,7 +1349,7 @@ class WheelSensorNode(LocalNode):
             self._fine.clear()
             self._stationary = False
             if self._last_raw is not None:
-                self._publish_euler(self._to_output(self._last_raw[None, :])[0])
+                self._publish_euler(relative_euler_deg(self._zero, *self._last_raw))
             log.info("%s: ZERO (new G0), poses cleared", self.name)
         elif command == CalibrationCommand.CLEAR:
             self._poses.clear()
@@ -1484,11 +1491,11 @@ class WheelSensorNode(LocalNode):
         self._zero = None
         self._intrinsic = None
         self._intrinsic_run.cancel()  # a fit still running is dropped when it ends
-        self._last_raw: Array | None = None
+        self._last_raw: tuple[float, float, float] | None = None  # the last raw Euler set (deg)
         self._last_sample_t: float | None = None
         window = max(2, int(round(STATIONARY_WINDOW_S * self._rate_hz)))
         self._window = _Window(window)  # output Euler sets, for the stationary bit
-        self._raw_window = _Window(window)  # the IMU's own, for ZERO
+        self._raw_window = _Window(window, extremes=False)  # the IMU's own, for ZERO
         self._fine = _FineBuffer(FULLRES_MAX_SAMPLES)  # the outputs before rounding, for 0x2220
         self._fine_command = 0
         self._fine_latched = None
@@ -1506,7 +1513,7 @@ class WheelSensorNode(LocalNode):
         R = euler_to_matrix(raw[:, 0], raw[:, 1], raw[:, 2])
         return matrix_to_euler(self._zero.T @ R)
 
-    def _publish_euler(self, euler_deg: Array) -> None:
+    def _publish_euler(self, euler_deg: Sequence[float] | Array) -> None:
         self._euler = _euler_counts(euler_deg)
 
     def _run(self) -> None:
@@ -1548,9 +1555,13 @@ class WheelSensorNode(LocalNode):
         try:
             with self._read_lock:
                 now = self._read_s = self.source_time_s()
+                rows: list[SampleRow] | None = None
                 try:
-                    block = self.source.read_until(now)
-                    t, euler, accel, fault = self._unpack(block)
+                    if self._read_rows is not None:
+                        rows = self._read_rows(now)
+                        t, euler, accel, fault = _rows_to_arrays(rows) if len(rows) != 1 else (_NO_T, _NO, _NO, _NO_F)
+                    else:
+                        t, euler, accel, fault = self._unpack(self.source.read_until(now))
                     self._source_failed = False
                 except Exception as exc:
                     if not self._source_failed:
@@ -1562,6 +1573,8 @@ class WheelSensorNode(LocalNode):
                         self._raise_condition("imu", EmcyCode.IMU_FAULT, 0, ImuFaultReason.SOURCE_ERROR, frames)
                         if self._capture is not None:
                             self._finish_capture("the sample source failed")
+                    elif rows is not None and len(rows) == 1:
+                        self._ingest_row(rows[0], frames)
                     else:
                         self._ingest(t, euler, accel, fault, frames)
                     last = self._last_sample_t if self._last_sample_t is not None else self._boot_s
@@ -1583,9 +1596,22 @@ class WheelSensorNode(LocalNode):
         return t, euler, accel, fault
 
     def _ingest(self, t: Array, euler: Array, accel: Array, fault: NDArray[np.bool_], frames: list[tuple[int, bytes]]) -> None:
+        """Samples from a source as arrays: one sample in plain floats (``_ingest_one``) where it may, else ``_ingest_block``."""
         n = t.shape[0]
         if n == 0:
             return
+        if n == 1 and self._intrinsic is None and not self._intrinsic_run.recording:
+            e, a = euler[0].tolist(), accel[0].tolist()
+            if math.isfinite(e[0] + e[1] + e[2] + a[0] + a[1] + a[2]):
+                self._ingest_one(float(t[0]), e, a, bool(fault[0]), frames)
+                return
+        self._ingest_block(t, euler, accel, fault, frames)
+
+    def _ingest_block(self, t: Array, euler: Array, accel: Array, fault: NDArray[np.bool_],
+                      frames: list[tuple[int, bytes]]) -> None:
+        """Samples (n ≥ 1) as arrays: unusable ones refused, the intrinsic calibration and eq. (1) applied,
+        the process image, windows, conditions and capture brought up to the last."""
+        n = t.shape[0]
         if n <= 8:  # one sample per SYNC (or a few) is the common case: plain floats, no array pass
             total = sum(euler.ravel().tolist()) + sum(accel.ravel().tolist())
         else:
@@ -1607,7 +1633,7 @@ class WheelSensorNode(LocalNode):
             accel = (accel - b_a) @ C_a.T
         n = t.shape[0]
         self._last_sample_t = float(t[-1])
-        self._last_raw = euler[-1].copy()
+        self._last_raw = tuple(euler[-1].tolist())
         out = self._to_output(euler)
         self._publish_euler(out[-1])
         self._accel, clipped = _accel_counts(accel[-1].tolist())
@@ -1632,6 +1658,47 @@ class WheelSensorNode(LocalNode):
         if not last_fault and "imu" in self._conditions:
             self._clear_condition("imu", frames)
         self._feed_capture(t, out, fault)
+
+    def _ingest_row(self, row: SampleRow, frames: list[tuple[int, bytes]]) -> None:
+        """One sample as a source's ``read_rows_until`` gives it: in plain floats where ``_ingest_one`` may
+        take it (finite, no intrinsic calibration at work), else through the arrays."""
+        t, y, p, r, ax, ay, az, fault = row
+        if (self._intrinsic is None and not self._intrinsic_run.recording
+                and math.isfinite(y + p + r + ax + ay + az)):
+            self._ingest_one(t, (y, p, r), (ax, ay, az), fault, frames)
+        else:
+            self._ingest_block(*_rows_to_arrays([row]), frames)
+
+    def _ingest_one(self, t: float, raw: Sequence[float], accel: Sequence[float], fault: bool,
+                    frames: list[tuple[int, bytes]]) -> None:
+        """``_ingest`` of one finite sample without an intrinsic calibration, in plain floats.
+
+        One sample per SYNC is the rule at the IMU rate, and numpy's cost per call on (1, 3) arrays
+        was most of what the node spent per SYNC; the state it leaves is the same as ``_ingest``'s.
+        """
+        self._last_sample_t = t
+        self._last_raw = (raw[0], raw[1], raw[2])
+        out = relative_euler_deg(self._zero, raw[0], raw[1], raw[2])
+        self._euler = _euler_counts(out)
+        self._accel, clipped = _accel_counts(accel)
+        self._have_sample = True
+        self._window.append(out)
+        self._raw_window.append(raw)
+        self._fine.append(out, accel, fault)
+        limit = int(self._param(SensorObject.CALIBRATION, CalibrationSub.STATIONARITY_LIMIT)) * STATIONARITY_DEG_PER_LSB
+        self._stationary = self._window.full and _within(self._window, out, limit)
+        if clipped and not self._saturated:
+            self._saturated = True
+            self._raise_condition("saturation", EmcyCode.SATURATED, ErrorRegister.MANUFACTURER, 0, frames)
+        elif self._saturated and not clipped:
+            self._saturated = False
+            self._clear_condition("saturation", frames)
+        if fault:
+            self._raise_condition("imu", EmcyCode.IMU_FAULT, 0, ImuFaultReason.FLAGGED, frames)
+        elif "imu" in self._conditions:
+            self._clear_condition("imu", frames)
+        if self._capture is not None:
+            self._feed_capture(np.array([t]), np.array([out]), np.array([fault]))
 
     # ============================================================ sending
     def _send(self, frames: Sequence[tuple[int, bytes]]) -> None:

@@ -57,7 +57,7 @@ from typing import TYPE_CHECKING, Any, Callable, Mapping, Sequence
 import numpy as np
 from canopen.sdo import SdoAbortedError
 
-from toecan.node import WheelSensorNode
+from toecan.node import SampleRow, WheelSensorNode
 from toecan.jsonfile import read_json_file
 from toecan.nvm import atomic_write_text, remove_stale_temporaries
 
@@ -137,6 +137,7 @@ class SimSource:
         self._pending: list[SampleBlock] = []
         self._ahead = _EMPTY  # read from the simulator; from ``_pos`` on not handed out yet
         self._ahead_t: list[float] = []  # its times (bisect on a list: numpy's per-call cost is the point)
+        self._ahead_rows: list[SampleRow] | None = None  # its samples as rows, once a row read wants them
         self._pos = 0  # the first sample of ``_ahead`` not handed out
         self._rewind: dict[str, Any] | None = None  # the simulator's sampling state before ``_ahead`` was read
         self.closed = False
@@ -150,21 +151,41 @@ class SimSource:
 
     def read_until(self, t_s: float) -> SampleBlock:
         with self.lock:
-            if t_s <= self.sensor.time_s:  # within what was read ahead
-                block = self._take(t_s)
-            else:
-                rest = self._rest()
-                blocks = [rest] if len(rest) else []
-                self._rewind = self.sensor.sampling_state() if self.lookahead_s > 0 else None
-                self._ahead = self.sensor.read_until(t_s + self.lookahead_s)
-                self._ahead_t = self._ahead.t_s.tolist()
-                self._pos = 0
-                blocks.append(self._take(t_s))
-                block = blocks[0] if len(blocks) == 1 else SampleBlock.concat(blocks)
-            if self._pending:
-                block = SampleBlock.concat([*self._pending, block])
-                self._pending.clear()
-            return block
+            return self._read_until(t_s)
+
+    def read_rows_until(self, t_s: float) -> list[SampleRow]:
+        """``read_until`` as plain rows (what the node takes one sample per SYNC without numpy): the
+        read-ahead block is turned into rows once, and a read within it is a slice of them."""
+        with self.lock:
+            if self._pending or t_s > self.sensor.time_s:  # an action or the next read-ahead: as a block
+                return _rows(self._read_until(t_s))
+            p = self._pos
+            i = bisect.bisect_right(self._ahead_t, t_s, p)
+            if i == p:
+                return []
+            self._pos = i
+            if self._ahead_rows is None:
+                self._ahead_rows = _rows(self._ahead)
+            return self._ahead_rows[p:i]
+
+    def _read_until(self, t_s: float) -> SampleBlock:
+        """``read_until`` under the lock."""
+        if t_s <= self.sensor.time_s:  # within what was read ahead
+            block = self._take(t_s)
+        else:
+            rest = self._rest()
+            blocks = [rest] if len(rest) else []
+            self._rewind = self.sensor.sampling_state() if self.lookahead_s > 0 else None
+            self._ahead = self.sensor.read_until(t_s + self.lookahead_s)
+            self._ahead_t = self._ahead.t_s.tolist()
+            self._ahead_rows = None
+            self._pos = 0
+            blocks.append(self._take(t_s))
+            block = blocks[0] if len(blocks) == 1 else SampleBlock.concat(blocks)
+        if self._pending:
+            block = SampleBlock.concat([*self._pending, block])
+            self._pending.clear()
+        return block
 
     def _take(self, t_s: float) -> SampleBlock:
         """The read-ahead samples up to ``t_s``, handed out (views: one block per call, nothing copied)."""
@@ -195,13 +216,19 @@ class SimSource:
                 self.sensor.read_until(t_s)  # the same samples again, up to now: the node has them (or ``kept``)
             else:
                 kept = SampleBlock.concat([self._rest(), self.sensor.read_until(t_s)])
-            self._ahead, self._ahead_t, self._pos, self._rewind = _EMPTY, [], 0, None
+            self._ahead, self._ahead_t, self._ahead_rows, self._pos, self._rewind = _EMPTY, [], None, 0, None
             if len(kept):
                 self._pending.append(kept)
             action(self.sensor)
 
     def close(self) -> None:
         self.closed = True
+
+
+def _rows(block: SampleBlock) -> list[SampleRow]:
+    """A block's samples as ``SampleRow``s (t, yaw, pitch, roll, ax, ay, az, fault)."""
+    e, a = block.euler_deg.T.tolist(), block.accel_g.T.tolist()
+    return list(zip(block.t_s.tolist(), e[0], e[1], e[2], a[0], a[1], a[2], block.fault.tolist()))
 
 
 def _check_rate(rate_hz: float | None) -> None:
