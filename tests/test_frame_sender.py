@@ -177,6 +177,43 @@ def test_a_batch_goes_out_at_its_end_in_order_and_periodic_frames_keep_their_per
         bus.shutdown()
 
 
+def test_periodic_frames_of_one_period_share_a_phase_after_their_first_frame() -> None:
+    """Heartbeats of four nodes that start 30 ms apart: each first frame goes out at once, then they come
+    together (one wake-up, one sendmmsg), each still every period."""
+    group, port = _group("ipv4")
+    bus = open_bus(interface="udp_multicast", channel=group, port=port)
+    plain = can.Bus(interface="udp_multicast", channel=group, port=port)
+    sender = open_frame_sender(bus)
+    tasks = []
+    try:
+        assert isinstance(sender, UdpFrameSender)
+        for k in range(4):
+            tasks.append(sender.send_periodic(0x701 + k, b"\x05", 0.2))
+            time.sleep(0.03)
+        heard: dict[int, list[float]] = {0x701 + k: [] for k in range(4)}
+        deadline = time.monotonic() + 10
+        while min(len(v) for v in heard.values()) < 6 and time.monotonic() < deadline:
+            m = plain.recv(0.2)
+            if m is not None and m.arbitration_id in heard:
+                heard[m.arbitration_id].append(m.timestamp)  # the kernel's receive time, not when read here
+        assert min(len(v) for v in heard.values()) >= 6
+        starts = [v[0] for v in heard.values()]
+        assert max(starts) - min(starts) >= 0.06  # the first frames at once, as the nodes started
+        # from the third frame on (the second may come early) all four go out together, a period apart
+        for n in (2, 3, 4):
+            at = [v[n] for v in heard.values()]
+            assert max(at) - min(at) < 0.05, (n, at)
+        for v in heard.values():
+            gaps = np.diff(v[2:6])
+            assert np.all((gaps > 0.1) & (gaps < 0.3)), gaps
+    finally:
+        for t in tasks:
+            t.stop()
+        sender.close()
+        plain.shutdown()
+        bus.shutdown()
+
+
 def test_batches_of_several_threads_at_once_arrive_whole() -> None:
     """The SYNC answers, the tick thread and the periodic frames send at the same time: every datagram arrives
     intact (the sendmmsg buffers are shared), each thread's frames in their order."""

@@ -304,12 +304,17 @@ class UdpFrameSender:
         frames back: four simulated sensors' heartbeats every 100 ms were 40 thread wake-ups and 40
         datagrams unpacked and dropped a second. All of a sender's periodic frames share one thread
         (started with the first), sent from its own socket; the task has canopen's ``update`` and
-        ``stop``.
+        ``stop``. A frame with the period of one already running takes that one's phase after its
+        first frame (sent at once, as always): its second comes up to a period early, and from then
+        on they share a wake-up and a ``sendmmsg`` (four sensors' heartbeats at 100 ms were 40
+        wake-ups a second, each dearer than the frames it sent).
         """
         if remote:
             raise ValueError("udp_multicast frame sender: no remote frames")
         task = PeriodicFrame(self, can_id, bytes(data), float(period))
         with self._periodic_lock:
+            task.join = next((t for t in self._periodic if not t.stopped and t.join is None and t.period == task.period),
+                             None)
             self._periodic.append(task)
             if self._periodic_thread is None:
                 self._periodic_thread = threading.Thread(target=self._run_periodic, name="toecan-periodic-frames",
@@ -333,6 +338,10 @@ class UdpFrameSender:
                 t.due_s += t.period
                 if t.due_s < now - t.period:  # this thread was held up: do not send the missed ones in a burst
                     t.due_s = now + t.period
+            for t in due:
+                peer, t.join = t.join, None
+                if peer is not None and not peer.stopped:
+                    t.due_s = peer.due_s  # in (now, now + period]: the peer was sent above or is still to come
             if frames:
                 try:
                     self._send_now([(self.encode(c, d), c) for c, d in frames])
@@ -370,6 +379,7 @@ class PeriodicFrame:
         self.can_id, self.data, self.period = can_id, data, period
         self.due_s = time.monotonic()
         self.stopped = False
+        self.join: PeriodicFrame | None = None  # a frame of the same period whose phase this one takes after its first
 
     def update(self, data: bytes) -> None:
         """The next frames carry ``data`` (the period goes on undisturbed)."""
