@@ -406,16 +406,23 @@ class _Mmsghdr(ctypes.Structure):
 
 class _MultiMessage:
     """Linux ``sendmmsg(2)`` on a connected datagram socket, through ctypes (Python's socket module lacks it):
-    up to ``slots`` datagrams of at most ``size`` bytes per call, from buffers allocated once."""
+    up to ``slots`` datagrams of at most ``size`` bytes per call, from one buffer allocated once.
+
+    Slot i is ``size`` bytes at offset i·size; a call copies all its datagrams in with one
+    ``memmove`` (each padded to its slot) and sets the lengths only when they changed: a SYNC's
+    TPDOs have the same lengths every time, and each ctypes call costs a microsecond or two.
+    """
 
     def __init__(self, fd: int, sendmmsg: Any, slots: int = 32, size: int = 256) -> None:
         self._fd, self._sendmmsg, self.slots, self.size = fd, sendmmsg, slots, size
         self._lock = threading.Lock()
-        self._buffers = [ctypes.create_string_buffer(size) for _ in range(slots)]
+        self._buffer = ctypes.create_string_buffer(slots * size)
         self._iov = (_Iovec * slots)()
         self._msgs = (_Mmsghdr * slots)()
-        for i, buf in enumerate(self._buffers):
-            self._iov[i].base = ctypes.addressof(buf)
+        self._lengths: list[int] = [0] * slots
+        base = ctypes.addressof(self._buffer)
+        for i in range(slots):
+            self._iov[i].base = base + i * size
             self._msgs[i].hdr.iov = ctypes.pointer(self._iov[i])
             self._msgs[i].hdr.iovlen = 1
 
@@ -433,26 +440,31 @@ class _MultiMessage:
     def send(self, datagrams: list[bytes]) -> None:
         """Send them in order (several calls if they do not fit); ``OSError`` as ``sendmmsg`` reports it.
 
-        One caller at a time: the buffers are shared (the SYNC answers, the tick thread's and the
+        One caller at a time: the buffer is shared (the SYNC answers, the tick thread's and the
         periodic frames' thread all send)."""
         with self._lock:
             self._send(datagrams)
 
     def _send(self, datagrams: list[bytes]) -> None:
-        start = 0
+        start, size = 0, self.size
         while start < len(datagrams):
             chunk = datagrams[start:start + self.slots]
             n = 0
-            for i, d in enumerate(chunk):
-                if len(d) > self.size:
+            for d in chunk:
+                if len(d) > size:
                     break
-                ctypes.memmove(self._buffers[i], d, len(d))
-                self._iov[i].len = len(d)
-                n = i + 1
+                n += 1
             if n == 0:  # larger than a slot: on its own, the plain way
                 os.write(self._fd, chunk[0])
                 start += 1
                 continue
+            chunk = chunk[:n]
+            packed = b"".join(d.ljust(size, b"\0") for d in chunk)
+            ctypes.memmove(self._buffer, packed, len(packed))
+            lengths = self._lengths
+            for i, d in enumerate(chunk):
+                if lengths[i] != len(d):
+                    lengths[i] = self._iov[i].len = len(d)
             sent = self._sendmmsg(self._fd, ctypes.addressof(self._msgs), n, 0)
             if sent < 0:
                 err = ctypes.get_errno()
@@ -460,6 +472,7 @@ class _MultiMessage:
             if sent == 0:  # not on a blocking socket; never spin on it
                 raise OSError(0, "sendmmsg sent nothing")
             start += sent
+
 
 def _attach_source_port_filter(sock: socket.socket, port: int) -> None:
     """A classic BPF socket filter: drop UDP datagrams whose source port is ``port`` (offset 0 of the UDP
