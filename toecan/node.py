@@ -1646,18 +1646,24 @@ class WheelSensorNode(LocalNode):
         self._fine.extend(out, accel, fault)
         limit = int(self._param(SensorObject.CALIBRATION, CalibrationSub.STATIONARITY_LIMIT)) * STATIONARITY_DEG_PER_LSB
         self._stationary = self._window.full and _within(self._window, out[-1], limit)
+        last_fault = bool(fault[-1])
+        self._update_conditions(clipped_any, clipped, last_fault or (n > 1 and bool(fault.any())), last_fault, frames)
+        self._feed_capture(t, out, fault)
+
+    def _update_conditions(self, clipped_any: bool, clipped_last: bool, fault_any: bool, fault_last: bool,
+                           frames: list[tuple[int, bytes]]) -> None:
+        """Saturation and the IMU's own fault flag after a read: raised if any sample showed it, cleared
+        if the last one does not (as one sample at a time would)."""
         if clipped_any and not self._saturated:
             self._saturated = True
             self._raise_condition("saturation", EmcyCode.SATURATED, ErrorRegister.MANUFACTURER, 0, frames)
-        if self._saturated and not clipped:
+        if self._saturated and not clipped_last:
             self._saturated = False
             self._clear_condition("saturation", frames)
-        last_fault = bool(fault[-1])
-        if last_fault or (n > 1 and bool(fault.any())):
+        if fault_any:
             self._raise_condition("imu", EmcyCode.IMU_FAULT, 0, ImuFaultReason.FLAGGED, frames)
-        if not last_fault and "imu" in self._conditions:
+        if not fault_last and "imu" in self._conditions:
             self._clear_condition("imu", frames)
-        self._feed_capture(t, out, fault)
 
     def _ingest_row(self, row: SampleRow, frames: list[tuple[int, bytes]]) -> None:
         """One sample as a source's ``read_rows_until`` gives it: in plain floats where ``_ingest_one`` may
@@ -1687,16 +1693,7 @@ class WheelSensorNode(LocalNode):
         self._fine.append(out, accel, fault)
         limit = int(self._param(SensorObject.CALIBRATION, CalibrationSub.STATIONARITY_LIMIT)) * STATIONARITY_DEG_PER_LSB
         self._stationary = self._window.full and _within(self._window, out, limit)
-        if clipped and not self._saturated:
-            self._saturated = True
-            self._raise_condition("saturation", EmcyCode.SATURATED, ErrorRegister.MANUFACTURER, 0, frames)
-        elif self._saturated and not clipped:
-            self._saturated = False
-            self._clear_condition("saturation", frames)
-        if fault:
-            self._raise_condition("imu", EmcyCode.IMU_FAULT, 0, ImuFaultReason.FLAGGED, frames)
-        elif "imu" in self._conditions:
-            self._clear_condition("imu", frames)
+        self._update_conditions(clipped, clipped, fault, fault, frames)
         if self._capture is not None:
             self._feed_capture(np.array([t]), np.array([out]), np.array([fault]))
 
