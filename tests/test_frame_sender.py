@@ -3,7 +3,6 @@
 - ``toecan.canbus.UdpFrameSender``: the datagrams are byte for byte what python-can's own ``bus.send``
   sends for canopen's frames, a plain python-can bus on the group receives them, and the sending
   process no longer hears its own TPDOs (it received and unpacked each of them before).
-- ``toecan.node._Window``: the running extremes behind the stationary bit equal a full pass over the window.
 """
 
 from __future__ import annotations
@@ -19,7 +18,6 @@ import pytest
 from can.interfaces.udp_multicast.utils import pack_message
 
 from toecan.canbus import UdpFrameSender, open_bus, open_frame_sender
-from toecan.node import _Window
 from toecan.simnode import SimulatedSensors
 from toecan.testing import wait_until
 
@@ -110,22 +108,6 @@ def test_toecan_sim_on_udp_multicast_does_not_hear_its_own_tpdos() -> None:
     finally:
         plain.shutdown()
         sims.stop()
-
-
-def test_the_windows_running_extremes_equal_a_full_pass() -> None:
-    rng = np.random.default_rng(1)
-    for trial in range(100):
-        w = _Window(int(rng.integers(2, 60)))
-        scale = rng.choice([0.5, 3.0])
-        for step in range(300):
-            n = 1 if rng.random() < 0.9 else int(rng.integers(0, 5))
-            if n:
-                w.extend(np.round(rng.normal(size=(n, 3)) * scale) * 0.0055)  # quantised: ties as on the bus
-            if rng.random() < 0.01:
-                w.clear()
-            if len(w) and rng.random() < 0.7:
-                a = w.array()
-                assert w.widest() == pytest.approx(float((a.max(0) - a.min(0)).max()), abs=1e-12), (trial, step)
 
 
 def test_a_batch_goes_out_at_its_end_in_order_and_periodic_frames_keep_their_period_and_data() -> None:

@@ -24,7 +24,7 @@ import pytest
 
 from toecan import protocol as p
 from toecan.geometry import euler_to_matrix, matrix_to_euler, relative_euler_deg
-from toecan.node import SampleRow, WheelSensorNode, _rows_to_arrays
+from toecan.node import SampleRow, WheelSensorNode, _rows_to_arrays, _spread_deg, _Window
 
 RATE_HZ = 100.0
 
@@ -146,3 +146,31 @@ def test_relative_euler_of_one_set_is_eq1_both_ways(seed: int) -> None:
         got = np.array(relative_euler_deg(G0, *e))
         assert np.abs((got - want + 180.0) % 360.0 - 180.0).max() < 1e-9
     assert relative_euler_deg(None, 1.0, 2.0, 3.0) == (1.0, 2.0, 3.0)
+
+
+def test_the_windows_stationarity_answer_equals_a_full_pass() -> None:
+    """``_Window.within`` decides from its bounds and its newest and oldest rows where it can: the answer is
+    the full pass's, for still, moving and oscillating rows, ties (quantised values), the ±180° seam and clears."""
+    rng = np.random.default_rng(1)
+    for trial in range(150):
+        size = int(rng.integers(2, 60))
+        w = _Window(size)
+        scale = float(rng.choice([0.01, 0.05, 0.5]))
+        limit = float(rng.choice([0.02, 0.2, 1.0]))
+        centre = rng.choice([0.0, 179.98, -179.98], size=3)
+        phase = 0.0
+        for step in range(300):
+            n = 1 if rng.random() < 0.9 else int(rng.integers(0, 5))
+            if n:
+                kind = rng.random()
+                phase += 0.3
+                drift = 0.05 * step if kind < 0.1 else (0.3 * math.sin(phase) if kind < 0.2 else 0.0)
+                rows = centre + drift + np.round(rng.normal(size=(n, 3)) * scale / 0.0055) * 0.0055
+                w.extend((rows + 180.0) % 360.0 - 180.0)
+            if rng.random() < 0.01:
+                w.clear()
+            if len(w):
+                a = w.array()
+                ref = w._rows[w._next - 1]
+                want = bool(np.all(_spread_deg(a, np.asarray(ref)) <= limit))
+                assert w.within(limit, ref) == want, (trial, step)

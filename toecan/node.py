@@ -347,17 +347,21 @@ class _Capture:
 
 
 class _Window:
-    """The last ``size`` Euler sets, and (``extremes``) each angle's running maximum and minimum.
+    """The last ``size`` Euler sets, and whether their spread is within a limit (the stationary bit).
 
-    The rows are a ring of plain tuples and the extremes monotonic queues of
-    (row number, value), so a sample costs a few float comparisons and
-    ``widest()`` nothing, whatever the samples do: this runs at the SYNC
-    rate, where numpy's cost per call on a (1, 3) array was the node's cost.
+    The rows are a ring of plain tuples. ``within`` answers exactly what a
+    full pass (``_spread_deg``) would, but at the SYNC rate mostly from two
+    cheap facts: the running bounds of every row since the last full pass (a
+    superset of the window: within them, the window is within), and the
+    newest row against the oldest (further apart than the limit, the window
+    is not). Only when neither decides is the window passed over, and the
+    bounds start again from it. (Numpy's cost per call on a (1, 3) array, and
+    then a queue of extremes, were most of the node's time per SYNC.)
     """
 
-    def __init__(self, size: int, extremes: bool = True) -> None:
+    def __init__(self, size: int, bounds: bool = True) -> None:
         self.size = size
-        self._extremes = extremes
+        self._track = bounds
         self.clear()
 
     def __len__(self) -> int:
@@ -369,49 +373,60 @@ class _Window:
 
     def clear(self) -> None:
         self._rows: list[Sequence[float]] = []
-        self._next = 0  # where the next row goes once the ring is full
-        self._seq = 0  # rows appended since the last clear
-        # per angle: row numbers and values, the values decreasing (hi) or increasing (lo) from the front
-        self._hi: tuple[deque[tuple[int, float]], ...] = (deque(), deque(), deque())
-        self._lo: tuple[deque[tuple[int, float]], ...] = (deque(), deque(), deque())
+        self._next = 0  # where the next row goes once the ring is full (then also the oldest row)
+        inf = math.inf
+        self._bounds = [-inf, inf, -inf, inf, -inf, inf]  # hi, lo of each angle since the last full pass
 
     def extend(self, rows: Array) -> None:
-        block = rows[-self.size:].tolist() if rows.shape[0] else []
-        for row in block:
+        for row in rows[-self.size:].tolist():
             self.append(row)
 
     def append(self, row: Sequence[float]) -> None:
         """One Euler set (plain floats)."""
-        rows, seq = self._rows, self._seq
-        self._seq = seq + 1
+        rows = self._rows
         if len(rows) < self.size:
             rows.append(row)
         else:
             rows[self._next] = row
             self._next = (self._next + 1) % self.size
-        if not self._extremes:
+        if not self._track:
             return
-        gone = seq - self.size  # the row that left the window now (if any)
-        for k in (0, 1, 2):
-            v = row[k]
-            hi, lo = self._hi[k], self._lo[k]
-            while hi and hi[-1][1] <= v:
-                hi.pop()
-            hi.append((seq, v))
-            if hi[0][0] <= gone:
-                hi.popleft()
-            while lo and lo[-1][1] >= v:
-                lo.pop()
-            lo.append((seq, v))
-            if lo[0][0] <= gone:
-                lo.popleft()
+        b = self._bounds
+        if len(rows) == 1:
+            b[:] = [row[0], row[0], row[1], row[1], row[2], row[2]]
+            return
+        y, p, r = row[0], row[1], row[2]
+        if y > b[0]:
+            b[0] = y
+        elif y < b[1]:
+            b[1] = y
+        if p > b[2]:
+            b[2] = p
+        elif p < b[3]:
+            b[3] = p
+        if r > b[4]:
+            b[4] = r
+        elif r < b[5]:
+            b[5] = r
 
-    def widest(self) -> float:
-        """The largest raw peak-to-peak spread of an angle (0 when empty); no seam handling (see ``_within``)."""
+    def within(self, limit_deg: float, ref: Sequence[float] | Array) -> bool:
+        """``all(_spread_deg(self.array(), ref) <= limit_deg)`` (``ref`` one of the rows, the newest)."""
         if not self._rows:
-            return 0.0
-        hi, lo = self._hi, self._lo
-        return max(hi[0][0][1] - lo[0][0][1], hi[1][0][1] - lo[1][0][1], hi[2][0][1] - lo[2][0][1])
+            return True
+        b = self._bounds
+        if b[0] - b[1] <= limit_deg and b[2] - b[3] <= limit_deg and b[4] - b[5] <= limit_deg and limit_deg < 180.0:
+            return True  # (a raw spread under 180° is the spread across the seam too)
+        new, old = self._rows[self._next - 1], self._rows[self._next if self.full else 0]
+        for k in (0, 1, 2):
+            d = abs(new[k] - old[k]) % 360.0
+            if min(d, 360.0 - d) > limit_deg:
+                return False  # two rows further apart than the limit, across the seam or not
+        a = self.array()
+        hi, lo = a.max(axis=0), a.min(axis=0)
+        self._bounds = [float(hi[0]), float(lo[0]), float(hi[1]), float(lo[1]), float(hi[2]), float(lo[2])]
+        if float((hi - lo).max()) < 180.0:
+            return float((hi - lo).max()) <= limit_deg
+        return bool(np.all(_spread_deg(a, np.asarray(ref, dtype=float)) <= limit_deg))
 
     def array(self) -> Array:
         """The rows held (n, 3), in no particular order (what the window is used for does not depend on it)."""
@@ -557,16 +572,6 @@ def _accel_counts(accel_g: Sequence[float]) -> tuple[tuple[int, int, int], bool]
     if clipped:
         x, y, z = max(-32768, min(32767, x)), max(-32768, min(32767, y)), max(-32768, min(32767, z))
     return (x, y, z), clipped
-
-
-def _within(window: _Window, ref: Sequence[float] | Array, limit_deg: float) -> bool:
-    """``all(_spread_deg(window.array(), ref) <= limit_deg)``, from the window's running extremes unless an
-    angle's raw spread reaches 180° (only then can the ±180° seam matter: below it the wrap changes no
-    difference)."""
-    widest = window.widest()
-    if widest < 180.0:
-        return widest <= limit_deg
-    return bool(np.all(_spread_deg(window.array(), np.asarray(ref, dtype=float)) <= limit_deg))
 
 
 def _spread_deg(euler: Array, ref: Array | None = None) -> Array:
@@ -1495,7 +1500,7 @@ class WheelSensorNode(LocalNode):
         self._last_sample_t: float | None = None
         window = max(2, int(round(STATIONARY_WINDOW_S * self._rate_hz)))
         self._window = _Window(window)  # output Euler sets, for the stationary bit
-        self._raw_window = _Window(window, extremes=False)  # the IMU's own, for ZERO
+        self._raw_window = _Window(window, bounds=False)  # the IMU's own, for ZERO
         self._fine = _FineBuffer(FULLRES_MAX_SAMPLES)  # the outputs before rounding, for 0x2220
         self._fine_command = 0
         self._fine_latched = None
@@ -1645,7 +1650,7 @@ class WheelSensorNode(LocalNode):
         self._raw_window.extend(euler)
         self._fine.extend(out, accel, fault)
         limit = int(self._param(SensorObject.CALIBRATION, CalibrationSub.STATIONARITY_LIMIT)) * STATIONARITY_DEG_PER_LSB
-        self._stationary = self._window.full and _within(self._window, out[-1], limit)
+        self._stationary = self._window.full and self._window.within(limit, out[-1])
         last_fault = bool(fault[-1])
         self._update_conditions(clipped_any, clipped, last_fault or (n > 1 and bool(fault.any())), last_fault, frames)
         self._feed_capture(t, out, fault)
@@ -1692,7 +1697,7 @@ class WheelSensorNode(LocalNode):
         self._raw_window.append(raw)
         self._fine.append(out, accel, fault)
         limit = int(self._param(SensorObject.CALIBRATION, CalibrationSub.STATIONARITY_LIMIT)) * STATIONARITY_DEG_PER_LSB
-        self._stationary = self._window.full and _within(self._window, out, limit)
+        self._stationary = self._window.full and self._window.within(limit, out)
         self._update_conditions(clipped, clipped, fault, fault, frames)
         if self._capture is not None:
             self._feed_capture(np.array([t]), np.array([out]), np.array([fault]))
