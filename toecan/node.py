@@ -1587,7 +1587,8 @@ class WheelSensorNode(LocalNode):
                         self._raise_condition("imu", EmcyCode.IMU_FAULT, 0, ImuFaultReason.NO_DATA, frames)
                         if self._capture is not None:
                             self._finish_capture("no samples")
-            self._send(frames)
+            if frames:
+                self._send(frames)
         except Exception:
             log.exception("%s: processing samples failed", self.name)
 
@@ -1688,8 +1689,8 @@ class WheelSensorNode(LocalNode):
         was most of what the node spent per SYNC; the state it leaves is the same as ``_ingest``'s.
         """
         self._last_sample_t = t
-        self._last_raw = (raw[0], raw[1], raw[2])
-        out = relative_euler_deg(self._zero, raw[0], raw[1], raw[2])
+        self._last_raw = raw = (raw[0], raw[1], raw[2])
+        out = raw if self._zero is None else relative_euler_deg(self._zero, *raw)
         self._euler = _euler_counts(out)
         self._accel, clipped = _accel_counts(accel)
         self._have_sample = True
@@ -1698,7 +1699,8 @@ class WheelSensorNode(LocalNode):
         self._fine.append(out, accel, fault)
         limit = int(self._param(SensorObject.CALIBRATION, CalibrationSub.STATIONARITY_LIMIT)) * STATIONARITY_DEG_PER_LSB
         self._stationary = self._window.full and self._window.within(limit, out)
-        self._update_conditions(clipped, clipped, fault, fault, frames)
+        if clipped or fault or self._saturated or self._conditions:
+            self._update_conditions(clipped, clipped, fault, fault, frames)
         if self._capture is not None:
             self._feed_capture(np.array([t]), np.array([out]), np.array([fault]))
 
