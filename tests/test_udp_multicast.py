@@ -147,6 +147,63 @@ def test_a_bus_that_is_not_udp_multicast_is_left_alone() -> None:
         assert prepare_udp_multicast(bus) is False
 
 
+def _recv_past_errors(bus: can.BusABC) -> can.Message | None:
+    """The next frame, past datagrams python-can cannot unpack (a plain bus hears the test's junk too)."""
+    for _ in range(10):
+        try:
+            return bus.recv(timeout=5.0)
+        except can.CanOperationError:
+            continue
+    return None
+
+
+def test_a_bus_receives_each_frame_in_one_call_with_python_cans_checks_and_timestamps() -> None:
+    """``BlockingReceive``: what python-can's receive gives (frames, kernel timestamps, the timeout's None,
+    a malformed datagram's CanOperationError and the next frame after it), also after python-can's own
+    send made the socket non-blocking, and a closed bus's error says the bus is gone."""
+    import socket
+    import time
+
+    from toecan.canbus import BlockingReceive
+    from toecan.master.ingest import Ingest
+
+    group, _, port = _group_and_port()
+    bus = open_bus(interface="udp_multicast", channel=group, port=port)
+    plain = can.Bus(interface="udp_multicast", channel=group, port=port)
+    raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    raw.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_LOOP, 1)
+    try:
+        assert isinstance(bus._recv_internal, BlockingReceive)  # type: ignore[attr-defined]
+        for round_ in ("blocking", "after a send with a timeout"):
+            before = time.time()
+            plain.send(can.Message(arbitration_id=0x181, data=bytes([1, 2, 3]), is_extended_id=False))
+            m = bus.recv(timeout=5.0)
+            assert m is not None and m.arbitration_id == 0x181 and bytes(m.data) == b"\x01\x02\x03", round_
+            assert before - 0.5 < m.timestamp < time.time() + 0.5  # the kernel's receive time, on the wall clock
+            t0 = time.monotonic()
+            assert bus.recv(timeout=0.3) is None  # nothing sent: the timeout ends the wait
+            assert time.monotonic() - t0 >= 0.25
+            raw.sendto(b"\xc1 not msgpack", (group, port))
+            with pytest.raises(can.CanOperationError, match="could not unpack"):
+                bus.recv(timeout=5.0)
+            plain.send(can.Message(arbitration_id=0x281, data=b"", is_extended_id=False))
+            m = bus.recv(timeout=5.0)
+            assert m is not None and m.arbitration_id == 0x281  # the bad datagram cost nothing after it
+            bus.send(can.Message(arbitration_id=0x701, data=b"\x05", is_extended_id=False), timeout=0.5)
+            assert _recv_past_errors(plain) is not None  # (python-can's send set a socket timeout: the fallback)
+            own = bus.recv(timeout=5.0)  # python-can's udp_multicast hears its own frames
+            assert own is not None and own.arbitration_id == 0x701
+    finally:
+        raw.close()
+        plain.shutdown()
+        bus.shutdown()
+    closed = open_bus(interface="udp_multicast", channel=group, port=port)
+    closed.shutdown()
+    with pytest.raises(can.CanOperationError) as failure:
+        closed._recv_internal(timeout=0.1)  # type: ignore[attr-defined]
+    assert Ingest._bus_gone(failure.value)
+
+
 def _child_env(port: int) -> dict[str, str]:
     return {"CAN_CONFIG": json.dumps({"port": port})}
 

@@ -16,8 +16,9 @@ bus receives only its own group, and asks for a larger receive buffer
 unless the process is root): a Python receiver on a loaded machine falls
 behind for a few hundred milliseconds at a time, and the default 208 KiB
 holds only about a fifth of a second of a four-sensor bus, after which the
-kernel drops datagrams (the frames are lost: udp_multicast is lossy). Every
-other interface is returned as opened.
+kernel drops datagrams (the frames are lost: udp_multicast is lossy). It
+also receives each frame in one system call (:class:`BlockingReceive`) where
+python-can makes two. Every other interface is returned as opened.
 A python-can client that is not toecan still hears every group on its port
 (python-can's behaviour); give distinct ports (``port`` in python-can's
 configuration) where such clients share a host.
@@ -31,6 +32,7 @@ import logging
 import math
 import os
 import socket
+import struct as _struct
 import sys
 import threading
 import time
@@ -39,7 +41,7 @@ from typing import TYPE_CHECKING, Any, Iterator
 if TYPE_CHECKING:
     import can
 
-__all__ = ["open_bus", "prepare_udp_multicast", "open_frame_sender", "UdpFrameSender", "PeriodicFrame", "RECEIVE_BUFFER_BYTES",
+__all__ = ["open_bus", "prepare_udp_multicast", "BlockingReceive", "open_frame_sender", "UdpFrameSender", "PeriodicFrame", "RECEIVE_BUFFER_BYTES",
            "IP_MULTICAST_ALL", "IPV6_MULTICAST_ALL"]
 
 log = logging.getLogger(__name__)
@@ -73,11 +75,81 @@ def open_bus(**kwargs: Any) -> can.BusABC:
             ) from exc
         raise
     try:
-        prepare_udp_multicast(bus)
+        if prepare_udp_multicast(bus):
+            BlockingReceive.install(bus)
     except BaseException:
         bus.shutdown()
         raise
     return bus
+
+
+class BlockingReceive:
+    """A python-can ``UdpMulticastBus``'s ``_recv_internal`` as one blocking ``recvmsg`` with ``SO_RCVTIMEO``.
+
+    python-can waits in ``select`` and then reads with ``recvmsg``: two system
+    calls per frame, each a few tens of microseconds on a busy machine's cold
+    caches, and a simulator or master receives a frame per SYNC and sensor.
+    This reads the same datagram, with the same kernel timestamp, checks and
+    errors (``unpack_message(check=True)``, ``CanOperationError``), in one call
+    that the socket's receive timeout ends. Where that cannot hold it leaves
+    python-can's own receive in charge: a send with a timeout made the socket
+    non-blocking (python-can's ``settimeout``), a poll (timeout 0), or no
+    nanosecond timestamps (not Linux).
+    """
+
+    def __init__(self, bus: Any, fallback: Any) -> None:
+        mc = bus._multicast  # python-can 4.6's (pinned) GeneralPurposeUdpMulticastBus
+        self._bus, self._fallback = bus, fallback
+        self._sock: socket.socket = mc._socket
+        self._max, self._anc = int(mc.max_buffer), int(mc.received_ancillary_buffer_size)
+        self._stamp = str(mc.received_timestamp_struct)
+        self._timeout: float | None = None  # what SO_RCVTIMEO is set to (None: not set yet)
+
+    @classmethod
+    def install(cls, bus: Any) -> bool:
+        """Give ``bus`` this receive (True), or leave it as it is where python-can's internals differ (False)."""
+        try:
+            if not bus._multicast.timestamp_nanosecond:
+                return False
+            bus._recv_internal = cls(bus, bus._recv_internal)
+        except AttributeError:
+            log.debug("udp_multicast: python-can's receive kept (its internals differ)")
+            return False
+        return True
+
+    def __call__(self, timeout: float | None) -> "tuple[can.Message | None, bool]":
+        import can
+        from can.interfaces.udp_multicast.utils import unpack_message
+
+        sock = self._sock
+        if timeout is not None and timeout <= 0 or sock.gettimeout() is not None:
+            return self._fallback(timeout)
+        wait = 0.0 if timeout is None else max(timeout, 1e-6)  # SO_RCVTIMEO 0: wait for ever
+        try:
+            if wait != self._timeout:
+                sec = int(wait)
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVTIMEO, _struct.pack("ll", sec, int((wait - sec) * 1e6)))
+                self._timeout = wait
+            data, ancillary, _, _ = sock.recvmsg(self._max, self._anc)
+        except BlockingIOError:
+            return None, False  # the timeout ran out
+        except OSError as exc:
+            raise can.CanOperationError(f"Failed to receive from the IP/UDP socket: {exc}", exc.errno) from exc
+        if len(ancillary) != 1 or ancillary[0][0] != socket.SOL_SOCKET or ancillary[0][1] != _SO_TIMESTAMPNS:
+            raise can.CanOperationError("received control message type that was not requested")
+        seconds, nanoseconds = _struct.unpack(self._stamp, ancillary[0][2])
+        if nanoseconds >= 1_000_000_000:
+            raise can.CanOperationError(f"Timestamp nanoseconds field was out of range: {nanoseconds} not less than 1e9")
+        try:
+            msg = unpack_message(data, replace={"timestamp": seconds + nanoseconds * 1.0e-9}, check=True)
+        except Exception as exc:
+            raise can.CanOperationError("could not unpack received message") from exc
+        if msg.is_fd and not self._bus.protocol == can.CanProtocol.CAN_FD:
+            return None, False
+        return msg, False
+
+
+_SO_TIMESTAMPNS = 35  # linux/socket.h (python-can asks for it on its socket)
 
 
 def prepare_udp_multicast(bus: Any) -> bool:
