@@ -54,32 +54,58 @@ def cpu_split_s(pid: int) -> tuple[float, float]:
     return int(fields[11]) / CLK_TCK, int(fields[12]) / CLK_TCK
 
 
-def own_cost_us(n_syncs: int = 3000, rate_hz: float = 100.0, sync_hz: float = 100.0) -> float:
-    """The simulator's own CPU per SYNC and sensor (µs): one simulated node in OPERATIONAL on a fake clock,
-    each SYNC reading the samples due (an IMU model sample, eq. (1)), updating the node and encoding its two
-    TPDOs; sending is a no-op, so the bus interface's cost is not in it (it is in the figure above)."""
+def own_cost_us(n_syncs: int = 3000, rate_hz: float = 100.0, sync_hz: float = 100.0, n_nodes: int = 1,
+                cold: bool = False) -> float:
+    """The simulator's own CPU per SYNC and sensor (µs): ``n_nodes`` simulated nodes in OPERATIONAL on a fake
+    clock, each SYNC reading the samples due (an IMU model sample, eq. (1)), updating each node and encoding
+    its two TPDOs; sending is a no-op, so the bus interface's cost is not in it (it is in the figure above).
+
+    ``cold``: the caches evicted before each SYNC (a 32 MB array summed, a dictionary built), as in the
+    real process, which sleeps 10 ms between SYNCs while the machine runs other things: the median over
+    those SYNCs, what the process's own CPU is made of (a hot loop flatters Python by two to three times)."""
     from toecan.simnode import SimulatedSensorNode
 
     network = canopen.Network(can.Bus(interface="virtual", channel=f"sim-cpu-own-{os.getpid()}"))
-    node = SimulatedSensorNode(1, "FL", rate_hz=rate_hz, sample_thread=False)
-    network.add_node(node)
+    nodes = [SimulatedSensorNode(i + 1, ("FL", "FR", "RL", "RR")[i], rate_hz=rate_hz, sample_thread=False)
+             for i in range(n_nodes)]
+    for node in nodes:
+        network.add_node(node)
     network.connect()
     network.send_message = lambda *a, **k: None  # type: ignore[method-assign]
     clock = [0.0]
-    node.source_time_s = lambda: clock[0]  # type: ignore[method-assign]
+
+    def sync() -> None:
+        clock[0] += 1.0 / sync_hz
+        for node in nodes:
+            node._on_sync(0x80, bytearray(), 0.0)
+
     try:
-        node.start()
-        node._on_nmt(0, bytearray([1, 0]), 0.0)  # OPERATIONAL
+        for node in nodes:
+            node.source_time_s = lambda: clock[0]  # type: ignore[method-assign]
+            node.start()
+            node._on_nmt(0, bytearray([1, 0]), 0.0)  # OPERATIONAL
+        for _ in range(200):
+            sync()
+        if cold:
+            big, keys = np.ones(4_000_000), [str(i) for i in range(50_000)]
+            times = []
+            for _ in range(min(n_syncs, 400)):
+                big.sum()
+                _ = {k: len(k) for k in keys}
+                c0 = time.perf_counter()
+                sync()
+                times.append(time.perf_counter() - c0)
+            return 1e6 * float(np.median(times)) / n_nodes
         best = float("inf")
         for _ in range(3):
             c0 = time.process_time()
             for _ in range(n_syncs):
-                clock[0] += 1.0 / sync_hz
-                node._on_sync(0x80, bytearray(), 0.0)
+                sync()
             best = min(best, (time.process_time() - c0) / n_syncs)
-        return 1e6 * best
+        return 1e6 * best / n_nodes
     finally:
-        node.stop()
+        for node in nodes:
+            node.stop()
         network.disconnect()
 
 
@@ -173,9 +199,11 @@ def main() -> int:
         print(f"  TPDOs received {n1 - n0} of {2 * n_wheels * syncs:.0f} expected "
               f"({(n1 - n0) / (2 * n_wheels * syncs):.1%}; udp_multicast may drop some)")
     own = own_cost_us(rate_hz=args.rate_hz or 100.0, sync_hz=args.sync_hz or 100.0)
+    cold = own_cost_us(rate_hz=args.rate_hz or 100.0, sync_hz=args.sync_hz or 100.0, n_nodes=n_wheels, cold=True)
     print(f"  the simulator's own cost (sample, eq. (1), node update, two TPDOs encoded; no bus): {own:.0f} µs "
-          f"per SYNC and sensor = {own * (args.sync_hz or 100.0) / 1e3:.1f} ms per second per sensor at "
-          f"{args.sync_hz or 100.0:g} Hz SYNC")
+          f"per SYNC and sensor hot = {own * (args.sync_hz or 100.0) / 1e3:.1f} ms per second per sensor at "
+          f"{args.sync_hz or 100.0:g} Hz SYNC; {cold:.0f} µs with the caches evicted before each SYNC "
+          f"({n_wheels} sensors, as in the process)")
     if rtts:
         ms = 1e3 * np.array(rtts)
         print(f"  SDO round trip with {args.busy} busy process(es) beside it, {len(ms)} uploads of 0x1000: "

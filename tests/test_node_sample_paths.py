@@ -174,3 +174,4 @@ def test_the_windows_stationarity_answer_equals_a_full_pass() -> None:
                 ref = w._rows[w._next - 1]
                 want = bool(np.all(_spread_deg(a, np.asarray(ref)) <= limit))
                 assert w.within(limit, ref) == want, (trial, step)
+

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import struct
 from pathlib import Path
 
@@ -231,3 +232,39 @@ def test_runner_options_and_a_borrowed_bus(can_bus_config: BusConfig) -> None:
         bus.send(can.Message(arbitration_id=0x123, data=b"\x01", is_extended_id=False))  # still ours, still open
     finally:
         bus.shutdown()
+
+
+def test_a_power_cycle_publishes_no_sample_from_before_it() -> None:
+    """The simulator keeps the samples up to an action for the node (``SimSource.act``); after a power cycle
+    the node that would have read them is reset, so its first Euler set is of the new power-on (yaw ≈ 0),
+    never the heading before it, even when samples were due and unread at the power cycle."""
+    node = SimulatedSensorNode(1, "FL", grade="paper", seed=1, sample_thread=False)
+    network = canopen.Network(can.Bus(interface="virtual", channel=f"paths-power-{os.getpid()}"))
+    network.add_node(node)
+    network.connect()
+    clock = [0.0]
+    node.source_time_s = lambda: clock[0]  # type: ignore[method-assign]
+    od = node.object_dictionary
+
+    def write(sub: int, value: float) -> None:
+        node.set_data(0x5F00, sub, od[0x5F00][sub].encode_raw(value))
+
+    def yaw_deg() -> float:
+        return int.from_bytes(node.get_data(0x2000, 1), "little", signed=True) * 180.0 / 32768
+
+    try:
+        node.start()
+        write(2, 20.0)
+        write(3, 0.3)
+        write(1, 2)  # turn by 20° in 0.3 s
+        for _ in range(100):
+            clock[0] += 0.01
+            node.tick()
+        assert abs(yaw_deg() - 20.0) < 0.1
+        clock[0] += 0.05  # five samples due and not read yet (nobody asked: a loaded machine's Notifier)
+        write(1, 9)  # power cycle (after the SDO answer: on the next tick, at the same time)
+        node.tick()
+        assert abs(yaw_deg()) < 0.05
+    finally:
+        node.stop()
+        network.disconnect()

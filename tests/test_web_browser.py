@@ -287,9 +287,10 @@ def test_a_lost_wheel_shows_as_lost_within_a_second_with_no_number(rig: Rig) -> 
 new MutationObserver(() => { const t = document.getElementById('health-RR').textContent;
   if (window.lostAt === null && /\\blost\\b/.test(t)) window.lostAt = Date.now(); })
   .observe(document.getElementById('wheel-RR'), {subtree: true, childList: true, characterData: true});""")
+    seen = len(rig.events)  # the rig is shared: a loaded machine may have had RR lost for a moment before
     rig.sims["RR"].stop()  # type: ignore[attr-defined]  # its heartbeat stops
-    lost = _wait(lambda: next((e for e in rig.events if e.kind is EventKind.NODE_LOST and e.wheel == "RR"), None),
-                 "the master noticing RR lost", timeout_s=10)
+    lost = _wait(lambda: next((e for e in rig.events[seen:] if e.kind is EventKind.NODE_LOST and e.wheel == "RR"),
+                              None), "the master noticing RR lost", timeout_s=10)
     shown_ms = _wait(lambda: d.execute_script("return window.lostAt"), "RR lost on the page", timeout_s=10)
     delay = shown_ms / 1e3 - lost.t_s
     assert delay <= 1.0, f"the page showed RR lost {delay:.2f} s after the master noticed"

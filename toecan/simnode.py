@@ -221,6 +221,11 @@ class SimSource:
                 self._pending.append(kept)
             action(self.sensor)
 
+    def drop_pending(self) -> None:
+        """Forget the samples kept for the node by ``act`` (a power cycle: the node that would read them is gone)."""
+        with self.lock:
+            self._pending.clear()
+
     def close(self) -> None:
         self.closed = True
 
@@ -595,6 +600,7 @@ class SimulatedSensorNode(WheelSensorNode):
 
     def _power_cycle(self) -> None:
         self.sim_source.act(self.source_time_s(), lambda s: s.power_on())
+        self.sim_source.drop_pending()  # samples of before the power cycle: read after the reset, they were its first
         self.reset_node()
         self.save_world()
 
