@@ -395,6 +395,37 @@ def test_wheel_estimator_runout_and_sigma_with_noise() -> None:
     assert abs(est.reading(position=0).heading_deg - 0.1) < 4 * reading.heading_sigma_deg
 
 
+def test_a_reading_in_transition_keeps_the_runout_removed() -> None:
+    # The runout belongs to the wheel's position, not to the window's state: a window that cannot say
+    # "still" for a moment (here a rattle that leaves its mean where it was) makes the reading invalid,
+    # and its numbers stay compensated. They used to be the raw ones, off by the runout (0.17° of camber
+    # here), which the caster sweep's pose of a still rear wheel took as a step of the wheel.
+    G0_W = FRAME.R_GS.T
+    est = WheelEstimator("RR", FRAME, arw_deg_per_rt_h=0.0, drift_correction=False)
+    t = np.arange(0.0, 5.0, 0.01)
+    est.push_block(*wheel_stream(np.eye(3), t, G0_W, 0.0))
+    est.set_reference()
+    r, ph = 0.2, math.radians(60.0)
+
+    def wheel_pose(alpha: float) -> np.ndarray:
+        a = math.radians(alpha) + ph
+        return rotation_about(E_Z, 0.1 + r * math.cos(a)) @ rotation_about(E_X, -0.3 + r * math.sin(a))
+
+    est.push_block(*wheel_stream(wheel_pose(0.0), t + 20.0, G0_W, 0.0))
+    est.capture_runout(0)
+    tt, e, a = wheel_stream(wheel_pose(180.0), t + 40.0, G0_W, 0.0)
+    est.push_block(tt, e, a)
+    est.capture_runout(1)
+    still_reading = est.reading(position=1)
+    assert still_reading.valid and abs(still_reading.camber_deg + 0.3) < 1e-3
+    for k in range(20):  # ±0.2° of yaw, alternating: the window's mean stays, its spread does not
+        est.push(45.0 + 0.01 * k, e[-1] + np.array([0.2 if k % 2 else -0.2, 0.0, 0.0]), a[-1])
+    moving = est.reading(position=1)
+    assert not est.stationary and not moving.valid
+    assert moving.camber_deg == pytest.approx(still_reading.camber_deg, abs=1e-3)
+    assert moving.heading_deg == pytest.approx(still_reading.heading_deg, abs=5e-3)
+
+
 def test_wheel_estimator_validity_and_refusals() -> None:
     est = WheelEstimator("RL", FRAME)
     assert not est.reading().valid  # nothing yet

@@ -447,9 +447,16 @@ class WheelEstimator:
         ``drift_correction`` / ``use_prior`` override the estimator's settings
         for this reading (so one estimator can show what the correction buys);
         ``fine``: the node's full-resolution mean of the window's samples.
+
+        The runout is removed whether or not the window is valid now: the clamp's runout belongs to
+        the wheel's position, not to the window's state. (It used to be removed only from valid
+        windows, so a reading taken the moment a window could not say "still" — a stall, a gap —
+        carried the uncompensated numbers, off by the runout, and a caller that used them, the caster
+        sweep's poses, saw a still rear wheel step by its runout.) ``valid`` still says whether the
+        numbers may be used.
         """
         r = self._raw_reading(drift_correction, use_prior, fine)
-        if self.runout.ready and r.valid:
+        if self.runout.ready and math.isfinite(r.heading_deg) and math.isfinite(r.camber_deg):
             return self.runout.compensate(r, position)
         return r
 

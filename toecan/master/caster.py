@@ -57,6 +57,7 @@ from .errors import (
     NotCentredError,
     ProcedureError,
     SensorMovedError,
+    SettleTimeoutError,
     StepOrderError,
     TurnTooSmallError,
 )
@@ -225,9 +226,10 @@ def _sweep(proc: Procedure, plan: CasterPlan, check: Callable[[], None], t0: flo
 def _check_rear(plan: CasterPlan, rear0: Mapping[str, SweepPose], now: Mapping[str, SweepPose]) -> None:
     """A rear sensor whose heading changed since the centre pose: the vehicle moved.
 
-    The heading only: a rear wheel's live camber (from gravity, runout-compensated) was seen to step by
-    about its runout between two still readings with nothing moving (noticed in issue 15's work), which
-    a camber check would call a move.
+    The heading only: the camber of a still rear wheel carries the gravity estimate's noise, which a
+    camber limit tight enough to see a move would mistake for one. (A step by the wheel's runout that
+    was seen here came from a pose snapped while its window was in transition, uncompensated: fixed in
+    ``WheelEstimator.reading`` and ``_capture``.)
     """
     for w in REAR_WHEELS:
         a, b = rear0[w], now[w]
@@ -246,12 +248,13 @@ def _capture(proc: Procedure, plan: CasterPlan, label: str, centre: Mapping[str,
     """All four at rest, then each wheel's live window: the pose (``steer_deg`` against ``centre``)."""
     _state(proc, phase=SweepPhase.HOLDING, at_target=False)
     proc._progress(f"{label}: waiting for the wheels to rest")
-    reading = proc._wait(WHEELS, lambda lw: lw.settled and lw.valid, f"the wheels at rest ({label})", check,
-                         plan.rest_timeout_s)
     eng = proc.ctx.engine
     cfg = proc.ctx.config
 
-    def snap() -> dict[str, SweepPose]:
+    def snap() -> dict[str, SweepPose] | None:
+        """The poses, or None when a wheel's window is in transition now (the reading the wait saw was
+        published before the snapshot: a stall or a gap since can leave a window that cannot say
+        "still"; its numbers are not a pose)."""
         out = {}
         for w in WHEELS:
             tr = eng.tracks[w]
@@ -259,6 +262,8 @@ def _capture(proc: Procedure, plan: CasterPlan, label: str, centre: Mapping[str,
             assert est is not None
             win = est.window.estimate()
             r = est.reading(tr.position)
+            if not (r.valid and tr.settled):
+                return None
             gravity = tr.gravity
             accel = np.asarray(win.accel_mean_g, float) - (np.asarray(gravity.bias_g, float) if gravity is not None
                                                            else 0.0)
@@ -279,7 +284,18 @@ def _capture(proc: Procedure, plan: CasterPlan, label: str, centre: Mapping[str,
                 (bool(tr.reanchored), float(tr.reanchor_offset_deg)))
         return out
 
-    poses = eng.call(snap)
+    timeout = cfg.step_timeout_s if plan.rest_timeout_s is None else plan.rest_timeout_s
+    deadline = time.monotonic() + timeout
+    while True:
+        reading = proc._wait(WHEELS, lambda lw: lw.settled and lw.valid, f"the wheels at rest ({label})", check,
+                             plan.rest_timeout_s)
+        got = eng.call(snap)
+        if got is not None:
+            break
+        if time.monotonic() > deadline:
+            raise SettleTimeoutError(f"the wheels at rest ({label}) not held for a pose within {timeout:g} s",
+                                     hint="make sure the sensors rest undisturbed")
+    poses = got
     if centre is not None:
         for w in WHEELS:  # lost and back since the centre pose: its heading continues on an assumption
             if poses[w].anchor != centre[w].anchor:
