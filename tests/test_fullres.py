@@ -217,3 +217,41 @@ def test_the_node_latch_averages_across_the_yaw_seam_and_flags_faults() -> None:
     assert _latch(buf.last(20), 20, 0).state == p.FullResState.FAULT  # (8 held: fault and short, fault wins)
     empty = _FineBuffer(4)
     assert _latch(empty.last(4), 4, 0).state == p.FullResState.SHORT and _latch(empty.last(4), 4, 0).count == 0
+
+
+def test_a_latched_full_resolution_mean_keeps_the_live_gravity_camber_on_its_sigma() -> None:
+    """Camber from gravity averages the accelerometer over the open still period (2,000 samples here);
+    the node's mean latched for a window corrects that mean by the PDO's rounding, the difference of the
+    two means of *that* window. Taken against each later window's PDO mean instead, the correction
+    carried one window's noise (100 samples: √(2·2000/100) ≈ 6× the period's) into every live reading, which
+    then wandered up to 13σ from the truth while the wheel stood still."""
+    from toecan.calibration import fit_gravity_reference
+
+    frame = sensor_frame(np.array([0.0, 0.0, 1.0]))
+    poses = np.array([[h, 0.0, 0.0] for h in (0.0, 90.0, 180.0, 270.0, 0.0)])
+    ref = fit_gravity_reference(poses, np.tile([0.0, 0.0, 1.0], (5, 1)), frame.k, sigma_pose_g=1e-6)
+    rng = np.random.default_rng(5)
+    noise_g, camber = 2e-3, 0.8
+    c = math.radians(camber)
+    g_wheel = np.array([0.0, math.sin(c), math.cos(c)])  # the housing's y-axis tipped up by the camber
+    est = WheelEstimator("FR", frame, window_samples=100, camber_source="gravity", gravity_reference=ref,
+                         accel_noise_g=noise_g, arw_deg_per_rt_h=0.002)
+    t0 = np.arange(300) / 100.0
+    est.push_block(t0, np.zeros((300, 3)), quantize_accel_g(np.tile([0.0, 0.0, 1.0], (300, 1))))
+    est.set_reference()
+    n = 2000
+    t1 = 10.0 + np.arange(n) / 100.0
+    a1 = g_wheel + rng.normal(0.0, noise_g, (n, 3))
+    est.push_block(t1, np.zeros((n, 3)), quantize_accel_g(a1))
+    fine = full_res_window(np.zeros((100, 3)), a1[-100:])
+    fine = FullResWindow(fine.euler_mean_deg, fine.accel_mean_g, fine.n,
+                         pdo_accel_mean_g=quantize_accel_g(a1[-100:]).mean(axis=0))
+    errs = []
+    for k in range(400):  # the wheel stands on: new windows, the same latched mean
+        t = t1[-1] + (k + 1) / 100.0
+        est.push(t, [0.0, 0.0, 0.0], quantize_accel_g(g_wheel + rng.normal(0.0, noise_g, 3)))
+        if k % 20 == 19:
+            r = est.reading(drift_correction=False, fine=fine)
+            assert r.valid
+            errs.append((r.camber_deg - camber) / r.camber_sigma_deg)
+    assert max(map(abs, errs)) < 4.0, errs

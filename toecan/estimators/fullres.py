@@ -42,6 +42,9 @@ class FullResWindow:
     euler_lsb_deg: float = FULLRES_DEG_PER_LSB
     accel_lsb_g: float = FULLRES_G_PER_LSB
     t_mean_s: float | None = None  # the window's mean time on the master's clock (None: the PDO window's)
+    #: the mean of the master's PDO accelerometer samples of the same window (g; None: not known, the
+    #: reading's own PDO window stands in): what the node's mean corrects, the PDO's rounding
+    pdo_accel_mean_g: Array | None = None
 
     def __post_init__(self) -> None:
         e = np.asarray(self.euler_mean_deg, dtype=float).reshape(-1)
@@ -56,6 +59,11 @@ class FullResWindow:
                 raise EstimatorError(f"{name} must be ≥ 0, got {v!r}")
         object.__setattr__(self, "euler_mean_deg", e)
         object.__setattr__(self, "accel_mean_g", a)
+        if self.pdo_accel_mean_g is not None:
+            p = np.asarray(self.pdo_accel_mean_g, dtype=float).reshape(-1)
+            if p.shape != (3,) or not np.isfinite(p).all():
+                raise EstimatorError("a full-resolution window's PDO accelerometer mean must be a finite 3-vector")
+            object.__setattr__(self, "pdo_accel_mean_g", p)
 
 
 def full_res_window(euler_deg: ArrayLike, accel_g: ArrayLike, euler_lsb_deg: float = FULLRES_DEG_PER_LSB,

@@ -412,7 +412,10 @@ class WheelEstimator:
         part of that σ every reading shares (the platform's gravity reference). With ``fine`` (the
         node's full-resolution mean of the window ``w``'s samples) the still period's mean is moved by
         the difference between the two means of the window: the PDO's rounding error, which is the
-        same for every sample of a still period (the truth does not move), is what it removes."""
+        same for every sample of a still period (the truth does not move), is what it removes. The two
+        means are of the same samples (``fine.pdo_accel_mean_g``) where known: the current window's PDO
+        mean in its place would add that window's noise to the still period's mean at every reading, and
+        the live camber would wander by the noise of one window while its σ is that of the period."""
         ref = self.gravity_reference
         assert ref is not None
         n, sx, sy, sz, sxx, syy, szz = self._still_acc
@@ -425,7 +428,8 @@ class WheelEstimator:
         sem = std / math.sqrt(n)
         lsb = self.accel_resolution_g
         if fine is not None:
-            mean = mean + (fine.accel_mean_g - w.accel_mean_g)
+            pdo = w.accel_mean_g if fine.pdo_accel_mean_g is None else fine.pdo_accel_mean_g
+            mean = mean + (fine.accel_mean_g - pdo)
             lsb = fine.accel_lsb_g
         if self.accel_noise_g is not None:
             floor = quantisation_bias_deg(self.accel_noise_g, lsb)

@@ -476,10 +476,25 @@ class WheelTrack:
         if fine is None or est is None or not self.still or not len(est.window):
             self.fine = None
         elif fine.t_mean_s is None:
-            self.fine = dataclasses.replace(fine, t_mean_s=est.window.estimate().t_mean_s)
+            w = est.window.estimate()
+            self.fine = dataclasses.replace(fine, t_mean_s=w.t_mean_s, pdo_accel_mean_g=w.accel_mean_g)
         else:
-            self.fine = fine
+            self.fine = dataclasses.replace(fine, pdo_accel_mean_g=self._pdo_accel_mean(fine))
         return self.fine
+
+    def _pdo_accel_mean(self, fine: FullResWindow) -> np.ndarray | None:
+        """The mean of the accepted PDO accelerometer samples of ``fine``'s window (its ``n`` samples about
+        its mean time), the PDO mean the node's mean corrects; None where the history does not hold
+        nearly all of them (a gap: the reading's own window stands in)."""
+        if fine.t_mean_s is None:
+            return None
+        rate = self.config.sample_rate_hz
+        half = 0.5 * (fine.n - 1) / rate + 0.5 / rate
+        t0, t1 = fine.t_mean_s - half, fine.t_mean_s + half
+        a = [acc for t, _, acc in self.history if t0 <= t <= t1]
+        if len(a) < 0.9 * fine.n:
+            return None
+        return np.mean(np.array(a), axis=0)
 
     def set_reference(self, fine: FullResWindow | None = None) -> None:
         if self.estimator is None:
