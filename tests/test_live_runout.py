@@ -16,10 +16,11 @@ from pathlib import Path
 
 import pytest
 
-from test_master_rig import Rig
+from test_master_rig import Rig, fast_config
 from toecan.alignment import WHEELS
 from toecan.master import LiveReading
 from toecan.protocol import SimObject, WheelTruthSub
+from toecan.sim import GRADES
 
 pytestmark = pytest.mark.slow
 
@@ -41,7 +42,13 @@ def _record(rig: Rig, seconds: float, into: list[LiveReading]) -> None:
 
 
 def test_live_camber_of_still_wheels_stays_on_the_truth_through_a_gap(tmp_path: Path) -> None:
-    rig = Rig(tmp_path, observed=False)
+    # the sensors' datasheet figures, noise included: without a noise figure the PDO means' quantisation
+    # floor is judged per window, right on average but with poor coverage (``WindowEstimate.mean_error_about_deg``),
+    # and after the gap the readings are of the PDOs until the next latch of the full-resolution window
+    g = GRADES["navigation"]
+    config = fast_config(arw_deg_per_rt_h=g.arw_deg_per_rt_h, bias_prior_deg_per_h=g.turn_on_bias_deg_per_h,
+                         euler_noise_deg=g.euler_noise_deg, accel_noise_g=g.accel_noise_g)
+    rig = Rig(tmp_path, observed=False, grade="navigation", config=config)
     try:
         m = rig.master
         proc = m.run_procedure()
