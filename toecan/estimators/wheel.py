@@ -412,7 +412,10 @@ class WheelEstimator:
         part of that σ every reading shares (the platform's gravity reference). With ``fine`` (the
         node's full-resolution mean of the window ``w``'s samples) the still period's mean is moved by
         the difference between the two means of the window: the PDO's rounding error, which is the
-        same for every sample of a still period (the truth does not move), is what it removes."""
+        same for every sample of a still period (the truth does not move), is what it removes. The two
+        means are of the same samples (``fine.pdo_accel_mean_g``) where known: the current window's PDO
+        mean in its place would add that window's noise to the still period's mean at every reading, and
+        the live camber would wander by the noise of one window while its σ is that of the period."""
         ref = self.gravity_reference
         assert ref is not None
         n, sx, sy, sz, sxx, syy, szz = self._still_acc
@@ -425,7 +428,8 @@ class WheelEstimator:
         sem = std / math.sqrt(n)
         lsb = self.accel_resolution_g
         if fine is not None:
-            mean = mean + (fine.accel_mean_g - w.accel_mean_g)
+            pdo = w.accel_mean_g if fine.pdo_accel_mean_g is None else fine.pdo_accel_mean_g
+            mean = mean + (fine.accel_mean_g - pdo)
             lsb = fine.accel_lsb_g
         if self.accel_noise_g is not None:
             floor = quantisation_bias_deg(self.accel_noise_g, lsb)
@@ -447,9 +451,16 @@ class WheelEstimator:
         ``drift_correction`` / ``use_prior`` override the estimator's settings
         for this reading (so one estimator can show what the correction buys);
         ``fine``: the node's full-resolution mean of the window's samples.
+
+        The runout is removed whether or not the window is valid now: the clamp's runout belongs to
+        the wheel's position, not to the window's state. (It used to be removed only from valid
+        windows, so a reading taken the moment a window could not say "still" — a stall, a gap —
+        carried the uncompensated numbers, off by the runout, and a caller that used them, the caster
+        sweep's poses, saw a still rear wheel step by its runout.) ``valid`` still says whether the
+        numbers may be used.
         """
         r = self._raw_reading(drift_correction, use_prior, fine)
-        if self.runout.ready and r.valid:
+        if self.runout.ready and math.isfinite(r.heading_deg) and math.isfinite(r.camber_deg):
             return self.runout.compensate(r, position)
         return r
 
