@@ -95,8 +95,8 @@ class Sample:
     status: int
     counter: int
     problem: str = ""  # why the sample must not be used, "what: detail" ("" when it passed every check)
-    #: when its later TPDO arrived (bus clock, s); its values are at most this new, though ``t_s`` is the
-    #: SYNC's time (a node that answers a SYNC late may send a newer sample than the SYNC's)
+    #: when its later TPDO arrived (s, on the clock of ``t_s``); its values are at most this new, though
+    #: ``t_s`` is the SYNC's time (a node that answers a SYNC late may send a newer sample than the SYNC's)
     arrival_s: float = math.nan
 
 
@@ -267,7 +267,7 @@ class _PdoCheck:
 
 class _WheelState:
     __slots__ = ("wheel", "node_id", "euler", "accel", "lone", "anchored", "last_counter", "last_epoch", "counters",
-                 "active", "done", "conflict")
+                 "active", "done", "conflict", "behind")
 
     def __init__(self, wheel: str, node_id: int) -> None:
         self.wheel = wheel
@@ -282,6 +282,7 @@ class _WheelState:
         self.active = False
         self.done: tuple[int, tuple, tuple] | None = None  # counter and decoded frames of the last complete sample
         self.conflict = ""  # a conflict seen since the last sample: the next one carries it
+        self.behind = 0  # epochs the last late sample's counter was behind the current one (0: not late)
 
 
 class Ingest(can.Listener):
@@ -359,7 +360,7 @@ class Ingest(can.Listener):
             if not active:
                 ws.anchored = False
                 ws.euler = ws.accel = None
-                ws.done, ws.conflict = None, ""
+                ws.done, ws.conflict, ws.behind = None, "", 0
 
     def reanchor(self, wheel: str) -> None:
         """Forget the wheel's counter history (after a reboot its counter restarts)."""
@@ -367,7 +368,7 @@ class Ingest(can.Listener):
             ws = self._wheels[wheel]
             ws.anchored = False
             ws.euler = ws.accel = None
-            ws.done, ws.conflict = None, ""
+            ws.done, ws.conflict, ws.behind = None, "", 0
 
     @property
     def epoch(self) -> int:
@@ -512,8 +513,11 @@ class Ingest(can.Listener):
                     ws.counters.malformed += 1  # type: ignore[union-attr]
                 return
             status = v[3] | (v[4] << 1) | (v[5] << 2) | (v[6] << 3) | (v[7] << 4)
-            half = _Half(v[8], (v[0], v[1], v[2]), status, check.problem(v, data), v,
-                         msg.timestamp or time.time())
+            # its arrival on the clock of the epochs' times: the frame's own timestamp where the SYNC frames'
+            # are the epochs' (observed), else now on the clock ``mark_sync`` stamps with (marked: an
+            # interface may stamp frames on a clock of its own; now is after the frame arrived)
+            arrival = (msg.timestamp or time.time()) if self.mode == "observed" else time.time()
+            half = _Half(v[8], (v[0], v[1], v[2]), status, check.problem(v, data), v, arrival)
             with self._lock:
                 self._pdo(ws, kind, half)  # type: ignore[arg-type]
         elif kind == _SYNC:
@@ -603,6 +607,7 @@ class Ingest(can.Listener):
         if not ws.anchored:
             e = cur
             ws.anchored = True
+            ws.behind = 0
             c.lost_frames += lone
         else:
             step = (counter - ws.last_counter) & 0xFF
@@ -610,14 +615,34 @@ class Ingest(can.Listener):
                 c.duplicates += 1
                 return
             e = ws.last_epoch + step
-            if e > cur or e <= cur - self.reorder_epochs:
-                # the wheel skipped SYNCs, restarted its counter, or was anchored a SYNC late
+            if e > cur:
+                # the counter ran ahead of the epochs (SYNCs not seen here, a counter restarted, anchored a SYNC
+                # late): the sample answers the current SYNC or a later one, never an older one
                 c.reanchors += 1
                 c.lost_frames += lone
                 e = cur
+                ws.behind = 0
+            elif e <= cur - self.reorder_epochs:
+                lag = cur - e
+                if not ws.behind or lag < ws.behind:
+                    # Its counter says it answered a SYNC whose set is gone: a frame held up (a stalled
+                    # sender, or this master's receive path behind its SYNCs). Late, never re-stamped with
+                    # the current SYNC's time: a stale value with a fresh time is an impossible jump to the
+                    # readings. The counter keeps its place: the frames behind it catch up.
+                    ws.behind = lag
+                    ws.last_counter = counter
+                    ws.last_epoch = e
+                    c.late += 1
+                    return
+                # as far behind as the last one: not catching up, the counter skipped SYNCs it did not answer
+                c.reanchors += 1
+                c.lost_frames += lone
+                e = cur
+                ws.behind = 0
             else:
                 # of the 2·(step − 1) frames of the skipped sets, `lone` halves did arrive
                 c.lost_frames += max(2 * (step - 1) - lone, lone)
+                ws.behind = 0
         ws.last_counter = counter
         ws.last_epoch = e
         if e <= self._emitted:

@@ -105,8 +105,11 @@ _CALIBRATION_VALID = int(StatusFlag.CALIBRATION_VALID)
 
 
 #: The longest a TPDO may come after its SYNC and still widen the jump allowance to its arrival (s); a
-#: larger gap is a clock of another epoch, not a late answer.
-_MAX_ANSWER_LAG_S = 2.0
+#: larger gap is a clock of another epoch, not a late answer. The ingest stamps the arrival on the clock of
+#: the SYNC times (the frames' own in observed mode, the master's in marked mode), so a gap is the time
+#: the answer really took: seconds when this master's process stalls under CPU load (a SYNC stamped, then
+#: the process starved before the sensor's answer), which must not be taken for a jump of the sensor.
+_MAX_ANSWER_LAG_S = 30.0
 
 
 @dataclass(frozen=True)
