@@ -208,3 +208,40 @@ def test_a_still_sensor_that_jumps_is_refused_at_once_after_a_stall(stall: str) 
     r = line.rr()
     assert not r.valid and "impossible jump" in r.reasons, r.reasons
     assert line.jumps()[0]["reason"] == "impossible jump" and "24.70° in 0.010 s" in line.jumps()[0]["detail"]
+
+
+class _EngineOnThisThread:
+    """The readings engine as the procedure sees it, its ``call`` run at once (the test steps the worker)."""
+
+    def __init__(self, engine: ReadingsEngine) -> None:
+        self.tracks = engine.tracks
+
+    def call(self, fn: Callable[[], Any], timeout_s: float = 10.0) -> Any:
+        return fn()
+
+
+def test_samples_of_the_new_g0_reaching_the_readings_before_the_restart_are_no_jump() -> None:
+    # ZERO in the fixture: the sensor's output steps from its heading in the old G0 (24.7° here) to ~0.
+    # The procedure restarts the wheel after the SDO answer; if its thread stalls there, samples of the
+    # new G0 reach the readings first: that step is no jump of a still sensor.
+    from toecan.master.procedure import Procedure
+    from toecan.master.context import ProcedureContext
+
+    g0 = [24.7]
+    line = Line("observed", lambda t: g0[0])
+    line.on_time(100)
+
+    class Link:
+        def write(self, index: int, sub: int, fmt: str, value: int) -> None:
+            g0[0] = 0.0  # the sensor zeroed and answered ...
+            line.on_time(5)  # ... and the procedure's thread resumed five SYNCs later
+
+    ctx = ProcedureContext(config=line.config, engine=_EngineOnThisThread(line.engine),  # type: ignore[arg-type]
+                           links={"RR": Link()}, operator=lambda: None,  # type: ignore[dict-item]
+                           epoch=lambda: line.ingest.epoch, emit=lambda *a, **k: None)
+    Procedure(ctx)._zero_sensor("RR")
+    line.on_time(150)
+    assert line.jumps() == [] and line.track.rejected == {}, line.jumps()
+    line.track.set_reference()
+    line.on_time(10)
+    assert line.rr().valid, line.rr().reasons

@@ -496,11 +496,20 @@ class Procedure:
             raise
 
     def _zero_sensor(self, wheel: str) -> None:
-        """ZERO (new G0) and restart the wheel's estimators on samples after it."""
+        """ZERO (new G0) and restart the wheel's estimators on samples after it.
+
+        The wheel's samples are held out from before the write until the restart: between the sensor's
+        answer and the restart (this thread stalled under load) samples of the new G0 reach the readings,
+        and the step from the old G0's values to them is no jump of the sensor. Restarted whatever the
+        write did (a timeout may still have zeroed it)."""
         link = self.ctx.links[wheel]
-        link.write(SensorObject.CALIBRATION, CalibrationSub.COMMAND, "B", CalibrationCommand.ZERO)
-        epoch = self.ctx.epoch() + 1  # a frame of the old G0 may still be in flight
-        self.ctx.engine.call(lambda: self.ctx.engine.tracks[wheel].restart(epoch))
+        eng = self.ctx.engine
+        eng.call(lambda: eng.tracks[wheel].hold_samples())
+        try:
+            link.write(SensorObject.CALIBRATION, CalibrationSub.COMMAND, "B", CalibrationCommand.ZERO)
+        finally:
+            epoch = self.ctx.epoch() + 1  # a frame of the old G0 may still be in flight
+            eng.call(lambda: eng.tracks[wheel].restart(epoch))
 
     # -- 1. calibrate ------------------------------------------------------------
 

@@ -112,6 +112,10 @@ _CALIBRATION_VALID = int(StatusFlag.CALIBRATION_VALID)
 _MAX_ANSWER_LAG_S = 30.0
 
 
+#: ``WheelTrack.discard_until_epoch`` while a ZERO is under way (every epoch is before it).
+_HOLD_EPOCH = 2**62
+
+
 @dataclass(frozen=True)
 class WheelLive:
     """One wheel in a live reading.
@@ -285,6 +289,10 @@ class WheelTrack:
         self.position = 0
         self.fine = None
         self._prev = self._jumped = None  # a new G0 (ZERO, reboot): the next sample starts the jump check
+
+    def hold_samples(self) -> None:
+        """Keep every sample out until the next ``restart``: a ZERO is under way, a sample may be of either G0."""
+        self.discard_until_epoch = _HOLD_EPOCH
 
     def recalibrated(self, frame: SensorFrame, sigma_deg: float = 0.0) -> None:
         """A calibration told by the sensor (it was configured): ``set_frame``, except that a wheel waiting
