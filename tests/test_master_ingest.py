@@ -219,6 +219,38 @@ def test_a_reanchored_wheel_starts_counting_afresh() -> None:
     assert [s.epoch for s in sink.sets] == [1, 2]
 
 
+def test_a_frame_held_up_past_the_reorder_window_is_late_and_keeps_its_counters_place() -> None:
+    # Its counter says it answered SYNC 2; SYNCs 3 and 4 came first (a sensor held up before sending, or
+    # the receive path behind the SYNC thread): late, not re-stamped with SYNC 4's time.
+    ing, sink = make(wheels=("FL",))
+    ing.on_message_received(sync(1.0))
+    both(ing, 1, counter=1, yaw=1.0)
+    for t in (2.0, 3.0, 4.0):
+        ing.on_message_received(sync(t))
+    both(ing, 1, counter=2, yaw=2.0)  # answers SYNC 2
+    both(ing, 1, counter=3, yaw=3.0)  # SYNC 3: within the reorder window, in its own set
+    both(ing, 1, counter=4, yaw=4.0)  # SYNC 4
+    st = ing.stats().wheels["FL"]
+    assert [(s.epoch, s.t_s) for s in sink.sets] == [(1, 1.0), (3, 3.0), (4, 4.0)]
+    assert [s.samples["FL"].counter for s in sink.sets] == [1, 3, 4]
+    assert st.late == 1 and st.reanchors == 0 and st.lost_frames == 0
+
+
+def test_a_counter_that_stays_behind_the_syncs_is_reanchored_after_one_late_sample() -> None:
+    # A sensor that skipped SYNCs 2..5 without counting them: its counter stays four behind the epochs.
+    ing, sink = make(wheels=("FL",))
+    ing.on_message_received(sync(1.0))
+    both(ing, 1, counter=1)
+    for t in (2.0, 3.0, 4.0, 5.0, 6.0):
+        ing.on_message_received(sync(t))
+    both(ing, 1, counter=2)  # placed at epoch 2 by its counter: late (behind by 4)
+    for c, t in ((3, 7.0), (4, 8.0)):
+        ing.on_message_received(sync(t))
+        both(ing, 1, counter=c)  # still 4 behind: not catching up, re-anchored; then in step
+    st = ing.stats().wheels["FL"]
+    assert [s.epoch for s in sink.sets] == [1, 7, 8] and st.late == 1 and st.reanchors == 1
+
+
 # ------------------------------------------------------------------ the contract's limits (issue 14)
 def raw_euler(node: int, yaw: int, pitch: int, roll: int, status: int, counter: int) -> can.Message:
     """TPDO1 from raw INTEGER16 counts (what a broken sensor may send; the codec would refuse to encode it)."""

@@ -633,6 +633,7 @@ class Ingest(can.Listener):
                     ws.last_counter = counter
                     ws.last_epoch = e
                     c.late += 1
+                    c.lost_frames += max(2 * (step - 1) - lone, lone)
                     return
                 # as far behind as the last one: not catching up, the counter skipped SYNCs it did not answer
                 c.reanchors += 1
