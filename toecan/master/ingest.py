@@ -18,8 +18,13 @@ previous epoch + the counter step. So a frame that is processed late (after
 the next SYNC was marked) still lands in the epoch of the SYNC it answered,
 and a counter gap of n means n − 1 sample sets were lost on the wire. A
 wheel is (re-)anchored to the current epoch at its first sample, after a
-reboot, or when its counter disagrees with the epochs by more than the
-reorder window (it skipped SYNCs).
+reboot, or when its counter runs ahead of the epochs. A sample whose counter
+places it before the reorder window (a sensor held up before sending, or
+this master's receive path behind its SYNCs: a stall under CPU load) is
+late, never re-stamped with the current SYNC's time (a stale value with a
+fresh time would be an impossible jump to the readings); only a counter that
+stays that far behind (the sensor skipped SYNCs without counting them) is
+re-anchored, at its second such sample.
 
 A set is handed on (``on_sample_set``, still on the Notifier thread: the
 consumer must only enqueue it) as soon as every active wheel has delivered,
