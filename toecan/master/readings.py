@@ -105,8 +105,15 @@ _CALIBRATION_VALID = int(StatusFlag.CALIBRATION_VALID)
 
 
 #: The longest a TPDO may come after its SYNC and still widen the jump allowance to its arrival (s); a
-#: larger gap is a clock of another epoch, not a late answer.
-_MAX_ANSWER_LAG_S = 2.0
+#: larger gap is a clock of another epoch, not a late answer. The ingest stamps the arrival on the clock of
+#: the SYNC times (the frames' own in observed mode, the master's in marked mode), so a gap is the time
+#: the answer really took: seconds when this master's process stalls under CPU load (a SYNC stamped, then
+#: the process starved before the sensor's answer), which must not be taken for a jump of the sensor.
+_MAX_ANSWER_LAG_S = 30.0
+
+
+#: ``WheelTrack.discard_until_epoch`` while a ZERO is under way (every epoch is before it).
+_HOLD_EPOCH = 2**62
 
 
 @dataclass(frozen=True)
@@ -282,6 +289,10 @@ class WheelTrack:
         self.position = 0
         self.fine = None
         self._prev = self._jumped = None  # a new G0 (ZERO, reboot): the next sample starts the jump check
+
+    def hold_samples(self) -> None:
+        """Keep every sample out until the next ``restart``: a ZERO is under way, a sample may be of either G0."""
+        self.discard_until_epoch = _HOLD_EPOCH
 
     def recalibrated(self, frame: SensorFrame, sigma_deg: float = 0.0) -> None:
         """A calibration told by the sensor (it was configured): ``set_frame``, except that a wheel waiting
