@@ -241,19 +241,6 @@ def test_the_verdict_leads_the_html_and_the_text_and_is_in_the_json() -> None:
     assert json.loads(AlignmentReport(result(GOOD)).to_json())["verdict"]["after"]["status"] == "not judged"
 
 
-def test_an_invalid_wheel_makes_the_verdict_incomplete_even_beside_values_out_of_tolerance() -> None:
-    # A wheel refused (an impossible jump, lost, not settled) gives no number; a verdict of numbers beside
-    # it would judge the vehicle without it: "incomplete", and the counts still say what is out.
-    rep = report(after=result(BAD_FL, missing=("RR",)))
-    v = rep.verdict("after")
-    assert v["status"] == "incomplete" and v["text"] == "INCOMPLETE (specified values invalid)"
-    assert v["out"] == 1 and v["invalid"] > 0  # total toe front (FL, FR) is measured and out
-    text = rep.to_text(colour=False)
-    assert "OUT OF TOLERANCE" not in text and "INCOMPLETE" in text and "1 out" in text
-    assert ET.fromstring(rep.to_html()).find(".//*[@id='verdict-after']").get("data-status") == "incomplete"
-    assert report(after=result(BAD_FL)).verdict("after")["status"] == "out"  # all measured: out stays out
-
-
 def test_the_vehicle_and_job_are_in_the_html_text_and_json() -> None:
     rep = report(job=JOB)
     data = json.loads(rep.to_json())

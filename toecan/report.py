@@ -332,10 +332,8 @@ class AlignmentReport:
     def verdict(self, which: str = "after") -> dict[str, Any]:
         """The overall verdict of one result: ``status`` (in, out, incomplete, not judged), ``text``, counts.
 
-        Incomplete when a specified value is invalid (a wheel lost, refused or
-        not measured: no verdict rests on numbers it did not give, whatever the
-        others say; the counts still say how many are out); else out when any
-        value is out; in when at least one value is in; not judged otherwise.
+        Out when any value is out; incomplete when none is out but a specified
+        value is invalid; in when at least one value is in; not judged otherwise.
         """
         checks = self.checks_after if which == "after" else self.checks_before
         if checks is None:
@@ -343,10 +341,10 @@ class AlignmentReport:
         n_out = sum(c.status == "out" for c in checks)
         n_in = sum(c.status == "in" for c in checks)
         n_bad = sum(c.status == "invalid" for c in checks)
-        if any(c.status == "invalid" and _specified(c) for c in checks):
-            status, text = "incomplete", "INCOMPLETE (specified values invalid)"
-        elif n_out:
+        if n_out:
             status, text = "out", "OUT OF TOLERANCE"
+        elif any(c.status == "invalid" and _specified(c) for c in checks):
+            status, text = "incomplete", "INCOMPLETE (specified values invalid)"
         elif n_in:
             status, text = "in", "within tolerance"
         else:
