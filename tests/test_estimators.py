@@ -150,6 +150,23 @@ def test_stationarity_catches_a_slow_creep_by_its_trend() -> None:
     assert det.last.spread_deg < 0.03 and det.last.trend_deg > 0.05
 
 
+def test_stationarity_says_whether_its_verdict_judged_a_window() -> None:
+    # "not still" after a gap in the samples (too short a span to judge) is stillness unknown, and stays so
+    # until a check judges the window, although the samples since may already span it
+    det = StationarityDetector(window_s=0.5)
+    t, e, a = still(0.0, 1.0)
+    assert det.push_many(t, e, a) and det.judged
+    det.push(3.0, e[0], a[0])  # 2 s of nothing: the window holds one sample
+    assert not det.stationary and not det.judged
+    for k in range(1, 49):  # up to 3.48 s: judgeable since 3.45 s, the last check at 3.4 s did not judge
+        det.push(3.0 + k / RATE_HZ, e[k], a[k])
+    assert det.judgeable and not det.judged and not det.stationary
+    det.push(3.5, e[49], a[49])  # the next check judges: still, and judged
+    assert det.stationary and det.judged
+    det.reset()
+    assert not det.judged
+
+
 def test_stationarity_accel_limit_and_bad_settings() -> None:
     det = StationarityDetector(accel_limit_g=0.01)
     t, e, a = still(0.0, 2.0)

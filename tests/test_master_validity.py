@@ -186,6 +186,22 @@ def test_an_arrival_time_of_another_clock_widens_nothing(worker: Worker) -> None
     assert "impossible jump" in r.wheels["FR"].reasons
 
 
+def test_a_gap_in_the_samples_is_stillness_unknown_never_motion_until_a_window_is_judged(worker: Worker) -> None:
+    # A stall (0.7 s without samples: longer than the 0.5 s stillness window) of a sensor that never moved.
+    # The check after the gap cannot judge; the samples after it make the window judgeable again before the
+    # next check (every 0.1 s) judges it: meanwhile the wheel is not still because stillness is unknown, not
+    # because it moves (a load-only flake of test_master_procedure: 'moving' on still sensors).
+    reasons = [worker.push(skip=70).wheels["FR"].reasons]
+    reasons += [worker.push().wheels["FR"].reasons for _ in range(120)]
+    assert not any("moving" in r for r in reasons), reasons
+    assert "stillness unknown: samples missing" in reasons[0] and "settling" in set().union(*reasons)
+    assert worker.fr().valid, worker.fr().reasons
+    # and motion still reads as motion: a judged window that turns
+    for k in range(1, 30):
+        r = worker.push((0.1 + 0.5 * k, 0.2, 0.3))
+    assert "moving" in r.wheels["FR"].reasons
+
+
 @pytest.mark.parametrize("state, reason", [
     (NmtState.STOPPED, "NMT stopped"), (NmtState.PRE_OPERATIONAL, "NMT pre-operational"),
     (0x42, "NMT state 0x42 unknown"),

@@ -59,6 +59,10 @@ class StationarityDetector:
         self._buf = SampleBuffer(max_age_s=self.window_s)
         self._last_check: float | None = None
         self.stationary = False
+        #: whether the current verdict judged a window (False: the last check found too few samples or too
+        #: short a span to judge, e.g. after a stall of the samples: "not still" then means stillness unknown,
+        #: not motion, however many samples have come since; the next check judges them)
+        self.judged = False
         #: time (s) of the check that first found the sensor still in the current still period
         self.since_s: float | None = None
         #: the window statistics of the last check (None before the first)
@@ -88,7 +92,8 @@ class StationarityDetector:
         """Add checked samples (matrices made) that the caller judged still, ``w`` the statistics of
         their last ``window_s``: the verdict is still once they span the window (a capture, a dwell)."""
         self._buf.extend(t, Rs, a)
-        self._set(w.duration_s >= 0.9 * self.window_s, float(t[-1]))
+        self.judged = w.duration_s >= 0.9 * self.window_s
+        self._set(self.judged, float(t[-1]))
         self.last = w
 
     @property
@@ -110,7 +115,8 @@ class StationarityDetector:
         """Judge the window at time ``now``. ``stats``: the statistics of ``rows()`` when the caller computed
         them already (``WheelBank``, one vectorised pass for the wheels of a SYNC); else computed here."""
         self._last_check = now
-        if not self.judgeable:
+        self.judged = self.judgeable
+        if not self.judged:
             self._set(False, now)
             return
         if stats is None:
@@ -137,5 +143,6 @@ class StationarityDetector:
         self._buf.clear()
         self._last_check = None
         self._set(False, 0.0)
+        self.judged = False
         self.last = None
 

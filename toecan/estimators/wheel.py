@@ -293,12 +293,13 @@ class WheelEstimator:
     @property
     def follows(self) -> bool:
         """While adjusting: the window may be read although the wheel turns (whole, judged, and its trend
-        within ``adjust_trend_limit_deg``). False when not adjusting."""
+        within ``adjust_trend_limit_deg``; ``last`` is the current window's only when the last check judged
+        one). False when not adjusting."""
         if not self.adjusting:
             return False
         d = self.detector
         w = d.last
-        return d.judgeable and w is not None and w.trend_deg <= self.adjust_trend_limit_deg and (
+        return d.judged and d.judgeable and w is not None and w.trend_deg <= self.adjust_trend_limit_deg and (
             w.spread_deg <= self.adjust_trend_limit_deg)
 
     # -- procedure ---------------------------------------------------------

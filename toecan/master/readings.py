@@ -541,8 +541,10 @@ class WheelTrack:
         if est is not None and est.follows:
             pass  # a live adjustment: the window's mean follows the turn (``WheelEstimator``, "Live adjustment")
         elif not self.still:
-            # a window with a gap in its samples (a stall, lost frames) cannot say still; that is not motion
-            reasons.append("moving" if self._det.judgeable else "stillness unknown: samples missing")
+            # a window with a gap in its samples (a stall, lost frames) cannot say still; that is not motion.
+            # The verdict's own basis counts, not the window now: samples that arrived after the check that
+            # found the gap make the window judgeable before the next check judges it
+            reasons.append("moving" if self._det.judged else "stillness unknown: samples missing")
         elif not self.settled:
             reasons.append("settling")
         reading = WheelReading.missing()
