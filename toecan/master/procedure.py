@@ -57,7 +57,7 @@ import time
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field, replace
 from types import MappingProxyType
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -128,6 +128,7 @@ __all__ = [
 ]
 
 log = logging.getLogger("toecan.master.procedure")
+T = TypeVar("T")
 
 _POLL_S = 0.02
 
@@ -465,6 +466,25 @@ class Procedure:
 
     def _wait_settled(self, wheels: tuple[str, ...], check: Callable[[], None]) -> LiveReading:
         return self._wait(wheels, lambda lw: lw.settled and lw.alive, "sensors at rest", check)
+
+    def _when_ready(self, what: str, attempt: Callable[[], T], hint: str) -> T:
+        """``attempt()``: a wait for the wheels, then estimator work on the readings worker; again while the
+        estimators refuse the work because a wheel was not ready when it ran.
+
+        The worker takes sample sets between the reading the wait returned and the work (a full-resolution
+        latch by SDO lies between them too): a stall of the samples then (a loaded machine, the sensors
+        answering late) leaves a window that cannot say "still" for a moment, and the estimators refuse.
+        That is no failure of the sensor: the wheels are waited for again. The step timeout bounds the
+        attempts; after it the estimators' refusal is the error.
+        """
+        deadline = time.monotonic() + self.ctx.config.step_timeout_s
+        while True:
+            try:
+                return attempt()
+            except EstimatorError as exc:
+                if time.monotonic() >= deadline:
+                    raise SettleTimeoutError(str(exc), hint=hint) from None
+                log.info("%s: %s; waiting for the wheels again", what, exc)
 
     def _begin(self, step: str, wheels: tuple[str, ...]) -> float:
         with self._step_lock:
@@ -832,23 +852,24 @@ class Procedure:
         for w in wheels:
             self._zero_sensor(w)
         self._progress("averaging the reference")
-        self._wait_settled(wheels, check)
-        fine = self._full_res(wheels, check)
 
         def reference() -> dict[str, float]:
-            out = {}
-            for w in wheels:
-                tr = self.ctx.engine.tracks[w]
-                assert tr.estimator is not None
-                window = tr.estimator.window.estimate()  # the window set_reference takes
-                tr.set_reference(fine[w])
-                out[w] = window.sem_about_deg(tr.estimator.frame.k)
-            return out
+            self._wait_settled(wheels, check)
+            fine = self._full_res(wheels, check)
 
-        try:
-            sem = self.ctx.engine.call(reference)
-        except EstimatorError as exc:
-            raise SettleTimeoutError(str(exc), hint="keep the sensors still in the fixture") from None
+            def take() -> dict[str, float]:
+                out = {}
+                for w in wheels:
+                    tr = self.ctx.engine.tracks[w]
+                    assert tr.estimator is not None
+                    window = tr.estimator.window.estimate()  # the window set_reference takes
+                    tr.set_reference(fine[w])
+                    out[w] = window.sem_about_deg(tr.estimator.frame.k)
+                return out
+
+            return self.ctx.engine.call(take)
+
+        sem = self._when_ready("the reference", reference, hint="keep the sensors still in the fixture")
         for w in wheels:
             self.zeroed.add(w)
             self.mounted.discard(w)
@@ -926,40 +947,42 @@ class Procedure:
                 tr.position = 0
 
         eng.call(clear)
-        self._wait(wheels, lambda lw: lw.valid, "valid readings", check)
-        fine = self._full_res(wheels, check)
 
         def first() -> None:
-            # (a re-anchored wheel's offsets cancel in the half-difference and stay in the mean)
-            for w in wheels:
-                tr = eng.tracks[w]
-                tr.estimator.capture_runout(0, fine=tr.set_fine(fine[w]))  # type: ignore[union-attr]
+            self._wait(wheels, lambda lw: lw.valid, "valid readings", check)
+            fine = self._full_res(wheels, check)
 
-        try:
-            eng.call(first)
-        except EstimatorError as exc:
-            raise SettleTimeoutError(str(exc), hint="let the vehicle rest") from None
+            def take() -> None:
+                # (a re-anchored wheel's offsets cancel in the half-difference and stay in the mean)
+                for w in wheels:
+                    tr = eng.tracks[w]
+                    tr.estimator.capture_runout(0, fine=tr.set_fine(fine[w]))  # type: ignore[union-attr]
+
+            eng.call(take)
+
+        self._when_ready("the first runout reading", first, hint="let the vehicle rest")
         self._progress("first runout reading taken")
         self._perform(Action.ROLL_WHEEL, wheels, angle)
         self._progress("waiting for the wheels to rest")
-        self._wait(wheels, lambda lw: lw.settled and lw.alive and lw.reasons == (), "wheels at rest", check)
-        fine = self._full_res(wheels, check)
 
         def second() -> dict[str, RunoutResult]:
-            out = {}
-            for w in wheels:
-                tr = eng.tracks[w]
-                est = tr.estimator
-                assert est is not None
-                est.capture_runout(1, fine=tr.set_fine(fine[w]))
-                tr.position = 1
-                out[w] = RunoutResult(w, est.runout.runout_heading_deg, est.runout.runout_camber_deg)
-            return out
+            self._wait(wheels, lambda lw: lw.settled and lw.alive and lw.reasons == (), "wheels at rest", check)
+            fine = self._full_res(wheels, check)
 
-        try:
-            result = eng.call(second)
-        except EstimatorError as exc:
-            raise SettleTimeoutError(str(exc), hint="let the vehicle rest") from None
+            def take() -> dict[str, RunoutResult]:
+                out = {}
+                for w in wheels:
+                    tr = eng.tracks[w]
+                    est = tr.estimator
+                    assert est is not None
+                    est.capture_runout(1, fine=tr.set_fine(fine[w]))
+                    tr.position = 1
+                    out[w] = RunoutResult(w, est.runout.runout_heading_deg, est.runout.runout_camber_deg)
+                return out
+
+            return eng.call(take)
+
+        result = self._when_ready("the second runout reading", second, hint="let the vehicle rest")
         self.runout_done.update(wheels)
         self.last_runout.update(result)
         self._done("runout", t0)
@@ -987,14 +1010,35 @@ class Procedure:
         return r
 
     def _final_reading(self, check: Callable[[], None], timeout_s: float | None) -> LiveReading:
-        """Valid readings on all four wheels, then (``full_resolution``) the same at the sensors' own resolution."""
+        """Valid readings on all four wheels, then (``full_resolution``) the same at the sensors' own resolution.
+
+        A wheel whose window could not say "still" for a moment after the latch (a stall of the samples on a
+        loaded machine) has dropped its latched window: its reading is from the PDOs' counts again. The
+        windows are latched again then, within the step timeout; after it the reading at the PDOs'
+        resolution stands (valid, and its σ includes that resolution)."""
         r = self._wait(WHEELS, lambda lw: lw.valid, "valid readings on all four wheels", check, timeout_s)
-        if self.ctx.config.full_resolution:
+        if not self.ctx.config.full_resolution:
+            return r
+        eng = self.ctx.engine
+        deadline = time.monotonic() + (self.ctx.config.step_timeout_s if timeout_s is None else timeout_s)
+
+        def keep(fine: dict[str, FullResWindow | None]) -> None:
+            for w in WHEELS:
+                eng.tracks[w].set_fine(fine[w])
+
+        while True:
             fine = self._full_res(WHEELS, check)
-            eng = self.ctx.engine
-            eng.call(lambda: [eng.tracks[w].set_fine(fine[w]) for w in WHEELS])
+            eng.call(lambda: keep(fine))  # noqa: B023 (called at once)
             r = self._wait(WHEELS, lambda lw: lw.valid, "valid readings on all four wheels", check, timeout_s)
-        return r
+            dropped = [w for w in WHEELS if fine[w] is not None and not r.wheels[w].full_resolution]
+            if not dropped:
+                return r
+            if time.monotonic() >= deadline:
+                log.info("%s: no full-resolution window held still until a reading; PDO resolution",
+                         ", ".join(dropped))
+                return r
+            log.info("%s: the full-resolution window was dropped (not still for a moment); latching again",
+                     ", ".join(dropped))
 
     def _full_res(self, wheels: tuple[str, ...], check: Callable[[], None]) -> dict[str, FullResWindow | None]:
         """Each sensor's full-resolution mean of the master's window (0x2220, latched now), or None per
