@@ -39,6 +39,10 @@ def fast_config(**changes: Any) -> MasterConfig:
         # counts as lost, so that only a real loss (a stopped or killed sensor) is one. Tests of the 3-period
         # product default build their own MasterConfig.
         lost_after_periods=10.0,
+        # Their SDO answers come late on such a machine, not never (the sensors share the stalled process):
+        # 5 s per attempt, as test_master_retry found (1 s failed at load 10; 'no valid SDO answer' in
+        # test_master_procedure beside four busy loops)
+        sdo_timeout_s=5.0,
     )
     base.update(changes)
     return MasterConfig(**base)

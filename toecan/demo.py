@@ -373,6 +373,11 @@ def run_demo(
                                  accel_scale_ppm=g.accel_scale_ppm, accel_cross_axis_ppm=g.accel_cross_axis_ppm,
                                  # 2 s per pose and a 2 s window: camber from gravity averages the accelerometer
                                  calibration=CalibrationPlan(samples_per_capture=200), window_s=2.0,
+                                 # the simulated sensors share this process: when a loaded machine stalls it,
+                                 # their heartbeats stall with it (up to ~1 s on a loaded 2-core machine) while
+                                 # other frames move bus time on; 10 periods, so only a stopped sensor is lost;
+                                 # and their SDO answers come late then, not never: 5 s per attempt
+                                 lost_after_periods=10.0, sdo_timeout_s=5.0,
                                  # the housing x-axis about k as the z-axis calibration leaves it: the gyro's
                                  # yaw misalignment (the grade's 1σ), which caster's σ must own
                                  caster=CasterPlan(frame_yaw_sigma_deg=g.misalignment_deg,
