@@ -15,7 +15,8 @@ sequence is the README's ("On a lift"):
    number to 0x3001 sub5; code 0x80 (a redo offered) is answered with
    RETRY (0x3000 sub1 = 0x12);
 4. state 3: read the results (0x2004 before and after for one set) and take
-   TPDO1-3 (0x190/0x290/0x390, decoded by the EDS's mappings);
+   TPDO1-3 (0x190/0x290/0x390, decoded by the EDS's mappings) of one SYNC,
+   both with validity 0x2003 = 0xFF (measuring, every value valid);
 5. state 0x80: read 0x3000 sub6, sub7, sub9, write RESET (0x11), exit 1.
 
 Where the master is a managed device (``toecan master --nmt managed``) this
@@ -67,6 +68,8 @@ WHEELS = ("FL", "FR", "RL", "RR")
 NMT_START, NMT_PRE_OPERATIONAL = 0x01, 0x80
 SIM_ACTION = 0x5F00  # SIMULATION ONLY: the simulated sensors' technician object
 SIM_DURATION_S = {1: 1.5, 2: 1.0, 3: 1.5, 4: 2.0, 5: 2.0}
+ALL_VALID = 0xFF  # 0x2003: bit0-3 wheels, 4 total toe front, 5 rear, 6 thrust angle, 7 measuring
+RESULT_WAIT_S = 120.0  # for a valid result set after "done" (a stopped master, not a slow one)
 
 
 def log(text: str) -> None:
@@ -122,19 +125,49 @@ class LiftController:
         self.master.sdo.RESPONSE_TIMEOUT = sdo_timeout_s
         network.add_node(self.master)
         self.master.tpdo.read(from_od=True)  # the mappings from the EDS: no SDO needed
-        self._pdo_lock = threading.Lock()
-        self.pdo: dict[int, dict[str, float | int]] = {}
+        self._pdo_lock = threading.Condition()
+        self.pdo: dict[int, dict[str, float | int]] = {}  # the latest frame per COB-ID
+        self._partial: dict[int, dict[str, float | int]] = {}  # TPDO1/2 since the last TPDO3
+        #: the last complete result set: TPDO1, TPDO2 and the TPDO3 sent after them on one SYNC
+        self.last_set: dict[int, dict[str, float | int]] | None = None
+        self.sets = 0
         for n in (1, 2, 3):
             self.master.tpdo[n].add_callback(self._on_pdo)
 
     def _on_pdo(self, pdo_map: Any) -> None:
+        """A result TPDO. The device sends TPDO1, TPDO2, TPDO3 of one set together, in that order; a set whose
+        TPDO1 or TPDO2 did not arrive (a frame lost, a datagram dropped) is incomplete and not taken."""
         values = {f"0x{v.index:04X}sub{v.subindex}": v.raw for v in pdo_map.map}
+        cob = pdo_map.cob_id
         with self._pdo_lock:
-            self.pdo[pdo_map.cob_id] = values
+            self.pdo[cob] = values
+            if cob == 0x390:
+                if 0x190 in self._partial and 0x290 in self._partial:
+                    self.last_set = {**self._partial, 0x390: values}
+                    self.sets += 1
+                    self._pdo_lock.notify_all()
+                self._partial = {}
+            else:
+                self._partial[cob] = values
 
     def pdo_snapshot(self) -> dict[int, dict[str, float | int]]:
         with self._pdo_lock:
             return {k: dict(v) for k, v in self.pdo.items()}
+
+    def wait_for_set(self, wanted: Any, deadline: float) -> dict[int, dict[str, float | int]] | None:
+        """The first complete result set from now on for which ``wanted(set)`` holds; None at the deadline
+        (``time.monotonic()``). Sets come every n-th SYNC, however late this process is scheduled."""
+        with self._pdo_lock:
+            seen = self.sets
+            while True:
+                if self.sets != seen and self.last_set is not None:
+                    seen = self.sets
+                    if wanted(self.last_set):
+                        return {k: dict(v) for k, v in self.last_set.items()}
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return None
+                self._pdo_lock.wait(left)
 
     def _var(self, index: int, sub: int) -> Any:
         obj = self.master.sdo[index]
@@ -281,18 +314,20 @@ def run(args: argparse.Namespace) -> int:
             log(f"no result within {args.timeout:g} s: ABORT")
             lc.write(PROC, CMD, ABORT)
             return 1
-        deadline = time.monotonic() + 10.0
-        while lc.read(0x2003) & 0x80 == 0 and time.monotonic() < deadline:
-            time.sleep(0.1)  # the next set after "done" says "measuring"
+        # The results: a complete TPDO set (TPDO1-3 of one SYNC) and an SDO set whose validity 0x2003 says
+        # "measuring" with every value valid. A set after "done" may have a value invalid for a moment (a
+        # sensor settling again); the next ones come every n-th SYNC. Waited for as events, with a deadline
+        # for a master that stopped sending, not as a time the sets must come within.
+        deadline = time.monotonic() + RESULT_WAIT_S
+        pdo_set = lc.wait_for_set(lambda s: s[0x390]["0x2003sub0"] == ALL_VALID, deadline)
         sdo = lc.results()
-        deadline = time.monotonic() + 10.0
-        while time.monotonic() < deadline:  # a TPDO3 with the "measuring" bit, after its TPDO1/2
-            pdo = lc.pdo_snapshot()
-            if all(c in pdo for c in (0x190, 0x290, 0x390)) and pdo[0x390]["0x2003sub0"] & 0x80:
-                break
+        while sdo["validity"] != ALL_VALID and time.monotonic() < deadline:
             time.sleep(0.1)
-        else:
-            pdo = lc.pdo_snapshot()
+            sdo = lc.results()
+        if pdo_set is None or sdo["validity"] != ALL_VALID:
+            log(f"no set with every value valid within {RESULT_WAIT_S:g} s (SDO validity 0x{sdo['validity']:02X}, "
+                f"{lc.sets} complete TPDO sets)")
+        pdo = pdo_set if pdo_set is not None else (lc.last_set or lc.pdo_snapshot())
         print(json.dumps({"state": "done", "elapsed_s": round(elapsed, 1), "sdo": sdo,
                           "pdo": {f"0x{c:03X}": v for c, v in sorted(pdo.items())}}), flush=True)
         log(f"done in {elapsed:.1f} s")
