@@ -104,6 +104,37 @@ def test_the_lift_controller_answers_a_redo_offer_with_retry() -> None:
     assert answers == [True] and not op.pending
 
 
+def test_estimator_work_refused_after_its_wait_is_waited_for_again_until_the_step_timeout() -> None:
+    """Not the technician's slip: a stall of the samples between a wait and the estimator work (a loaded
+    machine) leaves a window that cannot say still for a moment. The work is done again after a new wait;
+    only a refusal that lasts the step timeout is the step's error (the runout step aborted under load)."""
+    from types import SimpleNamespace
+
+    from toecan.estimators import EstimatorError
+    from toecan.master import MasterConfig
+    from toecan.master.procedure import Procedure
+
+    proc = Procedure(SimpleNamespace(config=MasterConfig(step_timeout_s=0.3)))  # type: ignore[arg-type]
+    attempts: list[int] = []
+
+    def twice_not_ready() -> str:
+        attempts.append(1)
+        if len(attempts) < 3:
+            raise EstimatorError("FL: no valid reading to capture for runout (not still or no reference)")
+        return "captured"
+
+    assert proc._when_ready("the first runout reading", twice_not_ready, hint="let the vehicle rest") == "captured"
+    assert len(attempts) == 3
+
+    def never_ready() -> None:
+        time.sleep(0.05)
+        raise EstimatorError("FL: the sensor is not still; the reference needs a settled sensor")
+
+    with pytest.raises(SettleTimeoutError, match="FL: the sensor is not still") as exc:
+        proc._when_ready("the reference", never_ready, hint="keep the sensors still in the fixture")
+    assert exc.value.hint == "keep the sensors still in the fixture"
+
+
 def test_the_lift_controller_ends_a_redo_offer_with_abort_or_its_timeout() -> None:
     dev = StandIn()
     op = LiftControllerOperator(dev)  # type: ignore[arg-type]
