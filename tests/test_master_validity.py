@@ -202,6 +202,38 @@ def test_a_gap_in_the_samples_is_stillness_unknown_never_motion_until_a_window_i
     assert "moving" in r.wheels["FR"].reasons
 
 
+def test_a_wait_for_the_sensors_counts_their_samples_not_only_the_wall_clock(monkeypatch: pytest.MonkeyPatch) -> None:
+    # A process a loaded machine stalls gets its sample sets late: a wait's timeout is its samples' too.
+    import toecan.master.readings as readings
+
+    worker = Worker()  # FR calibrated, never zeroed: never valid, so every wait below times out
+
+    def feed(n: int) -> threading.Thread:  # the sets trickle in, one per 10 ms or later
+        def run() -> None:
+            for _ in range(n):
+                time.sleep(0.01)
+                worker.push()
+        t = threading.Thread(target=run, daemon=True)
+        t.start()
+        return t
+
+    never: Callable[[LiveReading], bool] = lambda r: False  # noqa: E731
+    t = feed(100)
+    first = worker.engine.sets
+    with pytest.raises(TimeoutError):
+        worker.engine.wait_for(never, 0.05)  # the wall clock alone: over before 60 sets came
+    assert worker.engine.sets - first < 60
+    first = worker.engine.sets
+    monkeypatch.setattr(readings, "SETS_WAIT_FACTOR", 1e4)  # however slowly this machine feeds them
+    with pytest.raises(TimeoutError):
+        worker.engine.wait_for(never, 0.05, sets=60)
+    assert worker.engine.sets - first >= 60
+    t.join()
+    monkeypatch.undo()
+    with pytest.raises(TimeoutError):  # no sets at all (a bus that stopped): SETS_WAIT_FACTOR timeouts, then over
+        worker.engine.wait_for(never, 0.05, sets=60)
+
+
 @pytest.mark.parametrize("state, reason", [
     (NmtState.STOPPED, "NMT stopped"), (NmtState.PRE_OPERATIONAL, "NMT pre-operational"),
     (0x42, "NMT state 0x42 unknown"),

@@ -436,7 +436,11 @@ class Procedure:
 
     def _wait(self, wheels: tuple[str, ...], predicate: Callable[[Any], bool], what: str,
               check: Callable[[], None], timeout_s: float | None = None, since_t_s: float = -np.inf) -> LiveReading:
-        """The first fresh reading where ``predicate`` holds for every wheel (and ``t_s ≥ since_t_s``)."""
+        """The first fresh reading where ``predicate`` holds for every wheel (and ``t_s ≥ since_t_s``).
+
+        The timeout counts the samples too (``timeout × sync_hz`` sample sets): a process that a loaded
+        machine stalls gets them late, and the sensors need their samples' time to settle, not the wall
+        clock's (``ReadingsEngine.wait_for``)."""
         timeout = self.ctx.config.step_timeout_s if timeout_s is None else timeout_s
         while True:
             self._fault_gate(wheels, f"the wait for {what}", check)
@@ -444,7 +448,7 @@ class Procedure:
                 r = self.ctx.engine.wait_for(
                     lambda r: bool(self._faulted(wheels)) or (
                         r.t_s >= since_t_s and all(predicate(r.wheels[w]) for w in wheels)), timeout,
-                    check, fresh=True)
+                    check, fresh=True, sets=math.ceil(timeout * self.ctx.config.sync_hz))  # the samples' time
                 if not self._faulted(wheels):
                     return r
                 continue  # a fault ended the wait: the gate above offers it

@@ -104,6 +104,9 @@ _IMU_FAULT = int(StatusFlag.IMU_FAULT)
 _CALIBRATION_VALID = int(StatusFlag.CALIBRATION_VALID)
 
 
+#: ``ReadingsEngine.wait_for(sets=…)`` waits for the samples of its timeout at most this many timeouts long.
+SETS_WAIT_FACTOR = 4.0
+
 #: The longest a TPDO may come after its SYNC and still widen the jump allowance to its arrival (s); a
 #: larger gap is a clock of another epoch, not a late answer.
 _MAX_ANSWER_LAG_S = 2.0
@@ -652,7 +655,7 @@ class ReadingsEngine:
 
     def wait_for(
         self, predicate: Callable[[LiveReading], bool], timeout_s: float, check: Callable[[], None] | None = None,
-        *, fresh: bool = False,
+        *, fresh: bool = False, sets: int | None = None,
     ) -> LiveReading:
         """Block until a published reading satisfies ``predicate``; ``TimeoutError`` after ``timeout_s``.
 
@@ -660,8 +663,15 @@ class ReadingsEngine:
         ``fresh``: only readings of samples taken after this call. The latest
         reading lags the bus; after a motion or a knock it may still say
         "settled" from samples that predate it.
+        ``sets``: the timeout is also that many sample sets since the call: a wait for the sensors is a
+        wait for their samples, and a process a loaded machine keeps stalling gets fewer of them per
+        second of wall clock (after a stall the SYNCs are sent in a burst, late). It ends when both have
+        passed, or after ``SETS_WAIT_FACTOR × timeout_s`` of wall clock all the same (a bus that stopped).
         """
-        deadline = time.monotonic() + timeout_s
+        start = time.monotonic()
+        deadline = start + timeout_s
+        longest = start + timeout_s * SETS_WAIT_FACTOR
+        first_set = self.sets
         since_s = self._bus_now() if fresh else -math.inf
         with self.stream.subscribe(maxsize=10) as sub:
             latest = self.latest
@@ -670,9 +680,12 @@ class ReadingsEngine:
             while True:
                 if check is not None:
                     check()
-                left = deadline - time.monotonic()
+                now = time.monotonic()
+                left = deadline - now
                 if left <= 0:
-                    raise TimeoutError(f"condition not met within {timeout_s:g} s")
+                    if sets is None or self.sets - first_set >= sets or now >= longest:
+                        raise TimeoutError(f"condition not met within {timeout_s:g} s")
+                    left = longest - now  # the samples of the timeout have not all come yet
                 try:
                     r = sub.get(timeout_s=min(left, 0.25))
                 except TimeoutError:
