@@ -7,6 +7,7 @@ against the simulator's truth; the timings are not asserted.
 from __future__ import annotations
 
 import math
+import time
 from pathlib import Path
 
 import numpy as np
@@ -70,11 +71,16 @@ def test_the_whole_procedure_end_to_end(rig: Rig) -> None:
 
     # the stream: callbacks got readings, an iterator yields the live values, all valid and current
     assert len(via_callback) > 20 and via_callback[-1].valid
-    with m.readings() as it:
-        stream = [it.get(timeout_s=2.0) for _ in range(12)]
     # A stall of this loaded process (sensors and master share it) leaves a gap in the samples: a reading
     # is then honestly invalid for a moment (no samples, stillness unknown, settling again); nothing else
-    # may make one invalid.
+    # may make one invalid. So the stream is read until it has given 3 valid readings (at least 12 in all;
+    # on an idle machine they are those 12), not for a fixed number that repeated stalls can fill.
+    stream: list[LiveReading] = []
+    with m.readings() as it:
+        deadline = time.monotonic() + 120.0  # only against a hang
+        while len(stream) < 12 or sum(r.valid for r in stream) < 3:
+            assert time.monotonic() < deadline, [r.valid for r in stream]
+            stream.append(it.get(timeout_s=2.0))
     timing = {"no samples", "stillness unknown: samples missing", "settling"}
     assert all(set(w.reasons) <= timing for r in stream for w in r.wheels.values() if not w.valid), [
         (w.wheel, w.reasons) for r in stream for w in r.wheels.values() if not w.valid]
