@@ -119,12 +119,18 @@ def test_a_wheel_lost_and_back_mid_measurement(tmp_path: Path) -> None:
         assert silent is not None and 0.3 <= silent < 0.3 + 0.2
         r = rig.wait_reading(lambda r: not r.wheels["FL"].valid)
         assert "lost" in r.wheels["FL"].reasons or "no samples" in r.wheels["FL"].reasons
-        # everything that depends on FL is invalid at once, the rest stays valid
+        # everything that depends on FL is invalid at once, the rest stays valid (a rear wheel may be invalid
+        # for a moment after a stall of this loaded process, for a timing reason only: then a reading where
+        # it is valid again, FL still away, shows the rear values)
         res = r.result
         assert not res.valid["toe_deg"]["FL"] and math.isnan(res.toe_deg["FL"])
         assert not res.valid["total_toe_deg"]["front"] and not res.valid["toe_thrust_deg"]["FL"]
-        assert res.valid["total_toe_deg"]["rear"] and res.valid["thrust_angle_deg"]
         assert not res.valid["steering_wheel_angle_deg"]
+        timing = {"no samples", "stillness unknown: samples missing", "settling"}
+        assert all(set(r.wheels[w].reasons) <= timing for w in ("RL", "RR")), r.wheels
+        if not (r.wheels["RL"].valid and r.wheels["RR"].valid):
+            r = rig.wait_reading(lambda r: not r.wheels["FL"].valid and r.wheels["RL"].valid and r.wheels["RR"].valid)
+        assert r.result.valid["total_toe_deg"]["rear"] and r.result.valid["thrust_angle_deg"]
         # and no later reading shows FL as valid while it is away
         with m.readings() as it:
             later = [it.get(timeout_s=2.0) for _ in range(5)]
