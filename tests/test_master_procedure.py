@@ -7,6 +7,7 @@ against the simulator's truth; the timings are not asserted.
 from __future__ import annotations
 
 import math
+import time
 from pathlib import Path
 
 import numpy as np
@@ -70,11 +71,16 @@ def test_the_whole_procedure_end_to_end(rig: Rig) -> None:
 
     # the stream: callbacks got readings, an iterator yields the live values, all valid and current
     assert len(via_callback) > 20 and via_callback[-1].valid
-    with m.readings() as it:
-        stream = [it.get(timeout_s=2.0) for _ in range(12)]
     # A stall of this loaded process (sensors and master share it) leaves a gap in the samples: a reading
     # is then honestly invalid for a moment (no samples, stillness unknown, settling again); nothing else
-    # may make one invalid.
+    # may make one invalid. So the stream is read until it has given 3 valid readings (at least 12 in all;
+    # on an idle machine they are those 12), not for a fixed number that repeated stalls can fill.
+    stream: list[LiveReading] = []
+    with m.readings() as it:
+        deadline = time.monotonic() + 120.0  # only against a hang
+        while len(stream) < 12 or sum(r.valid for r in stream) < 3:
+            assert time.monotonic() < deadline, [r.valid for r in stream]
+            stream.append(it.get(timeout_s=2.0))
     timing = {"no samples", "stillness unknown: samples missing", "settling"}
     assert all(set(w.reasons) <= timing for r in stream for w in r.wheels.values() if not w.valid), [
         (w.wheel, w.reasons) for r in stream for w in r.wheels.values() if not w.valid]
@@ -113,12 +119,18 @@ def test_a_wheel_lost_and_back_mid_measurement(tmp_path: Path) -> None:
         assert silent is not None and 0.3 <= silent < 0.3 + 0.2
         r = rig.wait_reading(lambda r: not r.wheels["FL"].valid)
         assert "lost" in r.wheels["FL"].reasons or "no samples" in r.wheels["FL"].reasons
-        # everything that depends on FL is invalid at once, the rest stays valid
+        # everything that depends on FL is invalid at once, the rest stays valid (a rear wheel may be invalid
+        # for a moment after a stall of this loaded process, for a timing reason only: then a reading where
+        # it is valid again, FL still away, shows the rear values)
         res = r.result
         assert not res.valid["toe_deg"]["FL"] and math.isnan(res.toe_deg["FL"])
         assert not res.valid["total_toe_deg"]["front"] and not res.valid["toe_thrust_deg"]["FL"]
-        assert res.valid["total_toe_deg"]["rear"] and res.valid["thrust_angle_deg"]
         assert not res.valid["steering_wheel_angle_deg"]
+        timing = {"no samples", "stillness unknown: samples missing", "settling"}
+        assert all(set(r.wheels[w].reasons) <= timing for w in ("RL", "RR")), r.wheels
+        if not (r.wheels["RL"].valid and r.wheels["RR"].valid):
+            r = rig.wait_reading(lambda r: not r.wheels["FL"].valid and r.wheels["RL"].valid and r.wheels["RR"].valid)
+        assert r.result.valid["total_toe_deg"]["rear"] and r.result.valid["thrust_angle_deg"]
         # and no later reading shows FL as valid while it is away
         with m.readings() as it:
             later = [it.get(timeout_s=2.0) for _ in range(5)]

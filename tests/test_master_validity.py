@@ -186,6 +186,54 @@ def test_an_arrival_time_of_another_clock_widens_nothing(worker: Worker) -> None
     assert "impossible jump" in r.wheels["FR"].reasons
 
 
+def test_a_gap_in_the_samples_is_stillness_unknown_never_motion_until_a_window_is_judged(worker: Worker) -> None:
+    # A stall (0.7 s without samples: longer than the 0.5 s stillness window) of a sensor that never moved.
+    # The check after the gap cannot judge; the samples after it make the window judgeable again before the
+    # next check (every 0.1 s) judges it: meanwhile the wheel is not still because stillness is unknown, not
+    # because it moves (a load-only flake of test_master_procedure: 'moving' on still sensors).
+    reasons = [worker.push(skip=70).wheels["FR"].reasons]
+    reasons += [worker.push().wheels["FR"].reasons for _ in range(120)]
+    assert not any("moving" in r for r in reasons), reasons
+    assert "stillness unknown: samples missing" in reasons[0] and "settling" in set().union(*reasons)
+    assert worker.fr().valid, worker.fr().reasons
+    # and motion still reads as motion: a judged window that turns
+    for k in range(1, 30):
+        r = worker.push((0.1 + 0.5 * k, 0.2, 0.3))
+    assert "moving" in r.wheels["FR"].reasons
+
+
+def test_a_wait_for_the_sensors_counts_their_samples_not_only_the_wall_clock(monkeypatch: pytest.MonkeyPatch) -> None:
+    # A process a loaded machine stalls gets its sample sets late: a wait's timeout is its samples' too.
+    import toecan.master.readings as readings
+
+    worker = Worker()  # FR calibrated, never zeroed: never valid, so every wait below times out
+
+    def feed(n: int) -> threading.Thread:  # the sets trickle in, one per 10 ms or later
+        def run() -> None:
+            for _ in range(n):
+                time.sleep(0.01)
+                worker.push()
+        t = threading.Thread(target=run, daemon=True)
+        t.start()
+        return t
+
+    never: Callable[[LiveReading], bool] = lambda r: False  # noqa: E731
+    t = feed(100)
+    first = worker.engine.sets
+    with pytest.raises(TimeoutError):
+        worker.engine.wait_for(never, 0.05)  # the wall clock alone: over before 60 sets came
+    assert worker.engine.sets - first < 60
+    first = worker.engine.sets
+    monkeypatch.setattr(readings, "SETS_WAIT_FACTOR", 1e4)  # however slowly this machine feeds them
+    with pytest.raises(TimeoutError):
+        worker.engine.wait_for(never, 0.05, sets=60)
+    assert worker.engine.sets - first >= 60
+    t.join()
+    monkeypatch.undo()
+    with pytest.raises(TimeoutError):  # no sets at all (a bus that stopped): SETS_WAIT_FACTOR timeouts, then over
+        worker.engine.wait_for(never, 0.05, sets=60)
+
+
 @pytest.mark.parametrize("state, reason", [
     (NmtState.STOPPED, "NMT stopped"), (NmtState.PRE_OPERATIONAL, "NMT pre-operational"),
     (0x42, "NMT state 0x42 unknown"),
