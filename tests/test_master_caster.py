@@ -106,7 +106,10 @@ def test_a_wheel_not_at_rest_in_time(mounted: Rig) -> None:
             return None
 
     mounted.master.operator = KeepsTurning(mounted.master, steer_s=0.6, head_s=0.2)
-    with pytest.raises(SettleTimeoutError, match=r"the wheels at rest \(left\) not reached within 2 s") as exc:
+    # (not reached: no reading ever showed them at rest; not held: one did, and the window the pose was
+    # to be taken from was in motion again — a slow turn passes through a moment that looks still)
+    with pytest.raises(SettleTimeoutError,
+                       match=r"the wheels at rest \(left\) not (reached|held for a pose) within 2 s") as exc:
         mounted.master.caster(CasterPlan(rest_timeout_s=2.0))
     assert ERROR_CODES[exc.value.code] == p.MasterErrorCode.NOT_STILL
     assert "FL: " in str(exc.value) and "FR: " in str(exc.value)

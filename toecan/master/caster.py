@@ -251,10 +251,17 @@ def _capture(proc: Procedure, plan: CasterPlan, label: str, centre: Mapping[str,
     eng = proc.ctx.engine
     cfg = proc.ctx.config
 
-    def snap() -> dict[str, SweepPose] | None:
-        """The poses, or None when a wheel's window is in transition now (the reading the wait saw was
-        published before the snapshot: a stall or a gap since can leave a window that cannot say
-        "still"; its numbers are not a pose)."""
+    def snap() -> dict[str, SweepPose] | list[str]:
+        """The poses, or the wheels whose window is in transition now (the reading the wait saw was
+        published before the snapshot: a stall, a gap or a motion since can leave a window that cannot
+        say "still"; its numbers are not a pose)."""
+        def ready(w: str) -> bool:
+            tr = eng.tracks[w]
+            return tr.settled and tr.estimator is not None and tr.estimator.reading(tr.position).valid
+
+        moving = [w for w in WHEELS if not ready(w)]
+        if moving:
+            return moving
         out = {}
         for w in WHEELS:
             tr = eng.tracks[w]
@@ -262,8 +269,6 @@ def _capture(proc: Procedure, plan: CasterPlan, label: str, centre: Mapping[str,
             assert est is not None
             win = est.window.estimate()
             r = est.reading(tr.position)
-            if not (r.valid and tr.settled):
-                return None
             gravity = tr.gravity
             accel = np.asarray(win.accel_mean_g, float) - (np.asarray(gravity.bias_g, float) if gravity is not None
                                                            else 0.0)
@@ -290,10 +295,12 @@ def _capture(proc: Procedure, plan: CasterPlan, label: str, centre: Mapping[str,
         reading = proc._wait(WHEELS, lambda lw: lw.settled and lw.valid, f"the wheels at rest ({label})", check,
                              plan.rest_timeout_s)
         got = eng.call(snap)
-        if got is not None:
+        if isinstance(got, dict):
             break
         if time.monotonic() > deadline:
-            raise SettleTimeoutError(f"the wheels at rest ({label}) not held for a pose within {timeout:g} s",
+            raise SettleTimeoutError(f"the wheels at rest ({label}) not held for a pose within {timeout:g} s "
+                                     f"({'; '.join(f'{w}: in transition' for w in got)})",
+                                     wheel=got[0] if len(got) == 1 else None,
                                      hint="make sure the sensors rest undisturbed")
     poses = got
     if centre is not None:
