@@ -1191,7 +1191,7 @@ class WheelSensorNode(LocalNode):
                 run.start()
             elif cmd == IntrinsicCommand.POSE:
                 samples = int(self._param(SensorObject.INTRINSIC_PROCEDURE, IntrinsicProcedureSub.SAMPLES_PER_POSE))
-                limit = int(self._param(SensorObject.CALIBRATION, CalibrationSub.STATIONARITY_LIMIT)) * STATIONARITY_DEG_PER_LSB
+                limit = self._stationarity_limit_deg()
                 run.pose(self.source_time_s(), samples, limit)
             else:
                 day = int(self._param(SensorObject.INTRINSIC_PROCEDURE, IntrinsicProcedureSub.DATE))
@@ -1368,7 +1368,7 @@ class WheelSensorNode(LocalNode):
                 log.info("%s: CAPTURE refused: pose table full", self.name)
                 return
             needed = int(self._param(SensorObject.CALIBRATION, CalibrationSub.SAMPLES_PER_CAPTURE))
-            limit = int(self._param(SensorObject.CALIBRATION, CalibrationSub.STATIONARITY_LIMIT)) * STATIONARITY_DEG_PER_LSB
+            limit = self._stationarity_limit_deg()
             self._capture = _Capture(self.source_time_s(), needed, limit, [])
             self._cal_state = CalibrationState.CAPTURING
             log.info("%s: CAPTURE pose %d (%d samples, limit %.3f°)", self.name, len(self._poses), needed, limit)
@@ -1458,6 +1458,10 @@ class WheelSensorNode(LocalNode):
         log.info("%s: error %s cleared", self.name, name)
         if self._nmt.emcy_allowed:
             frames.append(self._emcy_frame(EmcyCode.NO_ERROR, 0))
+
+    def _stationarity_limit_deg(self) -> float:
+        """0x2100 sub5 in degrees: the spread a still window (and a capture) may have."""
+        return int(self._param(SensorObject.CALIBRATION, CalibrationSub.STATIONARITY_LIMIT)) * STATIONARITY_DEG_PER_LSB
 
     def _status(self) -> int:
         s = 0
@@ -1561,27 +1565,26 @@ class WheelSensorNode(LocalNode):
             with self._read_lock:
                 now = self._read_s = self.source_time_s()
                 rows: list[SampleRow] | None = None
+                block: tuple[Array, Array, Array, NDArray[np.bool_]] | None = None
                 try:
                     if self._read_rows is not None:
                         rows = self._read_rows(now)
-                        t, euler, accel, fault = _rows_to_arrays(rows) if len(rows) != 1 else (_NO_T, _NO, _NO, _NO_F)
                     else:
-                        t, euler, accel, fault = self._unpack(self.source.read_until(now))
+                        block = self._unpack(self.source.read_until(now))
                     self._source_failed = False
                 except Exception as exc:
                     if not self._source_failed:
                         log.error("%s: sample source failed: %s", self.name, exc)
                     self._source_failed = True
-                    t = None
                 with self._lock:
-                    if t is None:
+                    if rows is None and block is None:
                         self._raise_condition("imu", EmcyCode.IMU_FAULT, 0, ImuFaultReason.SOURCE_ERROR, frames)
                         if self._capture is not None:
                             self._finish_capture("the sample source failed")
                     elif rows is not None and len(rows) == 1:
                         self._ingest_row(rows[0], frames)
                     else:
-                        self._ingest(t, euler, accel, fault, frames)
+                        self._ingest(*(block if block is not None else _rows_to_arrays(rows or [])), frames)
                     last = self._last_sample_t if self._last_sample_t is not None else self._boot_s
                     if self._running and now - last > self._no_data_timeout_s and "imu" not in self._conditions:
                         self._raise_condition("imu", EmcyCode.IMU_FAULT, 0, ImuFaultReason.NO_DATA, frames)
@@ -1606,12 +1609,17 @@ class WheelSensorNode(LocalNode):
         n = t.shape[0]
         if n == 0:
             return
-        if n == 1 and self._intrinsic is None and not self._intrinsic_run.recording:
+        if n == 1:
             e, a = euler[0].tolist(), accel[0].tolist()
-            if math.isfinite(e[0] + e[1] + e[2] + a[0] + a[1] + a[2]):
+            if self._plain(e, a):
                 self._ingest_one(float(t[0]), e, a, bool(fault[0]), frames)
                 return
         self._ingest_block(t, euler, accel, fault, frames)
+
+    def _plain(self, euler: Sequence[float], accel: Sequence[float]) -> bool:
+        """Whether one sample may take ``_ingest_one``: finite, and no intrinsic calibration at work."""
+        return (self._intrinsic is None and not self._intrinsic_run.recording
+                and math.isfinite(euler[0] + euler[1] + euler[2] + accel[0] + accel[1] + accel[2]))
 
     def _ingest_block(self, t: Array, euler: Array, accel: Array, fault: NDArray[np.bool_],
                       frames: list[tuple[int, bytes]]) -> None:
@@ -1650,7 +1658,7 @@ class WheelSensorNode(LocalNode):
         self._window.extend(out)
         self._raw_window.extend(euler)
         self._fine.extend(out, accel, fault)
-        limit = int(self._param(SensorObject.CALIBRATION, CalibrationSub.STATIONARITY_LIMIT)) * STATIONARITY_DEG_PER_LSB
+        limit = self._stationarity_limit_deg()
         self._stationary = self._window.full and self._window.within(limit, out[-1])
         last_fault = bool(fault[-1])
         self._update_conditions(clipped_any, clipped, last_fault or (n > 1 and bool(fault.any())), last_fault, frames)
@@ -1675,8 +1683,7 @@ class WheelSensorNode(LocalNode):
         """One sample as a source's ``read_rows_until`` gives it: in plain floats where ``_ingest_one`` may
         take it (finite, no intrinsic calibration at work), else through the arrays."""
         t, y, p, r, ax, ay, az, fault = row
-        if (self._intrinsic is None and not self._intrinsic_run.recording
-                and math.isfinite(y + p + r + ax + ay + az)):
+        if self._plain((y, p, r), (ax, ay, az)):
             self._ingest_one(t, (y, p, r), (ax, ay, az), fault, frames)
         else:
             self._ingest_block(*_rows_to_arrays([row]), frames)
@@ -1697,7 +1704,7 @@ class WheelSensorNode(LocalNode):
         self._window.append(out)
         self._raw_window.append(raw)
         self._fine.append(out, accel, fault)
-        limit = int(self._param(SensorObject.CALIBRATION, CalibrationSub.STATIONARITY_LIMIT)) * STATIONARITY_DEG_PER_LSB
+        limit = self._stationarity_limit_deg()
         self._stationary = self._window.full and self._window.within(limit, out)
         if clipped or fault or self._saturated or self._conditions:
             self._update_conditions(clipped, clipped, fault, fault, frames)
