@@ -159,11 +159,9 @@ class SimSource:
         with self.lock:
             if self._pending or t_s > self.sensor.time_s:  # an action or the next read-ahead: as a block
                 return _rows(self._read_until(t_s))
-            p = self._pos
-            i = bisect.bisect_right(self._ahead_t, t_s, p)
+            p, i = self._hand_out(t_s)
             if i == p:
                 return []
-            self._pos = i
             if self._ahead_rows is None:
                 self._ahead_rows = _rows(self._ahead)
             return self._ahead_rows[p:i]
@@ -187,13 +185,18 @@ class SimSource:
             self._pending.clear()
         return block
 
+    def _hand_out(self, t_s: float) -> tuple[int, int]:
+        """The read-ahead samples [p, i) up to ``t_s`` not handed out yet, now handed out."""
+        p = self._pos
+        self._pos = i = bisect.bisect_right(self._ahead_t, t_s, p)
+        return p, i
+
     def _take(self, t_s: float) -> SampleBlock:
         """The read-ahead samples up to ``t_s``, handed out (views: one block per call, nothing copied)."""
-        ahead, p = self._ahead, self._pos
-        i = bisect.bisect_right(self._ahead_t, t_s, p)
+        ahead = self._ahead
+        p, i = self._hand_out(t_s)
         if i == p:
             return _EMPTY
-        self._pos = i
         if p == 0 and i == len(self._ahead_t):
             return ahead
         return SampleBlock(ahead.t_s[p:i], ahead.euler_deg[p:i], ahead.accel_g[p:i], ahead.fault[p:i],
@@ -207,8 +210,9 @@ class SimSource:
         return SampleBlock(ahead.t_s[p:], ahead.euler_deg[p:], ahead.accel_g[p:], ahead.fault[p:],
                            ahead.stationary_truth[p:])
 
-    def act(self, t_s: float, action: Callable[[SimulatedSensor], None]) -> None:
-        """Run ``action`` on the sensor at simulated time ``t_s`` (samples before it are kept for the node)."""
+    def act(self, t_s: float, action: Callable[[SimulatedSensor], None], keep: bool = True) -> None:
+        """Run ``action`` on the sensor at simulated time ``t_s``; the samples before it not read yet are
+        kept for the node (``keep``; a power cycle keeps none: the node that would read them is reset)."""
         with self.lock:
             if t_s < self.sensor.time_s and self._rewind is not None:
                 kept = self._take(t_s)
@@ -217,14 +221,11 @@ class SimSource:
             else:
                 kept = SampleBlock.concat([self._rest(), self.sensor.read_until(t_s)])
             self._ahead, self._ahead_t, self._ahead_rows, self._pos, self._rewind = _EMPTY, [], None, 0, None
-            if len(kept):
+            if not keep:
+                self._pending.clear()
+            elif len(kept):
                 self._pending.append(kept)
             action(self.sensor)
-
-    def drop_pending(self) -> None:
-        """Forget the samples kept for the node by ``act`` (a power cycle: the node that would read them is gone)."""
-        with self.lock:
-            self._pending.clear()
 
     def close(self) -> None:
         self.closed = True
@@ -599,8 +600,8 @@ class SimulatedSensorNode(WheelSensorNode):
         self.save_world()
 
     def _power_cycle(self) -> None:
-        self.sim_source.act(self.source_time_s(), lambda s: s.power_on())
-        self.sim_source.drop_pending()  # samples of before the power cycle: read after the reset, they were its first
+        # the samples of before it, read after the reset, would be the reset node's first
+        self.sim_source.act(self.source_time_s(), lambda s: s.power_on(), keep=False)
         self.reset_node()
         self.save_world()
 
