@@ -32,7 +32,7 @@ import logging
 import math
 import os
 import socket
-import struct as _struct
+import struct
 import sys
 import threading
 import time
@@ -119,6 +119,7 @@ class BlockingReceive:
 
     def __call__(self, timeout: float | None) -> "tuple[can.Message | None, bool]":
         import can
+        from can.interfaces.udp_multicast.bus import SO_TIMESTAMPNS
         from can.interfaces.udp_multicast.utils import unpack_message
 
         sock = self._sock
@@ -128,16 +129,16 @@ class BlockingReceive:
         try:
             if wait != self._timeout:
                 sec = int(wait)
-                sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVTIMEO, _struct.pack("ll", sec, int((wait - sec) * 1e6)))
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVTIMEO, struct.pack("ll", sec, int((wait - sec) * 1e6)))
                 self._timeout = wait
             data, ancillary, _, _ = sock.recvmsg(self._max, self._anc)
         except BlockingIOError:
             return None, False  # the timeout ran out
         except OSError as exc:
             raise can.CanOperationError(f"Failed to receive from the IP/UDP socket: {exc}", exc.errno) from exc
-        if len(ancillary) != 1 or ancillary[0][0] != socket.SOL_SOCKET or ancillary[0][1] != _SO_TIMESTAMPNS:
+        if len(ancillary) != 1 or ancillary[0][0] != socket.SOL_SOCKET or ancillary[0][1] != SO_TIMESTAMPNS:
             raise can.CanOperationError("received control message type that was not requested")
-        seconds, nanoseconds = _struct.unpack(self._stamp, ancillary[0][2])
+        seconds, nanoseconds = struct.unpack(self._stamp, ancillary[0][2])
         if nanoseconds >= 1_000_000_000:
             raise can.CanOperationError(f"Timestamp nanoseconds field was out of range: {nanoseconds} not less than 1e9")
         try:
@@ -147,9 +148,6 @@ class BlockingReceive:
         if msg.is_fd and not self._bus.protocol == can.CanProtocol.CAN_FD:
             return None, False
         return msg, False
-
-
-_SO_TIMESTAMPNS = 35  # linux/socket.h (python-can asks for it on its socket)
 
 
 def prepare_udp_multicast(bus: Any) -> bool:
@@ -549,8 +547,6 @@ class _MultiMessage:
 def _attach_source_port_filter(sock: socket.socket, port: int) -> None:
     """A classic BPF socket filter: drop UDP datagrams whose source port is ``port`` (offset 0 of the UDP
     header, where a UDP socket's filter starts), accept every other."""
-    import struct
-
     program = [
         (0x28, 0, 0, 0),  # ldh [0]: the UDP source port
         (0x15, 0, 1, port),  # jeq #port, then drop, else accept
