@@ -255,20 +255,22 @@ def _capture(proc: Procedure, plan: CasterPlan, label: str, centre: Mapping[str,
         """The poses, or the wheels whose window is in transition now (the reading the wait saw was
         published before the snapshot: a stall, a gap or a motion since can leave a window that cannot
         say "still"; its numbers are not a pose)."""
-        def ready(w: str) -> bool:
+        readings, moving = {}, []
+        for w in WHEELS:  # each reading computed once: its check here, its numbers below
             tr = eng.tracks[w]
-            return tr.settled and tr.estimator is not None and tr.estimator.reading(tr.position).valid
-
-        moving = [w for w in WHEELS if not ready(w)]
+            r = tr.estimator.reading(tr.position) if tr.estimator is not None else None
+            if r is None or not (r.valid and tr.settled):
+                moving.append(w)
+            readings[w] = r
         if moving:
             return moving
         out = {}
         for w in WHEELS:
             tr = eng.tracks[w]
             est = tr.estimator
-            assert est is not None
+            r = readings[w]
+            assert est is not None and r is not None
             win = est.window.estimate()
-            r = est.reading(tr.position)
             gravity = tr.gravity
             accel = np.asarray(win.accel_mean_g, float) - (np.asarray(gravity.bias_g, float) if gravity is not None
                                                            else 0.0)
