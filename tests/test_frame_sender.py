@@ -68,29 +68,33 @@ def test_every_other_bus_gets_no_sender() -> None:
 
 
 class _Heard:
-    """What a bus's socket delivers, before python-can's (software) filters drop what nobody subscribed to."""
+    """What the sim's socket delivers (``UdpReceiver`` judges every datagram with ``decode_udp_frame``),
+    before canopen's dispatch drops what nobody subscribed to."""
 
-    def __init__(self, bus: can.BusABC) -> None:
+    def __init__(self, monkeypatch: pytest.MonkeyPatch) -> None:
+        import toecan.canbus
+
         self.ids: list[int] = []
-        self._recv = bus._recv_internal  # type: ignore[attr-defined]
-        bus._recv_internal = self  # type: ignore[attr-defined, method-assign]
+        decode = toecan.canbus.decode_udp_frame
 
-    def __call__(self, timeout: float | None) -> tuple[can.Message | None, bool]:
-        msg, filtered = self._recv(timeout)
-        if msg is not None:
-            self.ids.append(msg.arbitration_id)
-        return msg, filtered
+        def heard(datagram: bytes, fd: bool = False) -> tuple[int, bytearray] | None:
+            frame = decode(datagram, fd)
+            if frame is not None:
+                self.ids.append(frame[0])
+            return frame
+
+        monkeypatch.setattr(toecan.canbus, "decode_udp_frame", heard)
 
 
-def test_toecan_sim_on_udp_multicast_does_not_hear_its_own_tpdos() -> None:
+def test_toecan_sim_on_udp_multicast_does_not_hear_its_own_tpdos(monkeypatch: pytest.MonkeyPatch) -> None:
     """Four sensors at 25 Hz SYNC: a plain python-can bus gets every TPDO; the sim's own socket none of them
     (it received, unpacked and filtered out 800 a second at 100 Hz)."""
     group, port = _group("ipv4")
+    heard = _Heard(monkeypatch)
     sims = SimulatedSensors(interface="udp_multicast", channel=group, bus_kwargs={"port": port}).start()
     plain = can.Bus(interface="udp_multicast", channel=group, port=port)
     try:
         assert sims.network is not None
-        heard = _Heard(sims.network.bus)
         plain.send(can.Message(arbitration_id=0x000, data=b"\x01\x00", is_extended_id=False))  # NMT start all
         wait_until(lambda: all(n.nmt_state == 0x05 for n in sims.nodes.values()), "the sensors OPERATIONAL", 20)
         tpdos: list[int] = []
@@ -234,13 +238,13 @@ def test_batches_of_several_threads_at_once_arrive_whole() -> None:
         bus.shutdown()
 
 
-def test_toecan_sim_heartbeats_go_out_from_its_sender_and_it_does_not_hear_them() -> None:
+def test_toecan_sim_heartbeats_go_out_from_its_sender_and_it_does_not_hear_them(monkeypatch: pytest.MonkeyPatch) -> None:
     group, port = _group("ipv4")
+    heard = _Heard(monkeypatch)
     sims = SimulatedSensors(interface="udp_multicast", channel=group, bus_kwargs={"port": port}, wheels="FL,FR").start()
     plain = can.Bus(interface="udp_multicast", channel=group, port=port)
     try:
         assert sims.network is not None
-        heard = _Heard(sims.network.bus)
         beats: list[tuple[int, bytes]] = []
         deadline = time.monotonic() + 30
         while len(beats) < 10 and time.monotonic() < deadline:

@@ -47,12 +47,16 @@ def test_a_closed_bus_is_reported_once_and_the_receive_loop_stops_spinning(caplo
 
 def test_other_receive_errors_are_counted_and_logged_at_most_once_a_second(caplog: pytest.LogCaptureFixture) -> None:
     ingest = Ingest({"FL": 1}, on_sample_set=lambda s: None)
-    with caplog.at_level(logging.ERROR, logger="toecan.master.ingest"):
+    with caplog.at_level(logging.WARNING, logger="toecan.master.ingest"):
         for _ in range(10):
             ingest.on_error(can.CanOperationError("receive buffer overflow"))
             ingest.frames += 1  # frames between the errors: the bus works
-    assert ingest.errors == 10 and ingest.bus_lost is None
+        for _ in range(30):  # a datagram on a udp_multicast group that is no frame: the bus works too
+            ingest.on_error(can.CanOperationError("could not unpack received message"))
+    assert ingest.errors == 40 and ingest.junk_datagrams == 30 and ingest.bus_lost is None
+    # the bus's conditions, not the master's faults: warnings, the first of each kind within the second
     assert len(caplog.records) == 1 and "receive buffer overflow" in caplog.records[0].getMessage()
+    assert caplog.records[0].levelno == logging.WARNING
 
 
 def test_the_master_says_bus_lost_once_and_loses_every_wheel(tmp_path: Path) -> None:

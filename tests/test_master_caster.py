@@ -100,9 +100,12 @@ def test_a_wheel_not_at_rest_in_time(mounted: Rig) -> None:
                 m = mounted.master
                 m.sdo_write(w, p.SimObject.STEERING, p.SteeringSub.STEERED_WHEEL, "B", 1)
                 m.sdo_write(w, p.SimObject.ACTION, p.SimActionSub.ANGLE, "f", 10.0)
-                m.sdo_write(w, p.SimObject.ACTION, p.SimActionSub.DURATION, "f", 20.0)
+                m.sdo_write(w, p.SimObject.ACTION, p.SimActionSub.DURATION, "f", 12.0)
                 m.sdo_write(w, p.SimObject.ACTION, p.SimActionSub.ACTION, "B", int(p.SimAction.STEER))
-            time.sleep(2.0)  # let go in the fast part of the motion (it starts and ends slowly)
+            # let go in the fast part of the minimum-jerk motion (~0.9°/s at 3 s): its slow start keeps a
+            # 1.5 s window "still" for its first ~1 s, and a reading published late under load showed that
+            # moment as rest, a pose 0.07° from the centre (TurnTooSmallError instead of this timeout)
+            time.sleep(3.0)
             return None
 
     mounted.master.operator = KeepsTurning(mounted.master, steer_s=0.6, head_s=0.2)

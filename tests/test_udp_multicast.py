@@ -204,6 +204,106 @@ def test_a_bus_receives_each_frame_in_one_call_with_python_cans_checks_and_times
     assert Ingest._bus_gone(failure.value)
 
 
+def _python_cans_verdict(datagram: bytes) -> tuple[int, bytes] | None | str:
+    """What python-can's own receive makes of a datagram, put as ``decode_udp_frame`` puts it (``"refused"``)."""
+    from can.interfaces.udp_multicast.utils import unpack_message
+
+    try:
+        m = unpack_message(datagram, replace={"timestamp": 1.0}, check=True)
+    except Exception:
+        return "refused"
+    if m.is_remote_frame or m.is_error_frame or m.is_fd:  # what canopen's listener (and a classic bus) drop
+        return None
+    return m.arbitration_id, bytes(m.data)
+
+
+def test_a_datagram_is_judged_as_python_can_judges_it() -> None:
+    """``decode_udp_frame`` against python-can's ``unpack_message(check=True)``: frames python-can makes and
+    every way a datagram can fail its checks, each with python-can's verdict (its refusal as ValueError)."""
+    import msgpack
+    from can.interfaces.udp_multicast.utils import pack_message
+
+    from toecan.canbus import decode_udp_frame
+
+    def frame(**fields: object) -> bytes:
+        d = msgpack.unpackb(pack_message(can.Message(arbitration_id=0x181, data=b"\x01\x02", is_extended_id=False)))
+        d.update(fields)
+        return bytes(msgpack.packb(d, use_bin_type=True))
+
+    made = [pack_message(m) for m in (
+        can.Message(arbitration_id=0x80, data=b"", is_extended_id=False),
+        can.Message(arbitration_id=0x601, data=bytes(range(8)), is_extended_id=False),
+        can.Message(arbitration_id=0x1FFFFFFF, data=b"\xff", is_extended_id=True),
+        can.Message(arbitration_id=0x181, is_remote_frame=True, dlc=2, is_extended_id=False),
+        can.Message(arbitration_id=0x181, is_error_frame=True, is_extended_id=False),
+        can.Message(arbitration_id=0x181, data=bytes(12), is_fd=True, is_extended_id=False),
+    )]
+    broken = [
+        b"\xc1 not msgpack", b"", msgpack.packb([1, 2, 3]), msgpack.packb({"nonsense": 1}),
+        frame(arbitration_id=0x800), frame(arbitration_id=-1), frame(arbitration_id=0x20000000, is_extended_id=True),
+        frame(dlc=9), frame(dlc=3), frame(dlc=-1), frame(data="text"), frame(is_remote_frame=True, is_error_frame=True),
+        frame(bitrate_switch=True), frame(error_state_indicator=True), frame(is_remote_frame=True, is_fd=True),
+        frame(data=bytes(9), dlc=9),
+    ]
+    for datagram in made + broken + [frame(), frame(dlc=None), frame(channel="vcan9", is_rx=False)]:
+        expected = _python_cans_verdict(datagram)
+        if expected == "refused":
+            with pytest.raises(ValueError):
+                decode_udp_frame(datagram)
+        else:
+            got = decode_udp_frame(datagram)
+            assert (got if got is None else (got[0], bytes(got[1]))) == expected, datagram
+    assert decode_udp_frame(made[5], fd=True) == (0x181, bytearray(12))  # CAN FD on an FD bus: a frame
+    with pytest.raises(ValueError):  # stricter than python-can, which takes 384.0 for 0x180
+        decode_udp_frame(frame(arbitration_id=384.0))
+
+
+def test_a_simulated_sensor_outlives_junk_datagrams_and_a_master_keeps_sending(caplog: pytest.LogCaptureFixture) -> None:
+    """One datagram on the group that is not a frame ended python-can's Notifier thread in ``toecan sim``
+    (deaf from then on: no SDO answer, no TPDO) and left canopen's ``send_message`` raising that error in
+    the master's network for ever. Now the sensors count it and answer on; the master's network sends on."""
+    import logging
+    import socket
+
+    import canopen
+
+    from toecan.canbus import UdpReceiver
+    from toecan.master.ingest import Ingest
+    from toecan.simnode import SimulatedSensors
+
+    group, _, port = _group_and_port()
+    sims = SimulatedSensors(interface="udp_multicast", channel=group, bus_kwargs={"port": port}, wheels="FL")
+    network = canopen.Network(open_bus(interface="udp_multicast", channel=group, port=port))
+    ingest = Ingest({"FL": 1}, on_sample_set=lambda s: None)
+    network.listeners.append(ingest)  # type: ignore[arg-type]
+    raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    raw.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_LOOP, 1)
+    try:
+        sims.start()
+        network.connect()
+        ingest.notifier = network.notifier
+        receiver = sims.network.notifier  # type: ignore[union-attr]
+        assert isinstance(receiver, UdpReceiver)
+        remote = network.add_node(canopen.RemoteNode(1, canopen.ObjectDictionary()))
+        remote.sdo.RESPONSE_TIMEOUT = 5.0
+        assert remote.sdo.upload(0x1017, 0) == (100).to_bytes(2, "little")
+        with caplog.at_level(logging.WARNING, logger="toecan"):
+            for _ in range(50):
+                raw.sendto(b"\xc1 junk", (group, port))
+            wait_until(lambda: receiver.malformed == 50 and ingest.errors == 50, timeout_s=10.0,
+                       what="both ends to count the junk")
+            network.check()  # python-can's stored error was cleared: canopen sends again
+            assert remote.sdo.upload(0x1017, 0) == (100).to_bytes(2, "little")  # the sensor still answers
+        warned = [r for r in caplog.records if "not a CAN frame" in r.getMessage()]
+        assert 1 <= len(warned) <= 3 and all(r.levelno == logging.WARNING for r in warned)  # rate-limited
+        assert not [r for r in caplog.records if r.levelno >= logging.ERROR]  # bus-caused: no ERROR line
+    finally:
+        raw.close()
+        network.disconnect()
+        sims.stop()
+    assert receiver.exception is None
+
+
 def _child_env(port: int) -> dict[str, str]:
     return {"CAN_CONFIG": json.dumps({"port": port})}
 

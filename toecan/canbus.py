@@ -41,8 +41,9 @@ from typing import TYPE_CHECKING, Any, Iterator
 if TYPE_CHECKING:
     import can
 
-__all__ = ["open_bus", "prepare_udp_multicast", "BlockingReceive", "open_frame_sender", "UdpFrameSender", "PeriodicFrame", "RECEIVE_BUFFER_BYTES",
-           "IP_MULTICAST_ALL", "IPV6_MULTICAST_ALL"]
+__all__ = ["open_bus", "prepare_udp_multicast", "BlockingReceive", "UdpReceiver", "decode_udp_frame", "is_junk_datagram",
+           "open_frame_sender",
+           "UdpFrameSender", "PeriodicFrame", "RECEIVE_BUFFER_BYTES", "IP_MULTICAST_ALL", "IPV6_MULTICAST_ALL"]
 
 log = logging.getLogger(__name__)
 
@@ -81,6 +82,15 @@ def open_bus(**kwargs: Any) -> can.BusABC:
         bus.shutdown()
         raise
     return bus
+
+
+def is_junk_datagram(exc: BaseException) -> bool:
+    """Whether a receive error is python-can's udp_multicast refusing one datagram (``BlockingReceive`` and
+    python-can's own receive say "could not unpack received message"): the bus works, a sender on the
+    group sent something that is not a frame."""
+    import can
+
+    return isinstance(exc, can.CanOperationError) and str(exc).startswith("could not unpack received message")
 
 
 class BlockingReceive:
@@ -148,6 +158,153 @@ class BlockingReceive:
         if msg.is_fd and not self._bus.protocol == can.CanProtocol.CAN_FD:
             return None, False
         return msg, False
+
+
+#: The fields of python-can's udp_multicast datagram (a msgpack map of ``can.Message``'s arguments).
+_FRAME_FIELDS = frozenset({"timestamp", "arbitration_id", "is_extended_id", "is_remote_frame", "is_error_frame", "channel",
+                           "dlc", "data", "is_fd", "is_rx", "bitrate_switch", "error_state_indicator"})
+
+
+def decode_udp_frame(datagram: bytes, fd: bool = False) -> tuple[int, bytearray] | None:
+    """A python-can udp_multicast datagram as ``(can_id, data)`` of a data frame; None for a frame a
+    canopen network ignores (remote, error, or CAN FD on a classic bus); ``ValueError`` for a datagram
+    that ``unpack_message(check=True)`` would refuse (not msgpack, unknown fields, an id, DLC or
+    flag ``can.Message`` would not take).
+
+    The same verdicts as python-can's, without building a ``can.Message`` (``UdpReceiver``)."""
+    import msgpack
+
+    try:
+        d = msgpack.unpackb(datagram, raw=False)
+    except Exception as exc:  # msgpack raises several kinds for bytes that are not one msgpack object
+        raise ValueError(f"not a msgpack frame ({type(exc).__name__})") from None
+    if not isinstance(d, dict) or not d.keys() <= _FRAME_FIELDS:
+        raise ValueError("not python-can's frame format")
+    can_id, data = d.get("arbitration_id", 0), d.get("data")
+    extended, remote, error = d.get("is_extended_id", True), d.get("is_remote_frame", False), d.get("is_error_frame", False)
+    is_fd, brs, esi = d.get("is_fd", False), d.get("bitrate_switch", False), d.get("error_state_indicator", False)
+    if type(can_id) is not int or not 0 <= can_id < (0x20000000 if extended else 0x800):
+        raise ValueError(f"arbitration id {can_id!r} out of range")
+    try:
+        payload = bytearray() if data is None or remote else bytearray(data)
+    except (TypeError, ValueError):
+        raise ValueError("data is not bytes") from None
+    dlc = d.get("dlc")
+    dlc = len(payload) if dlc is None else dlc
+    if type(dlc) is not int or not 0 <= dlc <= (64 if is_fd else 8):
+        raise ValueError(f"DLC {dlc!r} out of range")
+    if remote and (error or is_fd or data):
+        raise ValueError("a remote frame with an error flag, CAN FD or data")
+    if not remote and dlc != len(payload):
+        raise ValueError(f"DLC {dlc} for {len(payload)} data bytes")
+    if not is_fd and (brs or esi):
+        raise ValueError("CAN FD flags on a classic frame")
+    if remote or error or (is_fd and not fd):
+        return None
+    return can_id, payload
+
+
+class UdpReceiver:
+    """The frames of a python-can ``udp_multicast`` bus handed to a canopen ``Network.notify``, on a thread of
+    its own: the Notifier of a process that owns its bus (``toecan sim``); a ``can.Notifier`` stand-in
+    (``stop``, ``exception``), so canopen's ``disconnect`` and ``check`` work as before.
+
+    Why: python-can's Notifier thread ends at the first datagram it cannot unpack when no listener
+    handles the error (canopen's does not), and one junk datagram on the group left a ``toecan sim``
+    deaf: no SDO answer, no TPDO, until restarted. And each frame went through ``can.Message``,
+    ``BusABC.recv`` and two listener layers, about a tenth of the simulator's CPU at 100 Hz SYNC. This
+    reads each datagram as ``BlockingReceive`` does (one ``recvmsg``, the kernel's timestamp), judges it
+    as python-can would (``decode_udp_frame``), and hands data frames on. A datagram that is not a frame
+    is counted (``malformed``) and logged at most once a second (anyone on the group can send one); a
+    receive error (the bus closed) ends the thread with one line, kept in ``exception``.
+    """
+
+    def __init__(self, network: Any, cycle_s: float = 0.1) -> None:
+        import can
+
+        bus = network.bus
+        mc = bus._multicast  # python-can 4.6's (pinned) GeneralPurposeUdpMulticastBus, as BlockingReceive reads it
+        if not mc.timestamp_nanosecond:
+            raise ValueError("udp_multicast without nanosecond timestamps")
+        self._network, self._sock = network, mc._socket
+        self._max, self._anc = int(mc.max_buffer), int(mc.received_ancillary_buffer_size)
+        self._stamp = struct.Struct(str(mc.received_timestamp_struct))
+        self._fd = bus.protocol == can.CanProtocol.CAN_FD
+        self._cycle_s = float(cycle_s)
+        self.malformed = 0
+        self._malformed_logged_s = -math.inf
+        self._malformed_since_log = 0
+        self.exception: BaseException | None = None
+        self._stopped = False
+        self._thread = threading.Thread(target=self._run, name="toecan-udp-receive", daemon=True)
+        self._thread.start()
+
+    @classmethod
+    def attach(cls, network: Any) -> "UdpReceiver | None":
+        """Receive ``network``'s udp_multicast bus with this (it becomes ``network.notifier``); None for any
+        other bus, or where python-can's internals differ (connect the network as usual then)."""
+        try:
+            from can.interfaces.udp_multicast import UdpMulticastBus
+        except ImportError:  # pragma: no cover - python-can always ships it
+            return None
+        if not (sys.platform.startswith("linux") and isinstance(network.bus, UdpMulticastBus)):
+            return None
+        try:
+            receiver = cls(network)
+        except (AttributeError, ValueError) as exc:
+            log.debug("udp_multicast: python-can's Notifier kept (%s)", exc)
+            return None
+        network.notifier = receiver
+        return receiver
+
+    def _run(self) -> None:
+        from can.interfaces.udp_multicast.bus import SO_TIMESTAMPNS
+
+        sock, size, anc, stamp, fd = self._sock, self._max, self._anc, self._stamp.unpack, self._fd
+        network = self._network
+        try:
+            sec = int(self._cycle_s)
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVTIMEO, struct.pack("ll", sec, int((self._cycle_s - sec) * 1e6)))
+            while not self._stopped:
+                try:
+                    datagram, ancillary, _, _ = sock.recvmsg(size, anc)
+                except (BlockingIOError, TimeoutError):  # SO_RCVTIMEO (or a socket timeout python-can's send set)
+                    continue
+                try:
+                    frame = decode_udp_frame(datagram, fd)
+                except ValueError as exc:
+                    self._malformed(exc)
+                    continue
+                if frame is None:
+                    continue
+                if len(ancillary) == 1 and ancillary[0][1] == SO_TIMESTAMPNS:
+                    seconds, nanoseconds = stamp(ancillary[0][2])
+                    timestamp = seconds + nanoseconds * 1.0e-9
+                else:
+                    timestamp = time.time()
+                try:
+                    network.notify(frame[0], frame[1], timestamp)
+                except Exception:  # a callback's failure is its own (canopen's listener logs it the same way)
+                    log.exception("udp_multicast: handling frame 0x%X failed", frame[0])
+        except OSError as exc:
+            if not self._stopped:
+                self.exception = exc
+                log.error("udp_multicast: receiving stopped (%s): this process hears the bus no more", exc)
+
+    def _malformed(self, exc: ValueError) -> None:
+        self.malformed += 1
+        self._malformed_since_log += 1
+        now = time.monotonic()
+        if now - self._malformed_logged_s >= 1.0:
+            log.warning("udp_multicast: a datagram that is not a CAN frame ignored (%s; %d since the last line, "
+                        "%d in all)", exc, self._malformed_since_log, self.malformed)
+            self._malformed_logged_s, self._malformed_since_log = now, 0
+
+    def stop(self, timeout: float | None = None) -> None:
+        """End the thread (it notices within one receive cycle)."""
+        self._stopped = True
+        if self._thread is not threading.current_thread():
+            self._thread.join(timeout if timeout is not None else 5.0)
 
 
 def prepare_udp_multicast(bus: Any) -> bool:

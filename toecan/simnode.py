@@ -795,7 +795,11 @@ class SimulatedSensors:
             for node in nodes.values():
                 network.add_node(node)
             if self._own_network:
-                network.connect()
+                # an own udp_multicast bus (no filters asked for): toecan's receive, which outlives junk datagrams
+                from toecan.canbus import UdpReceiver
+
+                if not (own_filters and UdpReceiver.attach(network)):
+                    network.connect()
             self._network = network
             self.nodes = nodes
             if self._own_bus:  # on udp_multicast: the nodes' TPDOs and EMCYs sent cheaply, and not heard back
@@ -868,7 +872,10 @@ class SimulatedSensors:
             sender.close()
         if network is not None and self._own_network:
             if self._own_bus:
-                network.disconnect()
+                try:
+                    network.disconnect()  # canopen re-raises what ended the receive thread, after closing the bus
+                except Exception as exc:
+                    log.debug("the receive had stopped with %s: %s (logged then)", type(exc).__name__, exc)
             elif network.notifier is not None:
                 network.notifier.stop(network.NOTIFIER_SHUTDOWN_TIMEOUT)
             self._network = None

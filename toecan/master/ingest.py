@@ -65,6 +65,7 @@ from typing import Any
 
 import can
 
+from toecan.canbus import is_junk_datagram
 from toecan.protocol import (
     COB_NMT,
     COB_SYNC,
@@ -352,6 +353,9 @@ class Ingest(can.Listener):
         self.incomplete_sets = 0
         self.foreign_syncs = 0
         self.errors = 0
+        self.junk_datagrams = 0  # of the errors: datagrams on a udp_multicast group that were no frame
+        #: the python-can Notifier this listens on (the master sets it): a handled error is cleared from it
+        self.notifier: Any = None
         self._unknown: dict[int, int] = {}
         self._malformed: dict[int, int] = {}
 
@@ -441,6 +445,13 @@ class Ingest(can.Listener):
         """
         self.errors += 1
         now = time.monotonic()
+        if is_junk_datagram(exc):  # the bus works: one datagram on the group was no frame (anyone can send one)
+            self._forgive(exc)
+            self.junk_datagrams += 1
+            if now - self._error_logged_t >= self.ERROR_LOG_INTERVAL_S:
+                log.warning("ingest: a datagram that is not a CAN frame ignored (%d in all)", self.junk_datagrams)
+                self._error_logged_t = now
+            return
         if self.frames != self._frames_at_error:  # frames came since the last error
             if self.bus_lost is not None:
                 log.warning("ingest: frames arrive again after the bus was lost (%s)", self.bus_lost)
@@ -462,12 +473,21 @@ class Ingest(can.Listener):
                 except Exception:
                     log.exception("ingest: the bus-lost handler failed")
             return
+        self._forgive(exc)
         if now - self._error_logged_t >= self.ERROR_LOG_INTERVAL_S:
             more = f" ({self._errors_unlogged} more since the last report)" if self._errors_unlogged else ""
-            log.error("ingest: bus error %s%s", exc, more)
+            log.warning("ingest: bus error %s%s (the bus's, not the master's: receiving goes on)", exc, more)
             self._error_logged_t, self._errors_unlogged = now, 0
         else:
             self._errors_unlogged += 1
+
+    def _forgive(self, exc: Exception) -> None:
+        """Clear a handled error from the Notifier: python-can keeps it in ``notifier.exception`` although a
+        listener handled it, and canopen's ``send_message`` raises it from then on (one junk datagram on a
+        udp_multicast group stopped every SDO and NMT the master sent)."""
+        notifier = self.notifier
+        if notifier is not None and getattr(notifier, "exception", None) is exc:
+            notifier.exception = None
 
     @staticmethod
     def _bus_gone(exc: Exception) -> bool:
