@@ -19,6 +19,15 @@ round trips' median, p99 and maximum (a request that gets no answer within
     .venv/bin/python benchmarks/sim_cpu.py [--seconds 20] [--sync-hz 100] [--rate-hz 100] [--wheels FL,FR,RL,RR]
                                            [--busy 1] [--sdo-seconds 20]
 
+``--against TREE`` compares instead: a ``toecan sim`` of the tree at TREE (a
+directory holding a ``toecan`` package, e.g. ``git archive <commit> toecan eds
+dbc | tar -x -C TREE``) and one of this tree run at the same time, on two
+groups that this process gives SYNC alike, for ``--rounds`` rounds with the
+groups swapped each round. The machine's state changes from minute to minute
+(the same tree measured 10 and 21 ms per second per sensor an hour apart), so
+only a ratio measured in one window says what a change did; the two groups'
+SYNCs go out in turn, so each tree takes each place equally often.
+
 Figures, not a test: nothing here passes or fails.
 """
 
@@ -109,6 +118,65 @@ def own_cost_us(n_syncs: int = 3000, rate_hz: float = 100.0, sync_hz: float = 10
         network.disconnect()
 
 
+def _start_sim(group: str, wheels: str, tree: str | None) -> subprocess.Popen[str]:
+    """``toecan sim`` of the package in ``tree`` (None: this repository's), run from there: ``python -m`` looks
+    in its working directory first, before PYTHONPATH and the installed package."""
+    root = tree or os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    child = subprocess.Popen([sys.executable, "-m", "toecan", "sim", "-i", "udp_multicast", "-c", group, "--wheels", wheels],
+                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=root,
+                             env=dict(os.environ, PYTHONPATH=root))
+    assert child.stdout is not None
+    ready = child.stdout.readline()
+    if "up on" not in ready:
+        child.kill()
+        raise RuntimeError(f"toecan sim ({tree or 'this tree'}) did not start: {ready}{child.stdout.read()}")
+    threading.Thread(target=lambda: [None for _ in child.stdout], daemon=True).start()  # type: ignore[union-attr]
+    return child
+
+
+def paired(args: argparse.Namespace) -> int:
+    """``--against``: both trees' simulators at once, per round the CPU of each and the ratio this / that."""
+    n_wheels = len(args.wheels.split(","))
+    groups = (args.group, args.group.rsplit(".", 1)[0] + f".{int(args.group.rsplit('.', 1)[1]) % 254 + 1}")
+    networks = [canopen.Network(open_bus(interface="udp_multicast", channel=g)) for g in groups]
+    ratios: list[list[float]] = [[], []]
+    print(f"toecan sim --wheels {args.wheels}, SYNC {args.sync_hz:g} Hz, {args.seconds:g} s windows: "
+          f"{args.against} (that) against this tree (this), at the same time")
+    try:
+        for n in networks:
+            n.connect()
+        for r in range(args.rounds):
+            place = r % 2  # the group of this tree: swapped each round
+            trees = [os.path.abspath(args.against), None] if place else [None, os.path.abspath(args.against)]
+            children = [_start_sim(g, args.wheels, t) for g, t in zip(groups, trees)]
+            try:
+                for n in networks:
+                    n.send_message(0x000, b"\x01\x00")
+                    n.sync.start(1.0 / args.sync_hz)
+                time.sleep(args.warmup)
+                c0 = [cpu_s(c.pid) for c in children]
+                time.sleep(args.seconds)
+                c1 = [cpu_s(c.pid) for c in children]
+                for n in networks:
+                    n.sync.stop()
+            finally:
+                for c in children:
+                    c.send_signal(signal.SIGTERM)
+                    c.wait(timeout=30)
+            per = [1e3 * (b - a) / args.seconds / n_wheels for a, b in zip(c0, c1)]
+            this, that = per[place], per[1 - place]
+            ratios[place].append(this / that)
+            print(f"  round {r + 1}: that {that:.2f}, this {this:.2f} ms per second per sensor, this / that "
+                  f"{this / that:.2f} (this on group {place + 1})", flush=True)
+    finally:
+        for n in networks:
+            n.disconnect()
+    both = [float(np.median(x)) for x in ratios if x]
+    print(f"  this / that: median {float(np.median(ratios[0] + ratios[1])):.2f}; per group "
+          f"{', '.join(f'{x:.2f}' for x in both)}, their geometric mean {float(np.exp(np.mean(np.log(both)))):.2f}")
+    return 0
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=20.0, help="measurement window (s)")
@@ -120,7 +188,11 @@ def main() -> int:
     ap.add_argument("--busy", type=int, default=1, help="busy processes during the SDO measurement")
     ap.add_argument("--sdo-seconds", type=float, default=20.0, help="SDO measurement window (s); 0: none")
     ap.add_argument("--sdo-timeout", type=float, default=2.0, help="SDO response timeout (s)")
+    ap.add_argument("--against", metavar="TREE", help="compare with the toecan package in TREE, run at the same time")
+    ap.add_argument("--rounds", type=int, default=6, help="rounds of --against (groups swapped each round)")
     args = ap.parse_args()
+    if args.against:
+        return paired(args)
 
     argv = [sys.executable, "-m", "toecan", "sim", "-i", "udp_multicast", "-c", args.group, "--wheels", args.wheels]
     if args.rate_hz:

@@ -304,6 +304,36 @@ def test_a_simulated_sensor_outlives_junk_datagrams_and_a_master_keeps_sending(c
     assert receiver.exception is None
 
 
+def test_toecan_dump_live_on_udp_multicast_skips_a_junk_datagram_and_shows_the_next_frame(
+        caplog: pytest.LogCaptureFixture) -> None:
+    """It ended with "could not unpack received message" at the first junk datagram on the group."""
+    import logging
+    import socket
+
+    from toecan.dump.sources import BusSource
+
+    group, _, port = _group_and_port()
+    source = BusSource(interface="udp_multicast", channel=group, config={"port": port}, duration=20.0)
+    plain = can.Bus(interface="udp_multicast", channel=group, port=port)
+    raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    raw.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_LOOP, 1)
+    try:
+        frames = source.frames()
+        assert next(frames) is None  # open, nothing yet
+        with caplog.at_level(logging.WARNING, logger="toecan.dump"):
+            for _ in range(3):
+                raw.sendto(b"\xc1 junk", (group, port))
+            plain.send(can.Message(arbitration_id=0x181, data=b"\x01", is_extended_id=False))
+            got = next(f for f in frames if f is not None)
+        assert got.can_id == 0x181 and source.junk == 3
+        assert [r.levelno for r in caplog.records if "not a CAN frame" in r.getMessage()] == [logging.WARNING]
+    finally:
+        source.stop = True
+        raw.close()
+        plain.shutdown()
+        source.close()
+
+
 def _child_env(port: int) -> dict[str, str]:
     return {"CAN_CONFIG": json.dumps({"port": port})}
 

@@ -417,6 +417,8 @@ class BusSource(MessageSource):
         self._own_bus = bus is None
         self.name = f"{interface or '(config)'}:{channel or '(config)'}"
         self.stop = False  # set from another thread to end frames()
+        self.junk = 0  # datagrams on a udp_multicast group that were no frame (skipped)
+        self._junk_told_s = -1e9
 
     def open(self) -> Any:
         if self._bus is None:
@@ -454,7 +456,16 @@ class BusSource(MessageSource):
             try:
                 msg = bus.recv(timeout=0.1)
             except Exception as exc:
-                raise SourceError(f"bus {self.name}: {exc}") from None
+                from toecan.canbus import is_junk_datagram
+
+                if not is_junk_datagram(exc):
+                    raise SourceError(f"bus {self.name}: {exc}") from None
+                self.junk += 1  # anyone on the group can send one: say so (once a second at most) and go on
+                if time.monotonic() - self._junk_told_s >= 1.0:
+                    self._junk_told_s = time.monotonic()
+                    logging.getLogger(__name__).warning("bus %s: a datagram that is not a CAN frame skipped (%d so "
+                                                        "far)", self.name, self.junk)
+                continue
             now = time.monotonic()
             if msg is None:
                 if self.idle_timeout is not None and now - last >= self.idle_timeout:
