@@ -212,14 +212,15 @@ def _python_cans_verdict(datagram: bytes) -> tuple[int, bytes] | None | str:
         m = unpack_message(datagram, replace={"timestamp": 1.0}, check=True)
     except Exception:
         return "refused"
-    if m.is_remote_frame or m.is_error_frame or m.is_fd:  # what canopen's listener (and a classic bus) drop
+    if m.is_remote_frame or m.is_error_frame or m.is_fd or m.is_extended_id:  # not for an 11-bit CANopen device
         return None
     return m.arbitration_id, bytes(m.data)
 
 
 def test_a_datagram_is_judged_as_python_can_judges_it() -> None:
     """``decode_udp_frame`` against python-can's ``unpack_message(check=True)``: frames python-can makes and
-    every way a datagram can fail its checks, each with python-can's verdict (its refusal as ValueError)."""
+    every way a datagram can fail its checks, each with python-can's verdict (its refusal as ValueError);
+    what an 11-bit CANopen device does not take (remote, error, FD, 29-bit frames) is None."""
     import msgpack
     from can.interfaces.udp_multicast.utils import pack_message
 

@@ -41,8 +41,8 @@ from typing import TYPE_CHECKING, Any, Iterator
 if TYPE_CHECKING:
     import can
 
-__all__ = ["open_bus", "prepare_udp_multicast", "BlockingReceive", "UdpReceiver", "decode_udp_frame", "is_junk_datagram",
-           "open_frame_sender",
+__all__ = ["open_bus", "prepare_udp_multicast", "standard_frames_only", "BlockingReceive", "UdpReceiver", "decode_udp_frame",
+           "is_junk_datagram", "open_frame_sender",
            "UdpFrameSender", "PeriodicFrame", "RECEIVE_BUFFER_BYTES", "IP_MULTICAST_ALL", "IPV6_MULTICAST_ALL"]
 
 log = logging.getLogger(__name__)
@@ -82,6 +82,23 @@ def open_bus(**kwargs: Any) -> can.BusABC:
         bus.shutdown()
         raise
     return bus
+
+
+def standard_frames_only(network: Any) -> None:
+    """Have a canopen ``Network`` (before ``connect``) hand only 11-bit frames to its nodes and services.
+
+    Why: canopen's listener passes a frame's id on whatever its format, so a CAN 2.0B frame whose 29-bit
+    id has the value 0x000 (another protocol's, on a shared bus) was obeyed as an NMT command, and one
+    of 0x600 + id was answered as an SDO request. toecan's devices use 11-bit COB-IDs only (29-bit ones
+    are refused with 0x06090030), so 29-bit frames are not theirs."""
+    from canopen.network import MessageListener
+
+    class StandardFrames(MessageListener):
+        def on_message_received(self, msg: Any) -> None:
+            if not msg.is_extended_id:
+                super().on_message_received(msg)
+
+    network.listeners = [StandardFrames(network) if type(li) is MessageListener else li for li in network.listeners]
 
 
 def is_junk_datagram(exc: BaseException) -> bool:
@@ -166,10 +183,11 @@ _FRAME_FIELDS = frozenset({"timestamp", "arbitration_id", "is_extended_id", "is_
 
 
 def decode_udp_frame(datagram: bytes, fd: bool = False) -> tuple[int, bytearray] | None:
-    """A python-can udp_multicast datagram as ``(can_id, data)`` of a data frame; None for a frame a
-    canopen network ignores (remote, error, or CAN FD on a classic bus); ``ValueError`` for a datagram
-    that ``unpack_message(check=True)`` would refuse (not msgpack, unknown fields, an id, DLC or
-    flag ``can.Message`` would not take).
+    """A python-can udp_multicast datagram as ``(can_id, data)`` of an 11-bit data frame; None for a frame
+    a CANopen device here does not take (remote, error, CAN FD on a classic bus, and 29-bit frames: the
+    devices use 11-bit COB-IDs, and on other buses the simulator's filters pass only those);
+    ``ValueError`` for a datagram that ``unpack_message(check=True)`` would refuse (not msgpack, unknown
+    fields, an id, DLC or flag ``can.Message`` would not take) or whose id or DLC is not an integer.
 
     The same verdicts as python-can's, without building a ``can.Message`` (``UdpReceiver``)."""
     import msgpack
@@ -199,7 +217,7 @@ def decode_udp_frame(datagram: bytes, fd: bool = False) -> tuple[int, bytearray]
         raise ValueError(f"DLC {dlc} for {len(payload)} data bytes")
     if not is_fd and (brs or esi):
         raise ValueError("CAN FD flags on a classic frame")
-    if remote or error or (is_fd and not fd):
+    if remote or error or extended or (is_fd and not fd):
         return None
     return can_id, payload
 

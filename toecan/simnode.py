@@ -57,6 +57,7 @@ from typing import TYPE_CHECKING, Any, Callable, Mapping, Sequence
 import numpy as np
 from canopen.sdo import SdoAbortedError
 
+from toecan.canbus import standard_frames_only
 from toecan.node import SampleRow, WheelSensorNode
 from toecan.jsonfile import read_json_file
 from toecan.nvm import atomic_write_text, remove_stale_temporaries
@@ -786,6 +787,7 @@ class SimulatedSensors:
                 self.bus_label = f"{getattr(bus, 'channel_info', bus)}"
             own_filters = self._own_bus and "can_filters" not in self._spec.kwargs
             network = _filtered_network(bus) if own_filters else canopen.Network(bus)
+            standard_frames_only(network)  # the filters do it on an own bus; on a given one this does
             network.NOTIFIER_CYCLE = 0.1  # receive timeout of the Notifier: bounds how long stop() waits for it
             self._own_network = True
             self._bus = bus

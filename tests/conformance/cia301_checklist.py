@@ -191,6 +191,32 @@ def nmt_reset_node_application(dut: Dut) -> None:
         assert first[offset] <= 2, f"result counter {first[offset]} after reset node"  # 1 (2 if a reading latched)
 
 
+@row("NMT-7", "NMT", "29-bit frames are not CANopen's (11-bit COB-IDs): NMT, SYNC and SDO requests with a 29-bit id "
+     "of the same value are ignored")
+def nmt_29bit(dut: Dut) -> None:
+    dut.set_state(NMT_START, HB_OPERATIONAL)
+    mark = dut.rec.mark()
+    dut.send_29bit(0x000, bytes([NMT_STOP, 0]))
+    dut.send_29bit(0x000, bytes([NMT_STOP, dut.node_id]))
+    dut.send_29bit(0x600 + dut.node_id, _upload(0x1000))
+    if dut.kind == "sensor":
+        for _ in range(3):
+            dut.send_29bit(0x080, b"")
+    time.sleep(QUIET_S)
+    assert set(_hb_states(dut, mark)) == {bytes([HB_OPERATIONAL])}, _hb_states(dut, mark)
+    assert not dut.rec.since(mark, 0x580 + dut.node_id), "a 29-bit SDO request was answered"
+    if dut.kind == "sensor":
+        own = {int(dut.default(c, 1)) & 0x7FF for c in dut.tpdo_comm()}
+        assert not [f for f in dut.rec.since(mark) if f[1] in own], "TPDOs after a 29-bit SYNC"
+        _sync(dut)  # the same frames with 11-bit ids are obeyed
+        dut.wait_frame(mark, min(own), "a TPDO after an 11-bit SYNC")
+    assert dut.sdo_raw(_upload(0x1000)) is not None
+    dut.nmt(NMT_STOP)
+    dut.wait_state(HB_STOPPED)
+    dut.nmt(NMT_START)
+    dut.wait_state(HB_OPERATIONAL)
+
+
 # ======================================================================= heartbeat
 @row("HB-1", "Heartbeat", "producer heartbeat every 0x1017 ms; 0 switches it off")
 def heartbeat_period(dut: Dut) -> None:

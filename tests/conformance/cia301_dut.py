@@ -53,7 +53,7 @@ class Recorder(can.Listener):
         self.lock = threading.Lock()
 
     def on_message_received(self, msg: can.Message) -> None:
-        if msg.is_error_frame or msg.is_remote_frame:
+        if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:  # the devices' frames are 11-bit
             return
         with self.lock:
             self.frames.append((time.monotonic(), msg.arbitration_id, bytes(msg.data)))
@@ -110,6 +110,10 @@ class Dut:
 
     def send(self, can_id: int, data: bytes) -> None:
         self.raw.send(can.Message(arbitration_id=can_id, data=data, is_extended_id=False))
+
+    def send_29bit(self, can_id: int, data: bytes) -> None:
+        """A CAN 2.0B frame whose 29-bit id has the value of a CANopen COB-ID (another protocol's frame)."""
+        self.raw.send(can.Message(arbitration_id=can_id, data=data, is_extended_id=True))
 
     def nmt(self, command: int, target: int | None = None) -> None:
         self.send(0x000, bytes([command, self.node_id if target is None else target]))

@@ -16,6 +16,7 @@ from typing import Any, Literal
 import can
 import canopen
 
+from toecan.canbus import standard_frames_only
 from toecan.alignment import WHEELS, AlignmentResult
 from toecan.emcy import guard_emcy_consumer
 from toecan.heartbeat import guard_heartbeat_consumer
@@ -244,6 +245,7 @@ class AlignmentMaster:
             guard_emcy_consumer(self.network, self._links[wheel].node)
         self._engine.start()
         if self.network.notifier is None:
+            standard_frames_only(self.network)  # a 29-bit frame with the value of a COB-ID is another protocol's
             self.network.listeners.append(self._ingest)  # type: ignore[arg-type]  # canopen types it list[MessageListener]; any can.Listener serves
             self.network.connect()
             self._own_notifier = True
