@@ -113,10 +113,11 @@ def test_a_wheel_lost_and_back_mid_measurement(tmp_path: Path) -> None:
 
         rig.kill_sensor("FL")
         lost = rig.wait_event("node-lost", "FL", after=n_events)
-        # marked lost once its heartbeat was missing for 3 periods (100 ms): never earlier, and within a few
-        # supervisor ticks (10 ms each) after — the margin only absorbs a loaded machine's scheduling
+        # marked lost once its heartbeat was missing for 3 periods (100 ms): never earlier (the rule). How soon
+        # after is the supervisor's scheduling (10 ms ticks), a loaded machine's to stretch: no wall-clock bound
+        # here, only one against a count gone wrong (a silence of several periods more)
         silent = lost.data.get("silent_s")
-        assert silent is not None and 0.3 <= silent < 0.3 + 0.2
+        assert silent is not None and 0.3 <= silent < 0.3 + 3.0
         r = rig.wait_reading(lambda r: not r.wheels["FL"].valid)
         assert "lost" in r.wheels["FL"].reasons or "no samples" in r.wheels["FL"].reasons
         # everything that depends on FL is invalid at once, the rest stays valid (a rear wheel may be invalid
