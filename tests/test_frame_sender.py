@@ -1,6 +1,6 @@
 """The simulator's cheap paths (issue 14, the sim's CPU): they change no byte on the wire and no status bit.
 
-- ``toecan.canbus.UdpFrameSender``: the datagrams are byte for byte what python-can's own ``bus.send``
+- ``toecan.udpsend.UdpFrameSender``: the datagrams are byte for byte what python-can's own ``bus.send``
   sends for canopen's frames, a plain python-can bus on the group receives them, and the sending
   process no longer hears its own TPDOs (it received and unpacked each of them before).
 """
@@ -17,7 +17,8 @@ import numpy as np
 import pytest
 from can.interfaces.udp_multicast.utils import pack_message
 
-from toecan.canbus import UdpFrameSender, open_bus, open_frame_sender
+from toecan.canbus import open_bus
+from toecan.udpsend import UdpFrameSender, open_frame_sender
 from toecan.simnode import SimulatedSensors
 from toecan.testing import wait_until
 
@@ -72,10 +73,10 @@ class _Heard:
     before canopen's dispatch drops what nobody subscribed to."""
 
     def __init__(self, monkeypatch: pytest.MonkeyPatch) -> None:
-        import toecan.canbus
+        import toecan.udpreceive
 
         self.ids: list[int] = []
-        decode = toecan.canbus.decode_udp_frame
+        decode = toecan.udpreceive.decode_udp_frame
 
         def heard(datagram: bytes, fd: bool = False) -> tuple[int, bytearray] | None:
             frame = decode(datagram, fd)
@@ -83,7 +84,7 @@ class _Heard:
                 self.ids.append(frame[0])
             return frame
 
-        monkeypatch.setattr(toecan.canbus, "decode_udp_frame", heard)
+        monkeypatch.setattr(toecan.udpreceive, "decode_udp_frame", heard)
 
 
 def test_toecan_sim_on_udp_multicast_does_not_hear_its_own_tpdos(monkeypatch: pytest.MonkeyPatch) -> None:

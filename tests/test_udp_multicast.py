@@ -164,7 +164,7 @@ def test_a_bus_receives_each_frame_in_one_call_with_python_cans_checks_and_times
     import socket
     import time
 
-    from toecan.canbus import BlockingReceive
+    from toecan.udpreceive import BlockingReceive
     from toecan.master.ingest import Ingest
 
     group, _, port = _group_and_port()
@@ -224,7 +224,7 @@ def test_a_datagram_is_judged_as_python_can_judges_it() -> None:
     import msgpack
     from can.interfaces.udp_multicast.utils import pack_message
 
-    from toecan.canbus import decode_udp_frame
+    from toecan.udpreceive import decode_udp_frame
 
     def frame(**fields: object) -> bytes:
         d = msgpack.unpackb(pack_message(can.Message(arbitration_id=0x181, data=b"\x01\x02", is_extended_id=False)))
@@ -268,7 +268,7 @@ def test_a_simulated_sensor_outlives_junk_datagrams_and_a_master_keeps_sending(c
 
     import canopen
 
-    from toecan.canbus import UdpReceiver
+    from toecan.udpreceive import UdpReceiver
     from toecan.master.ingest import Ingest
     from toecan.simnode import SimulatedSensors
 

@@ -646,7 +646,7 @@ class WheelSensorNode(LocalNode):
         self._rate_hz = float(rate)
         self._no_data_timeout_s = max(NO_DATA_TIMEOUT_S, 20.0 / self._rate_hz)
         self.sample_thread = bool(sample_thread)
-        #: Sends the node's own frames (TPDOs, EMCY) in one call when set (``toecan.canbus.UdpFrameSender.send``,
+        #: Sends the node's own frames (TPDOs, EMCY) in one call when set (``toecan.udpsend.UdpFrameSender.send``,
         #: set by the owner of the bus); None: canopen's ``network.send_message`` per frame.
         self.frame_sender: Callable[[Sequence[tuple[int, bytes]]], None] | None = None
         # (index, sub) → (the data_store bytes it was decoded from, the value): parameters read at the SYNC rate

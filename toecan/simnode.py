@@ -749,7 +749,7 @@ class SimulatedSensors:
         self._spec = _BusSpec(interface, channel, dict(bus_kwargs or {}))
         self._own_bus = False
         self._own_network = False
-        self._sender: Any = None  # toecan.canbus.UdpFrameSender on an own udp_multicast bus
+        self._sender: Any = None  # toecan.udpsend.UdpFrameSender on an own udp_multicast bus
         self.nodes: dict[str, SimulatedSensorNode] = {}
         self.bus_label = ""
 
@@ -798,14 +798,14 @@ class SimulatedSensors:
                 network.add_node(node)
             if self._own_network:
                 # an own udp_multicast bus (no filters asked for): toecan's receive, which outlives junk datagrams
-                from toecan.canbus import UdpReceiver
+                from toecan.udpreceive import UdpReceiver
 
                 if not (own_filters and UdpReceiver.attach(network)):
                     network.connect()
             self._network = network
             self.nodes = nodes
             if self._own_bus:  # on udp_multicast: the nodes' TPDOs and EMCYs sent cheaply, and not heard back
-                from toecan.canbus import open_frame_sender
+                from toecan.udpsend import open_frame_sender
 
                 self._sender = open_frame_sender(network.bus)
             if self._sender is not None:

@@ -456,7 +456,7 @@ class BusSource(MessageSource):
             try:
                 msg = bus.recv(timeout=0.1)
             except Exception as exc:
-                from toecan.canbus import is_junk_datagram
+                from toecan.udpreceive import is_junk_datagram
 
                 if not is_junk_datagram(exc):
                     raise SourceError(f"bus {self.name}: {exc}") from None

@@ -65,7 +65,7 @@ from typing import Any
 
 import can
 
-from toecan.canbus import is_junk_datagram
+from toecan.udpreceive import is_junk_datagram
 from toecan.protocol import (
     COB_NMT,
     COB_SYNC,
