@@ -229,6 +229,16 @@ def test_runner_options_and_a_borrowed_bus(can_bus_config: BusConfig) -> None:
                 assert sims["FL"].id == 9 and sims["FL"].wheel == "FL"
                 watch.wait_for(0x705)
                 watch.wait_for(0x709)
+                # a 29-bit frame with the value of the NMT COB-ID is another protocol's: not obeyed. Frames are
+                # taken in order, so once the 11-bit start after it shows, the 29-bit stop has been seen
+                other = can_bus_config.open()  # another node on the bus (a bus does not hear its own frames)
+                try:
+                    other.send(can.Message(arbitration_id=0x000, data=b"\x02\x00", is_extended_id=True))  # stop all
+                    other.send(can.Message(arbitration_id=0x000, data=b"\x01\x05", is_extended_id=False))  # start RR
+                    wait_until(lambda: sims["RR"].nmt_state == 0x05, "RR OPERATIONAL")
+                    assert sims["FL"].nmt_state == 0x7F  # still PRE-OPERATIONAL, not STOPPED
+                finally:
+                    other.shutdown()
         bus.send(can.Message(arbitration_id=0x123, data=b"\x01", is_extended_id=False))  # still ours, still open
     finally:
         bus.shutdown()
