@@ -118,11 +118,12 @@ def own_cost_us(n_syncs: int = 3000, rate_hz: float = 100.0, sync_hz: float = 10
         network.disconnect()
 
 
-def _start_sim(group: str, wheels: str, tree: str | None) -> subprocess.Popen[str]:
+def _start_sim(group: str, wheels: str, tree: str | None, rate_hz: float | None) -> subprocess.Popen[str]:
     """``toecan sim`` of the package in ``tree`` (None: this repository's), run from there: ``python -m`` looks
     in its working directory first, before PYTHONPATH and the installed package."""
     root = tree or os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    child = subprocess.Popen([sys.executable, "-m", "toecan", "sim", "-i", "udp_multicast", "-c", group, "--wheels", wheels],
+    argv = [sys.executable, "-m", "toecan", "sim", "-i", "udp_multicast", "-c", group, "--wheels", wheels]
+    child = subprocess.Popen(argv + (["--rate-hz", str(rate_hz)] if rate_hz else []),
                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=root,
                              env=dict(os.environ, PYTHONPATH=root))
     assert child.stdout is not None
@@ -136,8 +137,15 @@ def _start_sim(group: str, wheels: str, tree: str | None) -> subprocess.Popen[st
 
 def paired(args: argparse.Namespace) -> int:
     """``--against``: both trees' simulators at once, per round the CPU of each and the ratio this / that."""
+    import ipaddress
+
+    if args.sync_hz <= 0:
+        print("--against needs SYNC (--sync-hz > 0)", file=sys.stderr)
+        return 2
     n_wheels = len(args.wheels.split(","))
-    groups = (args.group, args.group.rsplit(".", 1)[0] + f".{int(args.group.rsplit('.', 1)[1]) % 254 + 1}")
+    first = ipaddress.ip_address(args.group)
+    groups = (args.group, str(first + 1 if first + 1 in ipaddress.ip_network("ff00::/8" if first.version == 6
+                                                                          else "224.0.0.0/4") else first - 1))
     networks = [canopen.Network(open_bus(interface="udp_multicast", channel=g)) for g in groups]
     ratios: list[list[float]] = [[], []]
     print(f"toecan sim --wheels {args.wheels}, SYNC {args.sync_hz:g} Hz, {args.seconds:g} s windows: "
@@ -148,8 +156,9 @@ def paired(args: argparse.Namespace) -> int:
         for r in range(args.rounds):
             place = r % 2  # the group of this tree: swapped each round
             trees = [os.path.abspath(args.against), None] if place else [None, os.path.abspath(args.against)]
-            children = [_start_sim(g, args.wheels, t) for g, t in zip(groups, trees)]
+            children: list[subprocess.Popen[str]] = []
             try:
+                children += [_start_sim(g, args.wheels, t, args.rate_hz) for g, t in zip(groups, trees)]
                 for n in networks:
                     n.send_message(0x000, b"\x01\x00")
                     n.sync.start(1.0 / args.sync_hz)
@@ -162,7 +171,12 @@ def paired(args: argparse.Namespace) -> int:
             finally:
                 for c in children:
                     c.send_signal(signal.SIGTERM)
-                    c.wait(timeout=30)
+                for c in children:
+                    try:
+                        c.wait(timeout=30)
+                    except subprocess.TimeoutExpired:
+                        c.kill()
+                        c.wait()
             per = [1e3 * (b - a) / args.seconds / n_wheels for a, b in zip(c0, c1)]
             this, that = per[place], per[1 - place]
             ratios[place].append(this / that)

@@ -244,7 +244,8 @@ def test_a_datagram_is_judged_as_python_can_judges_it() -> None:
         frame(arbitration_id=0x800), frame(arbitration_id=-1), frame(arbitration_id=0x20000000, is_extended_id=True),
         frame(dlc=9), frame(dlc=3), frame(dlc=-1), frame(data="text"), frame(is_remote_frame=True, is_error_frame=True),
         frame(bitrate_switch=True), frame(error_state_indicator=True), frame(is_remote_frame=True, is_fd=True),
-        frame(data=bytes(9), dlc=9),
+        frame(data=bytes(9), dlc=9), frame(data=2**64 - 1), frame(data=-1), frame(data=3, dlc=3),
+        frame(is_remote_frame=True, data=b"\x01", dlc=1),  # python-can drops a remote frame's data
     ]
     for datagram in made + broken + [frame(), frame(dlc=None), frame(channel="vcan9", is_rx=False)]:
         expected = _python_cans_verdict(datagram)

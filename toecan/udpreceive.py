@@ -127,16 +127,18 @@ def decode_udp_frame(datagram: bytes, fd: bool = False) -> tuple[int, bytearray]
     is_fd, brs, esi = d.get("is_fd", False), d.get("bitrate_switch", False), d.get("error_state_indicator", False)
     if type(can_id) is not int or not 0 <= can_id < (0x20000000 if extended else 0x800):
         raise ValueError(f"arbitration id {can_id!r} out of range")
+    if type(data) is int and not 0 <= data <= 64:  # bytearray(n) is n zero bytes (python-can takes it): not 2**64
+        raise ValueError(f"data {data!r} is not bytes")
     try:
-        payload = bytearray() if data is None or remote else bytearray(data)
-    except (TypeError, ValueError):
+        payload = bytearray() if data is None or remote else bytearray(data)  # a remote frame's data: dropped, as
+    except (TypeError, ValueError, OverflowError, MemoryError):            # can.Message drops it
         raise ValueError("data is not bytes") from None
     dlc = d.get("dlc")
     dlc = len(payload) if dlc is None else dlc
     if type(dlc) is not int or not 0 <= dlc <= (64 if is_fd else 8):
         raise ValueError(f"DLC {dlc!r} out of range")
-    if remote and (error or is_fd or data):
-        raise ValueError("a remote frame with an error flag, CAN FD or data")
+    if remote and (error or is_fd):
+        raise ValueError("a remote frame with an error flag or CAN FD")
     if not remote and dlc != len(payload):
         raise ValueError(f"DLC {dlc} for {len(payload)} data bytes")
     if not is_fd and (brs or esi):
@@ -213,7 +215,7 @@ class UdpReceiver:
                     continue
                 try:
                     frame = decode_udp_frame(datagram, fd)
-                except ValueError as exc:
+                except Exception as exc:  # ValueError as a rule; whatever else a datagram makes of it, it is junk
                     self._malformed(exc)
                     continue
                 if frame is None:
@@ -232,7 +234,7 @@ class UdpReceiver:
                 self.exception = exc
                 log.error("udp_multicast: receiving stopped (%s): this process hears the bus no more", exc)
 
-    def _malformed(self, exc: ValueError) -> None:
+    def _malformed(self, exc: Exception) -> None:
         self.malformed += 1
         self._malformed_since_log += 1
         now = time.monotonic()

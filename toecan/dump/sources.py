@@ -465,6 +465,8 @@ class BusSource(MessageSource):
                     self._junk_told_s = time.monotonic()
                     logging.getLogger(__name__).warning("bus %s: a datagram that is not a CAN frame skipped (%d so "
                                                         "far)", self.name, self.junk)
+                if self.duration is not None and time.monotonic() - start >= self.duration:
+                    return  # junk more often than the receive timeout: the duration still ends the dump
                 continue
             now = time.monotonic()
             if msg is None:

@@ -252,6 +252,7 @@ class AlignmentMaster:
         else:
             self.network.notifier.add_listener(self._ingest)
         self._ingest.notifier = self.network.notifier
+        self._ingest.forgive_junk()  # a junk datagram that came before the line above
         self._supervisor = NodeSupervisor(self._links, cfg, self._node_event)
         self._supervisor.start(adopt=True)
         if cfg.sync_hz:
@@ -587,6 +588,7 @@ class AlignmentMaster:
         self._ingest._errors_in_row = 0
         notifier = can.Notifier(bus, listeners, getattr(self.network, "NOTIFIER_CYCLE", 1.0))
         self.network.notifier = self._ingest.notifier = notifier
+        self._ingest.forgive_junk()
         if self._supervisor is not None:
             self._supervisor.notifier_replaced(notifier)
         if sync is not None:

@@ -481,6 +481,15 @@ class Ingest(can.Listener):
         else:
             self._errors_unlogged += 1
 
+    def forgive_junk(self) -> None:
+        """Clear a junk datagram's error that reached the Notifier before ``notifier`` was set (it runs from
+        ``connect``). A send on another thread between python-can storing an error and this listener
+        clearing it can still fail once (a communication error the caller's retry covers)."""
+        notifier = self.notifier
+        exc = getattr(notifier, "exception", None)
+        if exc is not None and is_junk_datagram(exc):
+            notifier.exception = None
+
     def _forgive(self, exc: Exception) -> None:
         """Clear a handled error from the Notifier: python-can keeps it in ``notifier.exception`` although a
         listener handled it, and canopen's ``send_message`` raises it from then on (one junk datagram on a
