@@ -208,6 +208,6 @@ def test_intrinsic_procedure_by_sdo_across_processes_and_its_nvm_round_trip(sim_
         except (canopen.SdoCommunicationError, canopen.SdoAbortedError):  # a request lost in the reboot
             return False
 
-    wait_until(rebooted, "the reboot")
+    wait_until(rebooted, "the reboot", timeout_s=60.0)  # a hang guard: under load inside UML it once took > 20 s
     assert [node.sdo[0x2210][s].raw for s in range(1, 19)] == values
     assert [node.sdo[0x2211][s].raw for s in range(1, 19)] == sigmas
