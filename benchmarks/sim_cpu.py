@@ -208,17 +208,11 @@ def main() -> int:
     if args.against:
         return paired(args)
 
-    argv = [sys.executable, "-m", "toecan", "sim", "-i", "udp_multicast", "-c", args.group, "--wheels", args.wheels]
-    if args.rate_hz:
-        argv += ["--rate-hz", str(args.rate_hz)]
-    child = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    assert child.stdout is not None
-    ready = child.stdout.readline()
-    if "sensors up" not in ready and "sensor up" not in ready:
-        print(ready + child.stdout.read(), file=sys.stderr)
+    try:
+        child = _start_sim(args.group, args.wheels, None, args.rate_hz)
+    except RuntimeError as exc:
+        print(exc, file=sys.stderr)
         return 1
-    drain = threading.Thread(target=lambda: [None for _ in child.stdout], daemon=True)  # type: ignore[union-attr]
-    drain.start()
     counts = {"tpdo": 0}
     n_wheels = len(args.wheels.split(","))
     node_ids = list(range(1, n_wheels + 1))  # toecan sim's default ids FL=1 FR=2 RL=3 RR=4

@@ -79,6 +79,7 @@ def open_bus(**kwargs: Any) -> can.BusABC:
         raise
     return bus
 
+
 def standard_frames_only(network: Any) -> None:
     """Have a canopen ``Network`` (before ``connect``) hand only 11-bit frames to its nodes and services.
 
@@ -94,6 +95,7 @@ def standard_frames_only(network: Any) -> None:
                 super().on_message_received(msg)
 
     network.listeners = [StandardFrames(network) if type(li) is MessageListener else li for li in network.listeners]
+
 
 def prepare_udp_multicast(bus: Any) -> bool:
     """Make a python-can ``UdpMulticastBus`` receive only its own group, with a larger receive buffer.

@@ -11,7 +11,6 @@ that failed.
 from __future__ import annotations
 
 import logging
-import math
 import socket
 import struct
 import sys
@@ -22,9 +21,17 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:
     import can
 
+from toecan.buslog import BusFaults
+
 __all__ = ["BlockingReceive", "UdpReceiver", "decode_udp_frame", "is_junk_datagram"]
 
 log = logging.getLogger(__name__)
+
+
+def _set_receive_timeout(sock: socket.socket, seconds: float) -> None:
+    """``SO_RCVTIMEO``: a blocking receive ends after ``seconds`` with ``BlockingIOError`` (0: waits for ever)."""
+    sec = int(seconds)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVTIMEO, struct.pack("ll", sec, int((seconds - sec) * 1e6)))
 
 
 def is_junk_datagram(exc: BaseException) -> bool:
@@ -34,6 +41,7 @@ def is_junk_datagram(exc: BaseException) -> bool:
     import can
 
     return isinstance(exc, can.CanOperationError) and str(exc).startswith("could not unpack received message")
+
 
 class BlockingReceive:
     """A python-can ``UdpMulticastBus``'s ``_recv_internal`` as one blocking ``recvmsg`` with ``SO_RCVTIMEO``.
@@ -80,8 +88,7 @@ class BlockingReceive:
         wait = 0.0 if timeout is None else max(timeout, 1e-6)  # SO_RCVTIMEO 0: wait for ever
         try:
             if wait != self._timeout:
-                sec = int(wait)
-                sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVTIMEO, struct.pack("ll", sec, int((wait - sec) * 1e6)))
+                _set_receive_timeout(sock, wait)
                 self._timeout = wait
             data, ancillary, _, _ = sock.recvmsg(self._max, self._anc)
         except BlockingIOError:
@@ -100,6 +107,7 @@ class BlockingReceive:
         if msg.is_fd and not self._bus.protocol == can.CanProtocol.CAN_FD:
             return None, False
         return msg, False
+
 
 #: The fields of python-can's udp_multicast datagram (a msgpack map of ``can.Message``'s arguments).
 _FRAME_FIELDS = frozenset({"timestamp", "arbitration_id", "is_extended_id", "is_remote_frame", "is_error_frame", "channel",
@@ -147,6 +155,7 @@ def decode_udp_frame(datagram: bytes, fd: bool = False) -> tuple[int, bytearray]
         return None
     return can_id, payload
 
+
 class UdpReceiver:
     """The frames of a python-can ``udp_multicast`` bus handed to a canopen ``Network.notify``, on a thread of
     its own: the Notifier of a process that owns its bus (``toecan sim``); a ``can.Notifier`` stand-in
@@ -158,7 +167,7 @@ class UdpReceiver:
     ``BusABC.recv`` and two listener layers, about a tenth of the simulator's CPU at 100 Hz SYNC. This
     reads each datagram as ``BlockingReceive`` does (one ``recvmsg``, the kernel's timestamp), judges it
     as python-can would (``decode_udp_frame``), and hands data frames on. A datagram that is not a frame
-    is counted (``malformed``) and logged at most once a second (anyone on the group can send one); a
+    is counted (``malformed``) and logged at most once a second (``faults``: anyone on the group can send one); a
     receive error (the bus closed) ends the thread with one line, kept in ``exception``.
     """
 
@@ -174,9 +183,7 @@ class UdpReceiver:
         self._stamp = struct.Struct(str(mc.received_timestamp_struct))
         self._fd = bus.protocol == can.CanProtocol.CAN_FD
         self._cycle_s = float(cycle_s)
-        self.malformed = 0
-        self._malformed_logged_s = -math.inf
-        self._malformed_since_log = 0
+        self.faults = BusFaults(log, "udp_multicast", interval_s=1.0)
         self.exception: BaseException | None = None
         self._stopped = False
         self._thread = threading.Thread(target=self._run, name="toecan-udp-receive", daemon=True)
@@ -206,8 +213,7 @@ class UdpReceiver:
         sock, size, anc, stamp, fd = self._sock, self._max, self._anc, self._stamp.unpack, self._fd
         network = self._network
         try:
-            sec = int(self._cycle_s)
-            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVTIMEO, struct.pack("ll", sec, int((self._cycle_s - sec) * 1e6)))
+            _set_receive_timeout(sock, self._cycle_s)
             while not self._stopped:
                 try:
                     datagram, ancillary, _, _ = sock.recvmsg(size, anc)
@@ -216,7 +222,7 @@ class UdpReceiver:
                 try:
                     frame = decode_udp_frame(datagram, fd)
                 except Exception as exc:  # ValueError as a rule; whatever else a datagram makes of it, it is junk
-                    self._malformed(exc)
+                    self.faults.note("junk", "a datagram that is not a CAN frame ignored (%s)", exc)
                     continue
                 if frame is None:
                     continue
@@ -234,14 +240,10 @@ class UdpReceiver:
                 self.exception = exc
                 log.error("udp_multicast: receiving stopped (%s): this process hears the bus no more", exc)
 
-    def _malformed(self, exc: Exception) -> None:
-        self.malformed += 1
-        self._malformed_since_log += 1
-        now = time.monotonic()
-        if now - self._malformed_logged_s >= 1.0:
-            log.warning("udp_multicast: a datagram that is not a CAN frame ignored (%s; %d since the last line, "
-                        "%d in all)", exc, self._malformed_since_log, self.malformed)
-            self._malformed_logged_s, self._malformed_since_log = now, 0
+    @property
+    def malformed(self) -> int:
+        """Datagrams received that were no frame."""
+        return self.faults.count("junk")
 
     def stop(self, timeout: float | None = None) -> None:
         """End the thread (it notices within one receive cycle)."""

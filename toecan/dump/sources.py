@@ -17,6 +17,7 @@ import zlib
 from pathlib import Path
 from typing import Any, BinaryIO, Iterator, Mapping, NamedTuple, TextIO
 
+from toecan.buslog import BusFaults
 from toecan.dump.candump import BRS, ERROR, ESI, EXTENDED, FD, REMOTE, Frame
 from toecan.errors import ToecanError
 
@@ -417,8 +418,12 @@ class BusSource(MessageSource):
         self._own_bus = bus is None
         self.name = f"{interface or '(config)'}:{channel or '(config)'}"
         self.stop = False  # set from another thread to end frames()
-        self.junk = 0  # datagrams on a udp_multicast group that were no frame (skipped)
-        self._junk_told_s = -1e9
+        self.faults = BusFaults(logging.getLogger(__name__), f"bus {self.name}", interval_s=1.0)
+
+    @property
+    def junk(self) -> int:
+        """Datagrams on a udp_multicast group that were no frame (skipped)."""
+        return self.faults.count("junk")
 
     def open(self) -> Any:
         if self._bus is None:
@@ -460,11 +465,8 @@ class BusSource(MessageSource):
 
                 if not is_junk_datagram(exc):
                     raise SourceError(f"bus {self.name}: {exc}") from None
-                self.junk += 1  # anyone on the group can send one: say so (once a second at most) and go on
-                if time.monotonic() - self._junk_told_s >= 1.0:
-                    self._junk_told_s = time.monotonic()
-                    logging.getLogger(__name__).warning("bus %s: a datagram that is not a CAN frame skipped (%d so "
-                                                        "far)", self.name, self.junk)
+                # anyone on the group can send one: say so (once a second at most) and go on
+                self.faults.note("junk", "a datagram that is not a CAN frame skipped (%d so far)", self.junk + 1)
                 if self.duration is not None and time.monotonic() - start >= self.duration:
                     return  # junk more often than the receive timeout: the duration still ends the dump
                 continue

@@ -16,8 +16,8 @@ from typing import Any, Literal
 import can
 import canopen
 
-from toecan.canbus import standard_frames_only
 from toecan.alignment import WHEELS, AlignmentResult
+from toecan.canbus import standard_frames_only
 from toecan.emcy import guard_emcy_consumer
 from toecan.heartbeat import guard_heartbeat_consumer
 from toecan.protocol import EMCY_CODE_TEXT, NmtCommand

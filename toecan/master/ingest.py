@@ -65,7 +65,6 @@ from typing import Any
 
 import can
 
-from toecan.udpreceive import is_junk_datagram
 from toecan.protocol import (
     COB_NMT,
     COB_SYNC,
@@ -81,6 +80,7 @@ from toecan.protocol import (
     sensor_od,
     tpdo_mapping,
 )
+from toecan.udpreceive import is_junk_datagram
 
 __all__ = ["Sample", "SampleSet", "WheelCounters", "IngestStats", "Ingest"]
 
@@ -485,10 +485,9 @@ class Ingest(can.Listener):
         """Clear a junk datagram's error that reached the Notifier before ``notifier`` was set (it runs from
         ``connect``). A send on another thread between python-can storing an error and this listener
         clearing it can still fail once (a communication error the caller's retry covers)."""
-        notifier = self.notifier
-        exc = getattr(notifier, "exception", None)
+        exc = getattr(self.notifier, "exception", None)
         if exc is not None and is_junk_datagram(exc):
-            notifier.exception = None
+            self._forgive(exc)
 
     def _forgive(self, exc: Exception) -> None:
         """Clear a handled error from the Notifier: python-can keeps it in ``notifier.exception`` although a
